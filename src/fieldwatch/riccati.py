@@ -1,0 +1,250 @@
+"""Kalman–Bucy covariance along a trajectory, and the cost of any trajectory.
+
+This is the judge every solver's answer is checked against: it takes a
+trajectory alone (a :class:`~fieldwatch.trajectory.Path`, or samples), integrates
+the Riccati equation (6) with ``G = Σ Cᵀ R⁻¹`` (Remark 1),
+
+.. math:: \\dot Σ = A Σ + Σ A^T − Σ C(p)^T R^{-1} C(p) Σ + Q,\\quad Σ(t_0) = Σ_0,
+
+together with the running integral of ``tr(MΣ)``, and returns the cost (4) or
+(5) with its parts.
+
+Numerics: the state is the upper triangle of Σ plus the cost integral; the
+integrator is Radau IIA (order 5, L-stable: the equation is stiff when the
+sensor is strong, case C has K = 30) with the analytic Jacobian, at
+``rtol = 1e-11`` by default, which gives relative cost errors below 1e-8 on
+smooth paths. Σ is symmetric by construction; its positive definiteness is
+checked at every output time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .errors import invalid
+from .problem import Problem, as_array
+from .symmetric import duplication, pack, packed_size, selection, trace_weights, unpack
+from .trajectory import Path, path_from_samples
+
+
+def riccati_rhs(Sigma: np.ndarray, C: np.ndarray, A: np.ndarray, Q: np.ndarray, R: float):
+    """Right-hand side of the Riccati equation (6).
+
+    Parameters
+    ----------
+    Sigma : ndarray, shape (..., n, n)
+    C : ndarray, shape (..., n)
+        Basis row at the robot, ``C(p)``.
+    A, Q : ndarray, shape (n, n)
+    R : float
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        ``AΣ + ΣAᵀ − ΣCᵀR⁻¹CΣ + Q``.
+    """
+    SC = np.einsum("...ij,...j->...i", Sigma, C)  # Σ Cᵀ, shape (..., n)
+    AS = A @ Sigma
+    return AS + np.swapaxes(AS, -1, -2) - SC[..., :, None] * SC[..., None, :] / R + Q
+
+
+def riccati_jacobian(Sigma: np.ndarray, C: np.ndarray, A: np.ndarray, R: float) -> np.ndarray:
+    """Jacobian of the packed Riccati right-hand side w.r.t. the packed Σ, shape (m, m).
+
+    ``dΣ̇ = F dΣ + dΣ Fᵀ`` with ``F = A − Σ CᵀR⁻¹C``; in row-major ``vec``
+    form that is ``(F ⊗ I + I ⊗ F) vec(dΣ)``, mapped to packed coordinates
+    with the duplication and selection matrices.
+    """
+    n = A.shape[0]
+    F = A - np.outer(Sigma @ C, C) / R
+    eye = np.eye(n)
+    return selection(n) @ (np.kron(F, eye) + np.kron(eye, F)) @ duplication(n)
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Cost of a trajectory and the covariance along it.
+
+    Attributes
+    ----------
+    cost : float
+        ``J = control_cost + estimation_cost + terminal_cost``.
+    control_cost : float
+        ``w_u ∫ ½‖u‖² dt``.
+    estimation_cost : float
+        ``∫ tr(MΣ) dt`` for the running cost (4); 0 for the terminal cost (5).
+    terminal_cost : float
+        ``tr(MΣ(tf))`` for the terminal cost (5); 0 for the running cost (4).
+    t : ndarray, shape (N,)
+    p, u : ndarray, shape (N, 2)
+    Sigma : ndarray, shape (N, n, n)
+    trace_MSigma : ndarray, shape (N,)
+        ``tr(MΣ(t))`` with the weighted M.
+    min_eig_Sigma : float
+        Smallest eigenvalue of Σ over the output times (> 0).
+    nfev : int
+        Right-hand-side evaluations of the integrator.
+    """
+
+    cost: float
+    control_cost: float
+    estimation_cost: float
+    terminal_cost: float
+    t: np.ndarray
+    p: np.ndarray
+    u: np.ndarray
+    Sigma: np.ndarray
+    trace_MSigma: np.ndarray
+    min_eig_Sigma: float
+    nfev: int
+
+    def parts(self) -> dict[str, float]:
+        """The cost and its parts, as plain floats keyed as in ``solution.json``."""
+        return {
+            "cost": self.cost,
+            "control_cost": self.control_cost,
+            "estimation_cost": self.estimation_cost,
+            "terminal_cost": self.terminal_cost,
+        }
+
+
+def evaluate(
+    problem: Problem,
+    path: Path | Any,
+    p: Any = None,
+    u: Any = None,
+    *,
+    t_eval: Any = None,
+    rtol: float = 1e-11,
+    atol: float | None = None,
+    start_tol: float = 1e-6,
+) -> Evaluation:
+    """Cost (4) or (5) of a trajectory, with Σ(t) from the Riccati equation (6).
+
+    Parameters
+    ----------
+    problem : Problem
+    path : Path or array_like, shape (N,)
+        A :class:`~fieldwatch.trajectory.Path`, or sample times ``t`` (then
+        ``p`` and optionally ``u`` are the samples; see
+        :mod:`fieldwatch.trajectory` for how ``u`` is obtained from ``p``).
+    p : array_like, shape (N, 2), optional
+    u : array_like, shape (N, 2), optional
+    t_eval : array_like, optional
+        Output times; default the path's knots.
+    rtol, atol : float
+        Integrator tolerances; ``atol`` defaults to ``rtol`` times the scale
+        of Σ0 and Q/|A|.
+    start_tol : float
+        Allowed distance (relative to the domain's diagonal) between the
+        path's start and ``p0``, and between its ends and ``t0``, ``tf``.
+
+    Returns
+    -------
+    Evaluation
+
+    Raises
+    ------
+    InputError
+        The trajectory does not span ``[t0, tf]`` or does not start at ``p0``.
+    RuntimeError
+        The integrator failed, or Σ lost positive definiteness.
+    """
+    if not isinstance(path, Path):
+        path = path_from_samples(path, p, u)
+    elif p is not None or u is not None:
+        raise TypeError("pass samples (t, p[, u]) or a Path, not both")
+    _check_span(problem, path, start_tol)
+
+    n = problem.n
+    m = packed_size(n)
+    A, Q, R, M = problem.A, problem.Q, problem.R, problem.M
+    w = trace_weights(M)
+    running = problem.cost == "running"
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        Sigma = unpack(y[:m], n)
+        C = problem.C(path.p(t))
+        dy = np.empty(m + 1)
+        dy[:m] = pack(riccati_rhs(Sigma, C, A, Q, R))
+        dy[m] = w @ y[:m]
+        return dy
+
+    def jac(t: float, y: np.ndarray) -> np.ndarray:
+        J = np.zeros((m + 1, m + 1))
+        J[:m, :m] = riccati_jacobian(unpack(y[:m], n), problem.C(path.p(t)), A, R)
+        J[m, :m] = w
+        return J
+
+    t_out = path.knots if t_eval is None else as_array(t_eval, "t_eval").reshape(-1)
+    t_out = np.clip(t_out, problem.t0, problem.tf)
+    ends_at_tf = t_out.size > 0 and t_out[-1] == problem.tf
+    t_int = t_out if ends_at_tf else np.append(t_out, problem.tf)
+    scale = max(
+        float(np.max(np.abs(problem.Sigma0))),
+        float(np.max(np.abs(Q))) / max(float(np.max(np.abs(A))), 1e-3),
+    )
+    atol = rtol * scale if atol is None else atol
+    max_step = float(min(problem.duration / 20, 4.0 * np.median(np.diff(path.knots))))
+    y0 = np.concatenate([pack(problem.Sigma0), [0.0]])
+    sol = solve_ivp(
+        rhs,
+        (problem.t0, problem.tf),
+        y0,
+        method="Radau",
+        t_eval=t_int,
+        jac=jac,
+        rtol=rtol,
+        atol=np.concatenate([np.full(m, atol), [atol * max(problem.duration, 1.0)]]),
+        max_step=max_step,
+    )
+    if sol.status != 0:
+        raise RuntimeError(f"Riccati integration failed: {sol.message}")
+
+    integral = float(sol.y[m, -1])
+    trace_tf = float(w @ sol.y[:m, -1])
+    k = t_out.size
+    Sigma = unpack(sol.y[:m, :k].T, n)
+    eig_min = float(np.min(np.linalg.eigvalsh(unpack(sol.y[:m].T, n))[:, 0]))
+    if not eig_min > 0:
+        raise RuntimeError(
+            f"Riccati integration lost positive definiteness of Sigma "
+            f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
+        )
+    control = problem.control_weight * path.control_energy()
+    estimation = integral if running else 0.0
+    terminal = 0.0 if running else trace_tf
+    return Evaluation(
+        cost=control + estimation + terminal,
+        control_cost=control,
+        estimation_cost=estimation,
+        terminal_cost=terminal,
+        t=sol.t[:k],
+        p=path.p(sol.t[:k]),
+        u=path.u(sol.t[:k]),
+        Sigma=Sigma,
+        trace_MSigma=sol.y[:m, :k].T @ w,
+        min_eig_Sigma=eig_min,
+        nfev=int(sol.nfev),
+    )
+
+
+def _check_span(problem: Problem, path: Path, start_tol: float) -> None:
+    """The trajectory must run from t0 to tf and start at p0."""
+    tscale = start_tol * max(problem.duration, 1.0)
+    if abs(path.t0 - problem.t0) > tscale or abs(path.tf - problem.tf) > tscale:
+        raise invalid(
+            "trajectory",
+            f"must span the horizon [t0, tf] = [{problem.t0}, {problem.tf}]; "
+            f"it spans [{path.t0}, {path.tf}]",
+        )
+    start = path.p(path.t0)
+    if np.linalg.norm(start - problem.p0) > start_tol * problem.domain.size:
+        raise invalid(
+            "trajectory",
+            f"must start at p0 = {problem.p0.tolist()}; it starts at {start.tolist()}",
+        )
