@@ -167,9 +167,7 @@ class RBFBasis:
         m = 0.5 * (q[:, None, :] + q[None, :, :])  # (n, n, 2)
         d2 = np.sum((q[:, None, :] - q[None, :, :]) ** 2, axis=-1)
         b = domain.bounds
-        factors = (s * np.sqrt(np.pi) / 2.0) * (
-            erf((b[:, 1] - m) / s) - erf((b[:, 0] - m) / s)
-        )
+        factors = (s * np.sqrt(np.pi) / 2.0) * (erf((b[:, 1] - m) / s) - erf((b[:, 0] - m) / s))
         M = self.K**2 * np.exp(-d2 / (4.0 * s**2)) * np.prod(factors, axis=-1)
         return 0.5 * (M + M.T)
 

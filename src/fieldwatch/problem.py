@@ -167,7 +167,9 @@ class Problem:
 
     def __post_init__(self) -> None:
         if not isinstance(self.domain, Domain):
-            raise invalid("domain", f"must be a fieldwatch.Domain; got {type(self.domain).__name__}")
+            raise invalid(
+                "domain", f"must be a fieldwatch.Domain; got {type(self.domain).__name__}"
+            )
         if not isinstance(self.basis, RBFBasis):
             raise invalid(
                 "basis", f"must be a fieldwatch.RBFBasis; got {type(self.basis).__name__}"

@@ -164,7 +164,9 @@ def load_scenario(ref: str | FilePath) -> Scenario:
     return parse_scenario(text, source=ref_str, default_name=path.stem)
 
 
-def parse_scenario(text: str, source: str = "<scenario>", default_name: str = "scenario") -> Scenario:
+def parse_scenario(
+    text: str, source: str = "<scenario>", default_name: str = "scenario"
+) -> Scenario:
     """A scenario from TOML text. Errors name ``source`` and the key."""
     try:
         doc = tomllib.loads(text)
@@ -175,7 +177,9 @@ def parse_scenario(text: str, source: str = "<scenario>", default_name: str = "s
     except InputError as exc:
         key = _PROBLEM_KEYS.get(exc.param, exc.param) if exc.param else None
         where = f"{key} " if key else ""
-        raise ScenarioError(f"{source}: {where}{exc.detail}", param=key, detail=exc.detail) from None
+        raise ScenarioError(
+            f"{source}: {where}{exc.detail}", param=key, detail=exc.detail
+        ) from None
 
 
 _SECTIONS: dict[str, tuple[bool, set[str], set[str]]] = {
@@ -298,7 +302,9 @@ def _build_guess(g: Mapping[str, Any], n: int) -> Guess:
         allowed = {"centre", "radii", "omega", "phase"}
         for key in p:
             if key not in allowed:
-                raise invalid(f"guess.p.{key}", f"is not a known key ({', '.join(sorted(allowed))})")
+                raise invalid(
+                    f"guess.p.{key}", f"is not a known key ({', '.join(sorted(allowed))})"
+                )
         for key in ("centre", "radii"):
             if key not in p:
                 raise invalid(f"guess.p.{key}", "is missing: an ellipse needs centre and radii")
