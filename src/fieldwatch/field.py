@@ -124,9 +124,13 @@ class RBFBasis:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
                 raise invalid(f"basis.{name}", f"must be a number; got {value!r}")
-            if not (np.isfinite(value) and value > 0):
+            try:
+                v = float(value)
+            except OverflowError:  # an int beyond float range
+                v = np.inf
+            if not (np.isfinite(v) and v > 0):
                 raise invalid(f"basis.{name}", f"must be finite and > 0; got {value!r}")
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, v)
         object.__setattr__(self, "centres", _readonly(centres))
 
     @property
