@@ -35,7 +35,10 @@ def as_float(value: Any, param: str, *, positive: bool = False, nonneg: bool = F
     """A finite real number (not a bool or a string), optionally > 0 or >= 0."""
     if not _is_number(value):
         raise invalid(param, f"must be a number; got {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond float range
+        v = np.inf
     if not np.isfinite(v):
         raise invalid(param, f"must be finite; got {value!r}")
     if positive and not v > 0:
@@ -55,6 +58,8 @@ def as_array(value: Any, param: str) -> np.ndarray:
         _check_nested_numbers(value, param)
         try:
             a = np.array(value, dtype=float)
+        except OverflowError:  # an int beyond float range
+            raise invalid(param, f"must be finite; got {value!r}") from None
         except (TypeError, ValueError):
             raise invalid(param, f"must be a rectangular array of numbers; got {value!r}") from None
     if not np.all(np.isfinite(a)):
@@ -98,7 +103,7 @@ def as_matrix(value: Any, n: int, param: str, *, spd: bool = False) -> np.ndarra
                 f"must be symmetric positive definite; it is not symmetric "
                 f"(max |{param} - {param}ᵀ| = {asym:.3g}): {a.tolist()}",
             )
-        a = 0.5 * (a + a.T)
+        a = 0.5 * a + 0.5 * a.T  # not 0.5 (a + aᵀ), which overflows near the float limit
         eigmin = float(np.linalg.eigvalsh(a)[0])
         if not eigmin > 0:
             raise invalid(

@@ -1,0 +1,169 @@
+"""The Problem: construction, broadcasting, M, and every bad-input path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fieldwatch.errors import InputError
+from fieldwatch.field import Domain, RBFBasis
+from fieldwatch.problem import Problem, as_array, as_float, as_matrix, as_vector
+
+
+def _kwargs(**changes):
+    kw = dict(
+        domain=Domain(x=(10.0, 50.0), y=(0.0, 35.0)),
+        basis=RBFBasis([[20.0, 25.0], [40.0, 25.0]], sigma=6.0),
+        A=-0.99,
+        Q=5.0,
+        R=10.0,
+        Sigma0=3.0,
+        p0=(25.0, 25.0),
+        tf=10.0,
+    )
+    kw.update(changes)
+    return kw
+
+
+def test_scalars_broadcast_and_defaults():
+    pr = Problem(**_kwargs())
+    np.testing.assert_array_equal(pr.A, -0.99 * np.eye(2))
+    np.testing.assert_array_equal(pr.Q, 5.0 * np.eye(2))
+    np.testing.assert_array_equal(pr.Sigma0, 3.0 * np.eye(2))
+    np.testing.assert_array_equal(pr.p0, [25.0, 25.0])
+    assert (pr.t0, pr.tf, pr.duration, pr.R) == (0.0, 10.0, 10.0, 10.0)
+    assert pr.cost == "running" and pr.name == "unnamed"
+    assert pr.control_weight == 1.0 and pr.estimation_weight == 1.0
+    assert pr.n == 2 and not pr.has_constraints
+    for a in (pr.A, pr.Q, pr.Sigma0, pr.p0, pr.M, pr.gram):
+        assert not a.flags.writeable
+    assert isinstance(pr.R, float) and isinstance(pr.tf, float)
+
+
+def test_M_is_the_weighted_gram():
+    pr = Problem(**_kwargs(estimation_weight=1 / 900))
+    np.testing.assert_array_equal(pr.gram, pr.basis.gram(pr.domain))
+    np.testing.assert_allclose(pr.M, pr.gram / 900, rtol=1e-15)
+    np.testing.assert_array_equal(pr.C([20.0, 25.0]), pr.basis.C([20.0, 25.0]))
+
+
+def test_matrices_given_in_full_and_near_symmetric_input_is_symmetrised():
+    Q = np.array([[5.0, 1.0], [1.0 + 1e-13, 4.0]])
+    A = np.array([[-1.0, 0.3], [0.0, -2.0]])  # A need not be symmetric
+    pr = Problem(**_kwargs(Q=Q, A=A, Sigma0=[[3.0, 0.5], [0.5, 2.0]]))
+    np.testing.assert_array_equal(pr.Q, pr.Q.T)
+    np.testing.assert_allclose(pr.Q, Q, rtol=1e-12)
+    np.testing.assert_array_equal(pr.A, A)
+
+
+def test_constraints_and_terminal_cost():
+    pr = Problem(**_kwargs(u_max=2, stay_in_domain=True, cost="terminal", name="b"))
+    assert pr.u_max == 2.0 and pr.stay_in_domain and pr.has_constraints
+    assert pr.cost == "terminal" and pr.name == "b"
+    assert Problem(**_kwargs(u_max=1.0)).has_constraints
+
+
+def test_replace_validates_anew():
+    pr = Problem(**_kwargs())
+    short = pr.replace(tf=2.0, p0=[30.0, 20.0])
+    assert short.tf == 2.0 and short.p0.tolist() == [30.0, 20.0]
+    assert pr.tf == 10.0
+    np.testing.assert_array_equal(short.Q, pr.Q)
+    with pytest.raises(InputError, match=r"tf must be > t0 = 0\.0; got -1\.0"):
+        pr.replace(tf=-1.0)
+    with pytest.raises(TypeError):
+        pr.replace(nonsense=1)
+
+
+def test_p0_on_the_boundary_is_inside():
+    assert Problem(**_kwargs(p0=(10.0, 0.0))).p0.tolist() == [10.0, 0.0]
+
+
+BAD = [
+    ({"A": [[1, 2, 3]]}, r"^A must be a scalar or have shape \(2, 2\); got shape \(1, 3\)"),
+    ({"A": "fast"}, r"^A must hold only numbers; got 'fast'"),
+    ({"A": [[1, 2], [3, "x"]]}, r"^A must hold only numbers; got 'x'"),
+    ({"A": [[1, 2], [3]]}, r"^A must be a rectangular array of numbers"),
+    ({"A": np.array([[1, 2], [3, 4]], dtype=object)}, r"^A must hold numbers; .*dtype object"),
+    ({"A": [[np.nan, 0], [0, 1]]}, r"^A must be finite; got \[\[nan, 0\.0\], \[0\.0, 1\.0\]\]"),
+    (
+        {"Q": [[5.0, 1.0], [0.0, 5.0]]},
+        r"^Q must be symmetric positive definite; it is not symmetric "
+        r"\(max \|Q - Qᵀ\| = 1\): \[\[5\.0, 1\.0\], \[0\.0, 5\.0\]\]",
+    ),
+    (
+        {"Q": [[1.0, 2.0], [2.0, 1.0]]},
+        r"^Q must be symmetric positive definite; its smallest eigenvalue is -1: "
+        r"\[\[1\.0, 2\.0\], \[2\.0, 1\.0\]\]",
+    ),
+    ({"Q": 0.0}, r"^Q must be symmetric positive definite; its smallest eigenvalue is 0"),
+    ({"Q": -5.0}, r"^Q .*smallest eigenvalue is -5: \[\[-5\.0, -0\.0\], \[-0\.0, -5\.0\]\]"),
+    ({"Sigma0": [[3.0, 0.0], [1.0, 3.0]]}, r"^Sigma0 must be symmetric .*not symmetric"),
+    ({"Sigma0": -3.0}, r"^Sigma0 must be symmetric positive definite; .*eigenvalue is -3"),
+    ({"Sigma0": [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]}, r"^Sigma0 must be .* got shape \(3, 2\)"),
+    ({"R": 0.0}, r"^R must be > 0; got 0\.0"),
+    ({"R": -10}, r"^R must be > 0; got -10"),
+    ({"R": [10.0]}, r"^R must be a number; got \[10\.0\]"),
+    ({"R": True}, r"^R must be a number; got True"),
+    ({"R": "10"}, r"^R must be a number; got '10'"),
+    ({"R": float("inf")}, r"^R must be finite; got inf"),
+    ({"R": 10**400}, r"^R must be finite; got 1000"),
+    ({"tf": 0.0}, r"^tf must be > t0 = 0\.0; got 0\.0"),
+    ({"tf": 5.0, "t0": 6.0}, r"^tf must be > t0 = 6\.0; got 5\.0"),
+    ({"t0": "now"}, r"^t0 must be a number; got 'now'"),
+    ({"tf": np.nan}, r"^tf must be finite; got nan"),
+    (
+        {"p0": (0.0, 0.0)},
+        r"^p0 must lie inside the domain x in \[10\.0, 50\.0\], .*got \[0\.0, 0\.0\]",
+    ),
+    ({"p0": (25.0, 35.5)}, r"^p0 must lie inside the domain .*got \[25\.0, 35\.5\]"),
+    (
+        {"p0": (1.0, 2.0, 3.0)},
+        r"^p0 must have shape \(2,\); got shape \(3,\) \(\[1\.0, 2\.0, 3\.0\]\)",
+    ),
+    ({"p0": [[25.0, 25.0]]}, r"^p0 must have shape \(2,\); got shape \(1, 2\)"),
+    ({"cost": "final"}, r"^cost must be one of \['running', 'terminal'\]; got 'final'"),
+    ({"control_weight": 0.0}, r"^control_weight must be > 0; got 0\.0"),
+    ({"estimation_weight": -1.0}, r"^estimation_weight must be > 0; got -1\.0"),
+    ({"u_max": 0.0}, r"^u_max must be > 0; got 0\.0"),
+    ({"u_max": "fast"}, r"^u_max must be a number; got 'fast'"),
+    ({"stay_in_domain": "yes"}, r"^stay_in_domain must be true or false; got 'yes'"),
+    ({"stay_in_domain": 1}, r"^stay_in_domain must be true or false; got 1"),
+    ({"name": ""}, r"^name must be a non-empty string; got ''"),
+    ({"name": 7}, r"^name must be a non-empty string; got 7"),
+    ({"domain": (0, 1)}, r"^domain must be a fieldwatch\.Domain; got tuple"),
+    ({"basis": None}, r"^basis must be a fieldwatch\.RBFBasis; got NoneType"),
+]
+
+
+@pytest.mark.parametrize(("changes", "match"), BAD, ids=[str(sorted(c)) for c, _ in BAD])
+def test_bad_input_names_the_parameter_and_value(changes, match):
+    with pytest.raises(InputError, match=match) as info:
+        Problem(**_kwargs(**changes))
+    assert isinstance(info.value, ValueError)
+    assert info.value.param == match.lstrip("^").split(" ")[0]
+    assert "\n" not in str(info.value)
+
+
+def test_huge_matrices_do_not_overflow_into_acceptance():
+    """Entries near the float limit must not be symmetrised into inf and accepted."""
+    with pytest.raises(InputError, match=r"^Sigma0 must be symmetric positive definite"):
+        Problem(**_kwargs(Sigma0=[[1e308, 1.5e308], [1.5e308, 1e308]]))
+    pr = Problem(**_kwargs(Sigma0=1.7e308))
+    assert np.all(np.isfinite(pr.Sigma0))
+    np.testing.assert_array_equal(pr.Sigma0, 1.7e308 * np.eye(2))
+
+
+def test_converters():
+    assert as_float(np.float32(2.5), "x") == 2.5
+    assert as_float(3, "x", nonneg=True) == 3.0
+    with pytest.raises(InputError, match=r"^x must be >= 0; got -1"):
+        as_float(-1, "x", nonneg=True)
+    np.testing.assert_array_equal(as_array(np.arange(3), "a"), [0.0, 1.0, 2.0])
+    assert as_array(np.arange(3), "a").dtype == float
+    with pytest.raises(InputError, match=r"^a must be finite"):
+        as_array([1, 10**400], "a")
+    with pytest.raises(InputError, match=r"^a must hold only numbers; got \{'b': 1\}"):
+        as_array([{"b": 1}], "a")
+    np.testing.assert_array_equal(as_vector((1, 2), 2, "v"), [1.0, 2.0])
+    np.testing.assert_array_equal(as_matrix(2, 3, "S"), 2 * np.eye(3))
