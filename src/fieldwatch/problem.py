@@ -71,6 +71,9 @@ def _check_nested_numbers(value: Any, param: str) -> None:
     if isinstance(value, (list, tuple)):
         for v in value:
             _check_nested_numbers(v, param)
+    elif isinstance(value, np.ndarray):  # e.g. a list of position arrays
+        if value.dtype.kind not in "iuf":
+            raise invalid(param, f"must hold only numbers; got {value!r}")
     elif not _is_number(value):
         raise invalid(param, f"must hold only numbers; got {value!r}")
 
