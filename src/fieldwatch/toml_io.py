@@ -16,9 +16,10 @@ import numpy as np
 
 
 def _bare_key(key: str) -> str:
-    if key and all(ch.isalnum() or ch in "-_" for ch in key):
+    # bare keys are ASCII only; a quoted key is a basic string (no surrogate-pair escapes)
+    if key and all(ch.isascii() and (ch.isalnum() or ch in "-_") for ch in key):
         return key
-    return json.dumps(key)
+    return format_value(key)
 
 
 def format_value(value: Any) -> str:
@@ -37,7 +38,8 @@ def format_value(value: Any) -> str:
             return "inf" if v > 0 else "-inf"
         return repr(v)
     if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)
+        # JSON escapes the controls TOML forbids except DEL (U+007F)
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(value, Mapping):
         inner = ", ".join(f"{_bare_key(str(k))} = {format_value(v)}" for k, v in value.items())
         return "{ " + inner + " }" if inner else "{}"
