@@ -57,6 +57,102 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .simulate import (
+        format_summary,
+        plot_times,
+        resolve_target,
+        simulate,
+        summary,
+        write_outputs,
+    )
+
+    scenario, path, label = resolve_target(args.target, args.trajectory)
+    times = plot_times(scenario, args.times)
+    pr = scenario.problem
+    sim = simulate(pr, path, runs=args.runs, seed=args.seed, dt=args.dt, progress=True)
+    report = summary(sim)
+    print("\n".join(format_summary(report, label)))
+    out = args.out if args.out is not None else f"simulation-{scenario.name}"
+    files = write_outputs(out, scenario, sim, times, report)
+    print(f"wrote {', '.join(str(f) for f in files)}")
+    return EXIT_OK
+
+
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .kalman import estimate, read_readings_csv
+    from .simulate import plot_times, write_estimate_outputs
+
+    scenario = load_scenario(args.scenario)
+    pr = scenario.problem
+    readings = read_readings_csv(args.readings)
+    est = estimate(pr, readings)
+    times = plot_times(scenario, args.times, end=float(est.t[-1]))
+    print(
+        f"scenario {scenario.name}, {len(readings)} readings from {args.readings}, "
+        f"t in [{est.t[0]:g}, {est.t[-1]:g}]"
+    )
+    sd = np.sqrt(np.diag(est.P[-1]))
+    print(f"  x̂(t = {est.t[-1]:g}) = {np.array2string(est.xhat[-1], precision=5)}")
+    print(f"  standard deviations  {np.array2string(sd, precision=5)}")
+    print(f"  expected field error tr(MP) = {np.einsum('ij,ji->', pr.gram, est.P[-1]):.6g}")
+    out = args.out if args.out is not None else f"estimate-{scenario.name}"
+    files = write_estimate_outputs(out, scenario, est, times)
+    print(f"wrote {', '.join(str(f) for f in files)}")
+    return EXIT_OK
+
+
+def _progress_printer(quiet: bool):
+    """Progress lines on stderr, stamped with the elapsed time."""
+    import time
+
+    start = time.perf_counter()
+
+    def show(message: str) -> None:
+        if not quiet:
+            print(f"[{time.perf_counter() - start:7.1f} s] {message}", file=sys.stderr, flush=True)
+
+    return show
+
+
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from .solvers import solve
+
+    scenario = load_scenario(args.scenario)
+    solution = solve(
+        scenario,
+        method=args.method,
+        tol=args.tol,
+        max_nodes=args.max_nodes,
+        progress=_progress_printer(args.quiet),
+    )
+    if not solution.success:
+        print(f"fieldwatch: no verified solution: {solution.message}", file=sys.stderr)
+        return EXIT_FAILED
+    out = args.out or f"runs/{scenario.name}"
+    run_dir = solution.save(out, scenario_to_toml(scenario))
+    v = solution.verification
+    print(f"{scenario.name}: {solution.message}")
+    print(f"  J            = {solution.cost:.10g}")
+    print(f"  control      = {solution.control_cost:.10g}")
+    print(f"  estimation   = {solution.estimation_cost:.10g}")
+    print(f"  terminal     = {solution.terminal_cost:.10g}")
+    print("  verification:")
+    print(f"    solver vs evaluator cost   {v['cost_relative_error']:.2e} relative")
+    if "bvp_max_rms_residual" in v:
+        print(f"    BVP max rms residual       {v['bvp_max_rms_residual']:.2e}")
+    if "hamiltonian_relative_drift" in v:
+        print(f"    Hamiltonian drift          {v['hamiltonian_relative_drift']:.2e} relative")
+    print(f"    |u(tf)|                    {v['u_tf_norm']:.2e}")
+    print(f"    min eigenvalue of Sigma    {v['min_eig_Sigma']:.4g}")
+    end = solution.p[-1]
+    print(f"  ends at ({end[0]:.4g}, {end[1]:.4g}); fastest speed {v['max_speed']:.4g}")
+    print(f"  wall time {solution.wall_time:.1f} s; files in {run_dir}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="fieldwatch",
@@ -78,6 +174,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectory", required=True, metavar="PATH", help="CSV with header t,x,y")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser(
+        "simulate",
+        help="Monte Carlo of field, sensor and filter: Theorem 1's predicted vs measured error",
+    )
+    p.add_argument(
+        "target",
+        metavar="NAME|FILE|RUN_DIR",
+        help="built-in name or scenario file (robot held at p0, or --trajectory), "
+        "or a run directory from a solve",
+    )
+    p.add_argument("--runs", type=int, default=1000, metavar="N", help="runs (default 1000)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--dt", type=float, default=None, metavar="D", help="largest time step")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    p.add_argument("--trajectory", default=None, metavar="CSV", help="CSV with header t,x,y")
+    p.add_argument(
+        "--times", type=float, nargs="+", default=None, metavar="T", help="times of the field plot"
+    )
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("estimate", help="run the filter on sensor readings (CSV t,x,y,reading)")
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument("--readings", required=True, metavar="CSV", help="CSV with header t,x,y,reading")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    p.add_argument(
+        "--times", type=float, nargs="+", default=None, metavar="T", help="times of the field plot"
+    )
+    p.set_defaults(func=_cmd_estimate)
     return parser
 
 

@@ -154,6 +154,18 @@ class RBFBasis:
         diff = self.centres - p[..., None, :]  # (..., n, 2): q_i - p
         return np.swapaxes(c[..., :, None] * diff, -1, -2) / self.sigma**2
 
+    def d2C_dp2(self, p: np.ndarray) -> np.ndarray:
+        """Second derivatives ``∂²C/∂p_j∂p_k``: shape (..., 2) -> (..., 2, 2, n).
+
+        ``∂²c_i/∂p_j∂p_k = c_i(p) [(q_i − p)_j (q_i − p)_k / σ_c⁴ − δ_jk / σ_c²]``.
+        """
+        p = np.asarray(p, dtype=float)
+        c = self.C(p)
+        d = np.swapaxes(self.centres - p[..., None, :], -1, -2)  # (..., 2, n)
+        s2 = self.sigma**2
+        outer = d[..., :, None, :] * d[..., None, :, :] / s2**2  # (..., 2, 2, n)
+        return c[..., None, None, :] * (outer - np.eye(2)[:, :, None] / s2)
+
     def gram(self, domain: Domain) -> np.ndarray:
         """Closed form of ``M = ∫_Q C(q)ᵀ C(q) dq`` over the rectangle, shape (n, n).
 

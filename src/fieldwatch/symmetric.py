@@ -77,3 +77,15 @@ def trace_weights(M: np.ndarray) -> np.ndarray:
     n = M.shape[0]
     i, j = triu(n)
     return np.where(i == j, 1.0, 2.0) * M[i, j]
+
+
+@lru_cache(maxsize=64)
+def basis_matrices(n: int) -> np.ndarray:
+    """Symmetric matrices ``B_l`` with ``S = Σ_l pack(S)_l B_l``, shape (m, n, n).
+
+    The Jacobian of a linear map ``L`` of symmetric matrices in packed
+    coordinates has columns ``pack(L(B_l))``.
+    """
+    B = unpack(np.eye(packed_size(n)), n)
+    B.setflags(write=False)
+    return B

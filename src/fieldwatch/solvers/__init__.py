@@ -1,0 +1,48 @@
+"""Solvers: one module per method, each returning a :class:`~fieldwatch.solution.Solution`.
+
+- :mod:`.indirect`: the necessary conditions (16) as a BVP (``scipy.integrate.solve_bvp``)
+- :mod:`.common`: verification shared by every method
+"""
+
+from __future__ import annotations
+
+from ..errors import InputError
+from ..scenario import Scenario
+from ..solution import Solution
+from .common import Progress
+
+METHODS = ("indirect",)
+
+
+def solve(
+    scenario: Scenario,
+    *,
+    method: str = "indirect",
+    tol: float | None = None,
+    max_nodes: int | None = None,
+    progress: Progress | None = None,
+) -> Solution:
+    """Solve a scenario with the named method, using its ``[solver]`` and ``[guess]`` settings.
+
+    Arguments given here override the scenario's.
+    """
+    settings = dict(scenario.solver)
+    if tol is not None:
+        settings["tol"] = tol
+    if max_nodes is not None:
+        settings["max_nodes"] = max_nodes
+    for key, value in (("tol", settings.get("tol")), ("max_nodes", settings.get("max_nodes"))):
+        if value is not None and not value > 0:
+            raise InputError(f"{key} must be > 0; got {value!r}", param=key)
+    if method == "indirect":
+        from .indirect import solve_indirect
+
+        return solve_indirect(
+            scenario.problem,
+            guess=scenario.guess,
+            tol=settings.get("tol", 1e-6),
+            initial_nodes=settings.get("initial_nodes"),
+            max_nodes=settings.get("max_nodes"),
+            progress=progress,
+        )
+    raise InputError(f"method must be one of {list(METHODS)}; got {method!r}", param="method")

@@ -1,0 +1,106 @@
+"""What every solver does with its answer: re-cost it with the evaluator and verify it.
+
+A solver's own cost is never trusted: :func:`verify_trajectory` re-computes
+``J`` from the returned trajectory alone with :func:`fieldwatch.riccati.evaluate`
+and records how well the two agree, together with checks every optimum must
+pass (``u(tf) ≈ 0`` for the unconstrained problem, Σ positive definite,
+constraints respected).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..problem import Problem
+from ..riccati import Evaluation, evaluate
+from ..trajectory import path_from_samples
+
+Progress = Callable[[str], None]
+
+#: relative agreement required between a solver's cost and the evaluator's
+COST_RTOL = 1e-6
+
+
+def no_progress(message: str) -> None:
+    """Default progress sink: discard."""
+
+
+@dataclass
+class Stopwatch:
+    """Wall-clock timer: ``elapsed`` seconds since creation."""
+
+    start: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.start = time.perf_counter()
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+
+def verify_trajectory(
+    problem: Problem,
+    t: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    solver_cost: float,
+) -> tuple[Evaluation, dict[str, Any], list[str]]:
+    """Re-cost a solver's trajectory and check it.
+
+    Parameters
+    ----------
+    problem : Problem
+    t : ndarray, shape (N,)
+    p, u : ndarray, shape (N, 2)
+        The trajectory as returned (u at the samples; the path is the cubic
+        Hermite spline through them, see :mod:`fieldwatch.trajectory`).
+    solver_cost : float
+        The solver's own value of J.
+
+    Returns
+    -------
+    evaluation : Evaluation
+        The evaluator's verdict, to be reported as the cost.
+    figures : dict
+        ``cost_solver``, ``cost_evaluator``, ``cost_relative_error``,
+        ``u_tf_norm``, ``max_speed``, ``min_eig_Sigma`` and, where the problem
+        has them, constraint figures.
+    failures : list of str
+        Checks that failed (empty when all passed).
+    """
+    ev = evaluate(problem, path_from_samples(t, p, u))
+    rel = abs(solver_cost - ev.cost) / max(abs(ev.cost), np.finfo(float).tiny)
+    speed = np.linalg.norm(u, axis=1)
+    figures: dict[str, Any] = {
+        "cost_solver": float(solver_cost),
+        "cost_evaluator": ev.cost,
+        "cost_relative_error": float(rel),
+        "u_tf_norm": float(speed[-1]),
+        "max_speed": float(speed.max()),
+        "min_eig_Sigma": ev.min_eig_Sigma,
+    }
+    failures = []
+    if not rel <= COST_RTOL:
+        failures.append(
+            f"solver cost {solver_cost:.10g} and evaluator cost {ev.cost:.10g} differ by "
+            f"{rel:.2e} relative (> {COST_RTOL:g})"
+        )
+    if not ev.min_eig_Sigma > 0:
+        failures.append("Sigma is not positive definite")
+    if problem.u_max is not None:
+        excess = float(speed.max() / problem.u_max - 1.0)
+        figures["speed_limit_excess"] = excess
+        if excess > 1e-6:
+            failures.append(f"speed {speed.max():.6g} exceeds u_max = {problem.u_max:g}")
+    if problem.stay_in_domain:
+        inside = problem.domain.contains(ev.p, tol=1e-6 * problem.domain.size)
+        figures["outside_domain_samples"] = int(np.sum(~inside))
+        if not np.all(inside):
+            failures.append(f"{int(np.sum(~inside))} samples lie outside the domain")
+    return ev, figures, failures

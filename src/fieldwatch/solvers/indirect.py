@@ -1,0 +1,514 @@
+"""The indirect method: the necessary conditions (16) solved by ``scipy.integrate.solve_bvp``.
+
+Paper: Lan & Schwager solve (16) with MATLAB's bvp4c/bvp5c from a hand-made
+guess. Here the BVP is globalised so that a user does not have to babysit it:
+
+1. **Candidate paths** built from the scenario: stay at p0, fly straight to
+   each basis centre and stay, a loop through the centres, and the
+   scenario's own guess if it has one.
+2. **Consistent guesses** (a forward–backward sweep): along a candidate path,
+   Σ(t) is integrated forward (eq. (6)) and Λ(t), λ(t) backward from their
+   final conditions, so the BVP starts from a point that satisfies every
+   equation but ``u = −λ/w_u``.
+3. **Continuation** when a direct attempt fails: in the horizon tf (solve a
+   short horizon, hold the end, extend) and in the sensor strength (solve
+   with R inflated, then deflate it).
+4. **Verification and choice**: every candidate's answer is re-costed by the
+   evaluator and checked (residuals, Hamiltonian drift, ``u(tf) = 0``, Σ ≻ 0);
+   the lowest verified cost wins. Every candidate is in the diagnostics.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_bvp, solve_ivp
+from scipy.interpolate import CubicSpline
+
+from ..errors import InputError, SolverError
+from ..pmp import Layout, NecessaryConditions
+from ..problem import Problem
+from ..riccati import evaluate
+from ..scenario import Guess
+from ..solution import Solution
+from ..symmetric import pack, unpack
+from ..trajectory import Path, path_from_callables, path_from_samples
+from .common import Progress, Stopwatch, no_progress, verify_trajectory
+
+
+def sweep_guess(problem: Problem, path: Path, t: np.ndarray) -> np.ndarray:
+    """A BVP guess consistent with every equation of (16) but ``u = −λ/w_u``.
+
+    Σ is integrated forward along ``path`` (eq. (6)); Λ and λ backward from
+    ``Λ(tf)``, ``λ(tf) = 0`` with Σ and p held to the path.
+
+    Parameters
+    ----------
+    problem : Problem
+    path : Path
+    t : ndarray, shape (N,)
+        Mesh, from t0 to tf.
+
+    Returns
+    -------
+    ndarray, shape (2m + 4, N)
+        In the layout of :class:`fieldwatch.pmp.Layout`.
+    """
+    nc = NecessaryConditions(problem)
+    L = nc.layout
+    ev = evaluate(problem, path, t_eval=t, rtol=1e-8)
+    Sigma_of_t = CubicSpline(t, pack(ev.Sigma), axis=0)
+
+    def backward(s: float, z: np.ndarray) -> np.ndarray:
+        y = np.concatenate([Sigma_of_t(s), path.p(s), z]).reshape(-1, 1)
+        return nc.rhs(np.array([s]), y)[L.m + 2 :, 0]
+
+    zf = np.concatenate([pack(nc.Lam_final()), np.zeros(2)])
+    sol = solve_ivp(
+        backward, (t[-1], t[0]), zf, method="LSODA", t_eval=t[::-1], rtol=1e-8, atol=1e-10
+    )
+    if sol.status != 0:
+        raise RuntimeError(f"backward costate sweep failed: {sol.message}")
+    z = sol.y[:, ::-1]
+    return L.stack(ev.Sigma, path.p(t), unpack(z[: L.m].T, problem.n), z[L.m :].T)
+
+
+# --------------------------------------------------------------------------- candidates
+
+#: default number of initial mesh nodes when the scenario does not say
+DEFAULT_INITIAL_NODES = 200
+#: default cap on mesh nodes (solve_bvp's max_nodes)
+DEFAULT_MAX_NODES = 50_000
+#: relative drift of the Hamiltonian allowed in a verified solution
+HAMILTONIAN_RTOL = 1e-4
+
+
+def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Quintic ``s(x)`` rising from 0 to 1 on [0, 1] with zero slope and curvature at both
+    ends, and its derivative."""
+    x = np.clip(x, 0.0, 1.0)
+    return x**3 * (10 - 15 * x + 6 * x**2), 30 * x**2 * (1 - x) ** 2
+
+
+def transfer_path(problem: Problem, target: np.ndarray, duration: float) -> Path:
+    """Fly from p0 to ``target`` in ``duration`` (smooth start and stop), then stay."""
+    p0 = problem.p0
+    d = np.asarray(target, dtype=float) - p0
+    t0 = problem.t0
+
+    def p(t):
+        s, _ = _smoothstep((t - t0) / duration)
+        return p0 + np.multiply.outer(s, d)
+
+    def u(t):
+        _, ds = _smoothstep((t - t0) / duration)
+        return np.multiply.outer(ds / duration, d)
+
+    return path_from_callables(p, u, problem.t0, problem.tf, knots=401)
+
+
+def loop_order(problem: Problem) -> np.ndarray:
+    """Order of the basis centres for the shortest closed loop starting nearest p0.
+
+    Exhaustive for up to 8 centres, nearest-neighbour beyond.
+    """
+    c = problem.basis.centres
+    n = len(c)
+    first = int(np.argmin(np.linalg.norm(c - problem.p0, axis=1)))
+    rest = [i for i in range(n) if i != first]
+    if n <= 8:
+        best, best_len = None, np.inf
+        for perm in itertools.permutations(rest):
+            order = (first, *perm)
+            pts = c[list(order) + [first]]
+            length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+            if length < best_len:
+                best, best_len = order, length
+        return np.array(best)
+    order = [first]
+    while rest:
+        last = c[order[-1]]
+        k = min(rest, key=lambda i: float(np.linalg.norm(c[i] - last)))
+        order.append(k)
+        rest.remove(k)
+    return np.array(order)
+
+
+def loop_path(problem: Problem, laps: float) -> Path:
+    """Fly to the nearest centre, then loop through all centres ``laps`` times,
+    at constant speed on a smooth closed curve (periodic cubic spline), then stop."""
+    c = problem.basis.centres[loop_order(problem)]
+    closed = np.vstack([c, c[:1]])
+    seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    curve = CubicSpline(s / s[-1], closed, bc_type="periodic", axis=0)
+    lead = 0.15 * problem.duration  # time to reach the loop
+    approach = transfer_path(problem, c[0], lead)
+    period = (problem.duration - lead) / laps
+    t0 = problem.t0
+
+    def p(t):
+        t = np.asarray(t, dtype=float)
+        phase = np.clip((t - t0 - lead) / period, 0.0, laps)
+        out = curve(phase % 1.0)
+        return np.where((t - t0 < lead)[..., None], approach.p(t), out)
+
+    def u(t):
+        t = np.asarray(t, dtype=float)
+        phase = np.clip((t - t0 - lead) / period, 0.0, laps)
+        inside = ((t - t0 >= lead) & (phase < laps))[..., None]
+        v = curve(phase % 1.0, 1) / period
+        return np.where((t - t0 < lead)[..., None], approach.u(t), np.where(inside, v, 0.0))
+
+    return path_from_callables(p, u, problem.t0, problem.tf, knots=2001)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A starting point: a path to sweep from, or an explicit BVP guess."""
+
+    label: str
+    path: Path | None = None
+    guess: Guess | None = None
+
+
+def plain_candidates(problem: Problem) -> list[Candidate]:
+    """Starts built from the scenario alone: stay, straight to each centre, a loop."""
+    out = [Candidate("stay at p0", path=transfer_path(problem, problem.p0, 1.0))]
+    for i, c in enumerate(problem.basis.centres):
+        out.append(
+            Candidate(
+                f"straight to centre {i} {tuple(np.round(c, 3).tolist())}",
+                path=transfer_path(problem, c, problem.duration / 3),
+            )
+        )
+    if problem.n >= 2:
+        out.append(Candidate("loop through the centres", path=loop_path(problem, laps=1.0)))
+    return out
+
+
+def guess_array(problem: Problem, guess: Guess, t: np.ndarray) -> np.ndarray:
+    """A BVP guess from a scenario's :class:`~fieldwatch.scenario.Guess` (the paper's form)."""
+    n, N = problem.n, t.size
+    Sigma = problem.Sigma0 if guess.Sigma is None else guess.Sigma
+    Lam = np.zeros((n, n)) if guess.Lam is None else guess.Lam
+    lam = np.zeros(2) if guess.lam is None else guess.lam
+    return Layout(n).stack(
+        np.broadcast_to(Sigma, (N, n, n)),
+        guess.position(t),
+        np.broadcast_to(Lam, (N, n, n)),
+        np.broadcast_to(lam, (N, 2)),
+    )
+
+
+# --------------------------------------------------------------------------- one BVP
+
+
+@dataclass
+class Attempt:
+    """One call of solve_bvp, as listed in the diagnostics."""
+
+    candidate: str
+    stage: str
+    converged: bool
+    message: str
+    nodes: int
+    seconds: float
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def bvp_cost(nc: NecessaryConditions, sol) -> float:
+    """J of a solve_bvp solution: 5-point Gauss–Legendre on each mesh interval of the
+    running cost ``½ w_u ‖u‖² (+ tr(MΣ))`` along ``sol.sol``, plus ``tr(MΣ(tf))`` for (5)."""
+    xg, wg = np.polynomial.legendre.leggauss(5)
+    a, b = sol.x[:-1], sol.x[1:]
+    half = 0.5 * (b - a)
+    tq = ((0.5 * (a + b))[:, None] + half[:, None] * xg).ravel()
+    integrand = nc.running_cost(sol.sol(tq)).reshape(-1, xg.size)
+    J = float(np.sum(half[:, None] * wg * integrand))
+    if not nc.running:
+        Sigma_f = unpack(sol.y[nc.layout.Sigma, -1], nc.problem.n)
+        J += float(np.sum(nc.problem.M * Sigma_f))
+    return J
+
+
+def _run_bvp(problem, t, y, tol, max_nodes, label, stage, attempts, progress):
+    nc = NecessaryConditions(problem)
+    progress(f"{label}: {stage}: solve_bvp from {t.size} nodes")
+    clock = Stopwatch()
+    try:
+        sol = solve_bvp(
+            nc.rhs,
+            nc.bc,
+            t,
+            y,
+            fun_jac=nc.rhs_jacobian,
+            bc_jac=nc.bc_jacobian,
+            tol=tol,
+            max_nodes=max_nodes,
+        )
+        ok, message, nodes = sol.status == 0, sol.message, sol.x.size
+    except (MemoryError, np.linalg.LinAlgError, FloatingPointError) as exc:
+        sol, ok, message, nodes = None, False, f"{type(exc).__name__}: {exc}", t.size
+    if ok and not np.all(np.isfinite(sol.y)):
+        ok, message = False, "solution holds non-finite values"
+    attempts.append(Attempt(label, stage, ok, message, nodes, clock.elapsed))
+    return sol if ok else None
+
+
+def _samples_path(path: Path, t0: float, tf: float, nodes: int) -> Path:
+    """``path`` restricted to [t0, tf], as samples (p and u)."""
+    t = np.linspace(t0, tf, nodes)
+    return path_from_samples(t, path.p(t), path.u(t))
+
+
+def _extended(problem: Problem, sol, nc: NecessaryConditions, tf: float) -> Path:
+    """The path of a BVP solution on [t0, tf_old], held at its end until ``tf``."""
+    p = sol.y[nc.layout.p].T
+    u = nc.control(sol.y[nc.layout.lam].T)
+    hold = np.linspace(sol.x[-1], tf, 20)[1:]
+    return path_from_samples(
+        np.concatenate([sol.x, hold]),
+        np.vstack([p, np.broadcast_to(p[-1], (hold.size, 2))]),
+        np.vstack([u, np.zeros((hold.size, 2))]),
+    )
+
+
+def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress):
+    """solve_bvp from one candidate: directly, else by continuation in tf, else in R."""
+    t = np.linspace(problem.t0, problem.tf, nodes)
+
+    def start(pr: Problem, tt: np.ndarray) -> np.ndarray:
+        if cand.guess is not None:
+            return guess_array(pr, cand.guess, tt)
+        return sweep_guess(pr, _samples_path(cand.path, pr.t0, pr.tf, max(tt.size, 200)), tt)
+
+    # a quick direct try on a capped mesh: when it fails, it fails by growing the mesh
+    cap = min(max_nodes, 10 * nodes)
+    sol = _run_bvp(
+        problem, t, start(problem, t), tol, cap, cand.label, "direct", attempts, progress
+    )
+    if sol is not None:
+        return sol
+
+    # continuation in the horizon: solve a short one, hold its end, extend
+    fractions = (0.125, 0.25, 0.5, 1.0)
+    prev = None
+    for frac in fractions:
+        pr = problem.replace(tf=problem.t0 + frac * problem.duration)
+        tt = np.linspace(pr.t0, pr.tf, max(int(nodes * frac), 50))
+        if prev is None:
+            y = start(pr, tt)
+        else:
+            y = sweep_guess(pr, _extended(pr, prev, NecessaryConditions(pr), pr.tf), tt)
+        prev = _run_bvp(
+            pr, tt, y, tol, max_nodes, cand.label, f"tf = {pr.tf:g}", attempts, progress
+        )
+        if prev is None:
+            break
+    if prev is not None:
+        return prev
+
+    # continuation in the sensor: a weak sensor (large R) first, then the real one
+    prev = None
+    for factor in (100.0, 10.0, 1.0):
+        pr = problem.replace(R=problem.R * factor)
+        if prev is None:
+            tt, y = t, start(pr, t)
+        else:
+            tt, y = prev.x, prev.y
+        prev = _run_bvp(
+            pr, tt, y, tol, max_nodes, cand.label, f"R x {factor:g}", attempts, progress
+        )
+        if prev is None:
+            break
+    return prev
+
+
+# --------------------------------------------------------------------------- the solver
+
+
+def _verify(problem: Problem, sol, label: str):
+    """Cost, verification figures and failures of one converged BVP solution."""
+    nc = NecessaryConditions(problem)
+    L = nc.layout
+    p = sol.y[L.p].T
+    u = nc.control(sol.y[L.lam].T)
+    J = bvp_cost(nc, sol)
+    ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J)
+    H = nc.hamiltonian(sol.y)
+    drift = float((H.max() - H.min()) / max(np.max(np.abs(H)), np.finfo(float).tiny))
+    figures.update(
+        {
+            "bvp_max_rms_residual": float(np.max(sol.rms_residuals)),
+            "bvp_nodes": int(sol.x.size),
+            "hamiltonian_relative_drift": drift,
+        }
+    )
+    if not drift <= HAMILTONIAN_RTOL:
+        failures.append(f"Hamiltonian drifts by {drift:.2e} relative (> {HAMILTONIAN_RTOL:g})")
+    speed_scale = max(figures["max_speed"], 1.0)
+    if not figures["u_tf_norm"] <= 1e-6 * speed_scale:
+        failures.append(f"u(tf) = {figures['u_tf_norm']:.3g} is not ~0")
+    return ev, figures, failures, H
+
+
+def solve_indirect(
+    problem: Problem,
+    *,
+    guess: Guess | None = None,
+    candidates: list[Candidate] | None = None,
+    tol: float = 1e-6,
+    initial_nodes: int | None = None,
+    max_nodes: int | None = None,
+    progress: Progress | None = None,
+    raise_on_failure: bool = False,
+) -> Solution:
+    """Solve the necessary conditions (16) from several starts; return the best verified one.
+
+    Parameters
+    ----------
+    problem : Problem
+        Must have no constraints (``u_max``, ``stay_in_domain``): eq. (16)
+        is for the unconstrained problem.
+    guess : Guess, optional
+        A scenario's own guess (the paper's), tried in addition to the plain
+        candidates.
+    candidates : list of Candidate, optional
+        Replace the plain candidates (:func:`plain_candidates`).
+    tol : float
+        solve_bvp's tolerance on the relative collocation residuals.
+    initial_nodes, max_nodes : int
+        Initial mesh size and solve_bvp's cap on it.
+    progress : callable, optional
+        Receives one line per attempt.
+    raise_on_failure : bool
+        Raise :class:`~fieldwatch.errors.SolverError` instead of returning an
+        unsuccessful Solution.
+
+    Returns
+    -------
+    Solution
+        ``success`` only when some candidate converged and passed
+        verification; then the lowest verified cost. ``diagnostics`` lists
+        every candidate and every solve_bvp attempt.
+    """
+    if problem.has_constraints:
+        raise InputError(
+            "the indirect method solves the unconstrained problem (16); this scenario sets "
+            "constraints (u_max / stay_in_domain): use --method direct",
+            param="method",
+        )
+    progress = progress or no_progress
+    max_nodes = max_nodes or DEFAULT_MAX_NODES
+    nodes = min(initial_nodes or DEFAULT_INITIAL_NODES, max_nodes)
+    clock = Stopwatch()
+    cands = list(candidates) if candidates is not None else plain_candidates(problem)
+    if guess is not None:
+        cands.append(Candidate("the scenario's own guess", guess=guess))
+
+    attempts: list[Attempt] = []
+    records: list[dict] = []
+    best = None
+    for k, cand in enumerate(cands, start=1):
+        progress(f"candidate {k}/{len(cands)}: {cand.label}")
+        c_clock = Stopwatch()
+        sol = _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress)
+        record: dict = {"candidate": cand.label, "converged": sol is not None}
+        if sol is not None:
+            ev, figures, failures, H = _verify(problem, sol, cand.label)
+            record.update(
+                cost=ev.cost,
+                verified=not failures,
+                failures=failures,
+                end_position=ev.p[-1].tolist(),
+                verification=figures,
+            )
+            if not failures and (best is None or ev.cost < best[0].cost):
+                best = (ev, figures, sol, H, cand.label)
+        else:
+            record.update(cost=None, verified=False, failures=["solve_bvp did not converge"])
+        record["seconds"] = c_clock.elapsed
+        records.append(record)
+        progress(_record_line(record))
+
+    diagnostics = {
+        "candidates": records,
+        "attempts": [a.as_dict() for a in attempts],
+        "tol": tol,
+        "initial_nodes": nodes,
+        "max_nodes": max_nodes,
+    }
+    if best is None:
+        message = (
+            f"no candidate converged to a verified solution ({len(cands)} tried: "
+            + "; ".join(f"{r['candidate']}: {r['failures'][0]}" for r in records)
+            + f"). Try a larger max_nodes (now {max_nodes}), a looser tol (now {tol:g}), "
+            "a [guess] in the scenario, or --method direct."
+        )
+        if raise_on_failure:
+            raise SolverError(message)
+        return _failed_solution(problem, message, diagnostics, clock.elapsed)
+
+    ev, figures, sol, H, label = best
+    diagnostics["chosen"] = label
+    nc = NecessaryConditions(problem)
+    Sigma, p, Lam, lam = nc.layout.split(sol.y)
+    better = sum(1 for r in records if r.get("verified") and r["cost"] > ev.cost * (1 + 1e-9))
+    return Solution(
+        scenario=problem.name,
+        method="indirect",
+        success=True,
+        status=0,
+        message=(
+            f"verified local optimum from candidate '{label}' "
+            f"(lowest of {sum(1 for r in records if r.get('verified'))} verified, "
+            f"{better} worse stationary points found)"
+        ),
+        t=sol.x,
+        p=p,
+        u=nc.control(lam),
+        Sigma=Sigma,
+        trace_MSigma=np.einsum("ij,kji->k", problem.M, Sigma),
+        Lam=Lam,
+        lam=lam,
+        H=H,
+        verification=figures,
+        diagnostics=diagnostics,
+        wall_time=clock.elapsed,
+        **ev.parts(),
+    )
+
+
+def _record_line(r: dict) -> str:
+    if r["cost"] is None:
+        return f"  {r['candidate']}: did not converge ({r['seconds']:.1f} s)"
+    tag = "verified" if r["verified"] else "NOT verified: " + "; ".join(r["failures"])
+    return f"  {r['candidate']}: J = {r['cost']:.6f}, {tag} ({r['seconds']:.1f} s)"
+
+
+def _failed_solution(problem: Problem, message: str, diagnostics: dict, wall: float) -> Solution:
+    """An unsuccessful Solution: no trajectory worth returning, NaN costs."""
+    empty2 = np.empty((0, 2))
+    return Solution(
+        scenario=problem.name,
+        method="indirect",
+        success=False,
+        status=1,
+        message=message,
+        t=np.empty(0),
+        p=empty2,
+        u=empty2,
+        Sigma=np.empty((0, problem.n, problem.n)),
+        trace_MSigma=np.empty(0),
+        cost=float("nan"),
+        control_cost=float("nan"),
+        estimation_cost=float("nan"),
+        terminal_cost=float("nan"),
+        diagnostics=diagnostics,
+        wall_time=wall,
+    )
