@@ -199,6 +199,11 @@ _SECTIONS: dict[str, tuple[bool, set[str], set[str]]] = {
 _TOP_KEYS = {"name", "description"}
 
 
+def _key(key: str) -> str:
+    """A key as TOML writes it: quoted and escaped unless bare, so messages stay on one line."""
+    return toml_io._bare_key(key)
+
+
 def _check_keys(doc: Mapping[str, Any]) -> None:
     for key, value in doc.items():
         if key in _TOP_KEYS:
@@ -207,7 +212,7 @@ def _check_keys(doc: Mapping[str, Any]) -> None:
             continue
         if key not in _SECTIONS:
             known = sorted(_TOP_KEYS | set(_SECTIONS))
-            raise invalid(key, f"is not a known key (known: {', '.join(known)})")
+            raise invalid(_key(key), f"is not a known key (known: {', '.join(known)})")
         if not isinstance(value, Mapping):
             raise invalid(key, f"must be a table [{key}]; got {value!r}")
     for section, (required, req_keys, opt_keys) in _SECTIONS.items():
@@ -219,7 +224,9 @@ def _check_keys(doc: Mapping[str, Any]) -> None:
         for key in table:
             if key not in req_keys | opt_keys:
                 known = ", ".join(sorted(req_keys | opt_keys))
-                raise invalid(f"{section}.{key}", f"is not a known key of [{section}] ({known})")
+                raise invalid(
+                    f"{section}.{_key(key)}", f"is not a known key of [{section}] ({known})"
+                )
         for key in sorted(req_keys):
             if key not in table:
                 raise invalid(f"{section}.{key}", "is missing: the key is required")
@@ -303,7 +310,7 @@ def _build_guess(g: Mapping[str, Any], n: int) -> Guess:
         for key in p:
             if key not in allowed:
                 raise invalid(
-                    f"guess.p.{key}", f"is not a known key ({', '.join(sorted(allowed))})"
+                    f"guess.p.{_key(key)}", f"is not a known key ({', '.join(sorted(allowed))})"
                 )
         for key in ("centre", "radii"):
             if key not in p:
