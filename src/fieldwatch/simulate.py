@@ -1,0 +1,754 @@
+"""Monte Carlo of the true field, the sensor and the filter: Theorem 1, checked.
+
+Each run samples the weights exactly on the grid ``t_k = t0 + k h``
+(``x(t + h) = e^{Ah} x(t) + w_h``, ``w_h ~ N(0, Q_h)``, Van Loan), takes one
+reading per step at its midpoint ``s_k`` — the step's average of the
+continuous sensor, noise variance ``R/h`` — and runs the filter of
+:mod:`fieldwatch.kalman` on them. On the grid the filter's covariance ``P``
+is the Strang splitting of the Riccati equation (6) (predict ``h/2``,
+update, predict ``h/2``), so ``P(t_k) → Σ(t_k)`` at order 2 in ``h``.
+
+Field error. Theorem 1: ``E[∫_Q (φ̂ − φ)² dq] = tr(M Σ(t))`` with
+``M = ∫_Q CᵀC dq``, which is ``problem.gram`` — the *unweighted* integral.
+A run's actual error is ``eᵀ M e``, ``e = x̂ − x`` (the integral in closed
+form, since ``φ̂ − φ = C(q) e``). Everything reported here (``errors``,
+``predicted``) uses this M; the cost's ``tr(MΣ)`` (``problem.M``,
+:attr:`fieldwatch.riccati.Evaluation.trace_MSigma`) is
+``problem.estimation_weight`` times it (1/900 on paper-c).
+
+Randomness. Run ``r`` draws from its own stream
+``np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(r,)))``: the
+runs are independent, and a run's numbers do not depend on how many runs are
+simulated with it or in what batches. Runs are advanced together in batches
+(vectorised over the batch), and the covariance and gains, the same for every
+run, are computed once.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.special import ndtri
+
+from .errors import InputError, invalid
+from .kalman import (
+    Estimate,
+    Readings,
+    covariance_pass,
+    discretize,
+    field_error,
+    sqrt_psd,
+    write_readings_csv,
+)
+from .problem import Problem, as_array, as_float, as_vector
+from .scenario import Scenario, load_scenario
+from .trajectory import Path, path_from_samples, read_trajectory_csv
+
+_BLOCK = 256  # time steps of noise drawn at once per run (fixed: streams must not depend on it)
+
+
+# --------------------------------------------------------------------------- the simulator
+
+
+def default_dt(problem: Problem) -> float:
+    """A step fine enough that discretisation bias is well under the MC noise.
+
+    ``min(duration / 1000, 0.05 / rate)`` with ``rate = ‖A‖ + K √(‖Q‖/R)``,
+    a bound on the filter's fastest time constant (the high-SNR closed-loop
+    rate of a sensor of gain ``K``).
+    """
+    rate = float(np.linalg.norm(problem.A, 2)) + problem.basis.K * np.sqrt(
+        float(np.linalg.norm(problem.Q, 2)) / problem.R
+    )
+    return float(min(problem.duration / 1000.0, 0.05 / rate))
+
+
+def time_grid(problem: Problem, dt: float | None) -> np.ndarray:
+    """Uniform grid ``t0, t0 + h, …, tf`` with ``h <= dt`` the largest that divides the horizon."""
+    dt = default_dt(problem) if dt is None else as_float(dt, "dt", positive=True)
+    if dt > problem.duration:
+        raise invalid("dt", f"must be <= the horizon tf - t0 = {problem.duration}; got {dt}")
+    steps = int(np.ceil(problem.duration / dt - 1e-9))
+    return problem.t0 + problem.duration * np.arange(steps + 1) / steps
+
+
+@dataclass(frozen=True, eq=False)
+class Simulation:
+    """Result of :func:`simulate`. Errors are ``∫_Q (φ̂ − φ)² dq`` with ``M = ∫CᵀC``.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N + 1,)
+        Grid ``t0 … tf``, step ``dt``.
+    p : ndarray, shape (N + 1, 2)
+        Robot on the grid.
+    readings_t : ndarray, shape (N,)
+        Reading times, the midpoints of the grid steps.
+    readings_p : ndarray, shape (N, 2)
+    P : ndarray, shape (N + 1, n, n)
+        Filter covariance on the grid (same for every run).
+    Sigma : ndarray, shape (N + 1, n, n) or None
+        Riccati solution (6) on the grid, from :func:`fieldwatch.riccati.evaluate`.
+    filter_error : ndarray, shape (N + 1,)
+        ``tr(M P)``: the expected error of the discrete filter.
+    predicted : ndarray, shape (N + 1,) or None
+        ``tr(M Σ)``: Theorem 1's prediction.
+    mean_error, std_error : ndarray, shape (N + 1,)
+        Mean and sample standard deviation of the actual error over the runs.
+    integrated_error : ndarray, shape (runs,)
+        ``∫ eᵀMe dt`` of each run (trapezoid on the grid).
+    x, xhat : ndarray, shape (N + 1, keep, n)
+        Weights and estimates of the first ``keep`` runs.
+    y : ndarray, shape (N, keep)
+        Their readings.
+    errors : ndarray, shape (N + 1, keep)
+        Their actual errors.
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    readings_t: np.ndarray
+    readings_p: np.ndarray
+    dt: float
+    runs: int
+    seed: int
+    first_run: int
+    gain_scale: float
+    estimation_weight: float
+    P: np.ndarray
+    Sigma: np.ndarray | None
+    filter_error: np.ndarray
+    predicted: np.ndarray | None
+    mean_error: np.ndarray
+    std_error: np.ndarray
+    integrated_error: np.ndarray
+    x: np.ndarray
+    xhat: np.ndarray
+    y: np.ndarray
+    errors: np.ndarray
+    wall_time: float
+
+    @property
+    def standard_error(self) -> np.ndarray:
+        """Monte Carlo standard error of ``mean_error``, shape (N + 1,)."""
+        return self.std_error / np.sqrt(self.runs)
+
+    def band(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+        """Pointwise confidence band of the mean error (normal approximation)."""
+        z = float(ndtri(0.5 + level / 2))
+        half = z * self.standard_error
+        return self.mean_error - half, self.mean_error + half
+
+    def integrated(self, level: float = 0.95) -> dict[str, float]:
+        """Time-integrated error: measured mean with its band, and the predictions.
+
+        ``predicted`` is ``∫ tr(MΣ) dt`` and ``filter`` ``∫ tr(MP) dt``, both by
+        the trapezoid rule on the grid, like each run's integral.
+        """
+        z = float(ndtri(0.5 + level / 2))
+        runs = self.integrated_error
+        se = float(np.std(runs, ddof=1) / np.sqrt(runs.size)) if runs.size > 1 else float("nan")
+        out = {
+            "measured": float(np.mean(runs)),
+            "half_width": z * se,
+            "standard_error": se,
+            "filter": float(_trapezoid(self.filter_error, self.dt)),
+        }
+        if self.predicted is not None:
+            out["predicted"] = float(_trapezoid(self.predicted, self.dt))
+        return out
+
+    def sample(self, run: int = 0) -> Readings:
+        """The readings of kept run ``run`` (as :func:`fieldwatch.kalman.estimate` takes them)."""
+        return Readings(t=self.readings_t, p=self.readings_p, y=self.y[:, run])
+
+    def index(self, times: Any) -> np.ndarray:
+        """Indices of the grid times nearest to ``times``."""
+        tau = np.atleast_1d(np.asarray(times, dtype=float))
+        return np.clip(np.rint((tau - self.t[0]) / self.dt).astype(int), 0, self.t.size - 1)
+
+
+def _trapezoid(f: np.ndarray, h: float) -> np.ndarray:
+    return h * (np.sum(f, axis=0) - 0.5 * (f[0] + f[-1]))
+
+
+def filter_covariance(
+    problem: Problem, path: Path | None = None, dt: float | None = None, *, gain_scale: float = 1.0
+):
+    """The filter's gains and covariance on the grid (deterministic part of :func:`simulate`).
+
+    Returns
+    -------
+    t : ndarray, shape (N + 1,)
+    P : ndarray, shape (N + 1, n, n)
+        ``P(t_k)``; converges to the Riccati ``Σ(t_k)`` of eq. (6) at order 2 in ``dt``.
+    K : ndarray, shape (N, n)
+        Gains of the readings at the midpoints ``s_k``.
+    """
+    path = _held_path(problem) if path is None else path
+    _check_path(problem, path)
+    t = time_grid(problem, dt)
+    h = float(t[1] - t[0])
+    s = 0.5 * (t[1:] + t[:-1])
+    N, n = s.size, problem.n
+    Fh, Qh = discretize(problem.A, problem.Q, h / 2)
+    F1 = np.broadcast_to(Fh, (N, n, n)).copy()
+    Q1 = np.broadcast_to(Qh, (N, n, n)).copy()
+    # t0 to s_0 is h/2; between readings h: F_h = F_{h/2}², Q_h = F_{h/2} Q_{h/2} F_{h/2}ᵀ + Q_{h/2}
+    F1[1:] = Fh @ Fh
+    Q1[1:] = Fh @ Qh @ Fh.T + Qh
+    c = problem.C(path.p(s))
+    K, Pplus = covariance_pass(problem.Sigma0, F1, Q1, c, np.full(N, problem.R / h), gain_scale)
+    P = np.empty((N + 1, n, n))
+    P[0] = problem.Sigma0
+    P[1:] = Fh @ Pplus @ Fh.T + Qh  # predict the remaining half step to t_{k+1}
+    return t, P, K
+
+
+def _held_path(problem: Problem) -> Path:
+    """The robot held at ``p0`` for the whole horizon."""
+    return path_from_samples([problem.t0, problem.tf], np.tile(problem.p0, (2, 1)))
+
+
+def _check_path(problem: Problem, path: Path) -> None:
+    if not isinstance(path, Path):
+        raise invalid("path", f"must be a fieldwatch.Path or None; got {type(path).__name__}")
+    tol = 1e-6 * max(problem.duration, 1.0)
+    if path.t0 > problem.t0 + tol or path.tf < problem.tf - tol:
+        raise invalid(
+            "path",
+            f"must span the horizon [t0, tf] = [{problem.t0}, {problem.tf}]; "
+            f"it spans [{path.t0}, {path.tf}]",
+        )
+
+
+def simulate(
+    problem: Problem,
+    path: Path | None = None,
+    *,
+    runs: int = 100,
+    seed: int = 0,
+    dt: float | None = None,
+    keep: int = 1,
+    first_run: int = 0,
+    x0_mean: Any = None,
+    gain_scale: float = 1.0,
+    predict: bool = True,
+    batch: int = 2048,
+    progress: bool = False,
+) -> Simulation:
+    """Monte Carlo of weights, readings and filter along a path; the data for Theorem 1.
+
+    On the grid ``t_k = t0 + k h`` each run samples, exactly,
+
+    .. math::
+        x(s_k) = F_{h/2} x(t_k) + w,\\quad y_k = C(p(s_k)) x(s_k) + v_k,\\quad
+        x(t_{k+1}) = F_{h/2} x(s_k) + w'
+
+    with ``w, w' ~ N(0, Q_{h/2})``, ``v_k ~ N(0, R/h)`` and ``s_k`` the step's
+    midpoint, runs the filter of :func:`fieldwatch.kalman.estimate` on the readings, and
+    records ``eᵀMe`` with ``e = x̂ − x`` at every grid time (Theorem 1).
+
+    Parameters
+    ----------
+    problem : Problem
+    path : Path, optional
+        Robot path spanning ``[t0, tf]``; default the robot held at ``p0``.
+    runs : int
+        Number of independent runs.
+    seed : int
+        Run ``r`` uses ``default_rng(SeedSequence(seed, spawn_key=(r,)))``.
+    dt : float, optional
+        Largest step; default :func:`default_dt`.
+    keep : int
+        Number of runs (the first ones) whose weights, estimates and readings
+        are returned in full.
+    first_run : int
+        Index of the first run (``simulate(runs=1, first_run=r)`` repeats run
+        ``r`` of a larger simulation exactly).
+    x0_mean : array_like, shape (n,), optional
+        Mean ``x̄0`` of ``x(t0)``; default zero. The filter starts from it.
+    gain_scale : float
+        Multiplies the filter's gain (1: the Kalman filter).
+    predict : bool
+        Also compute ``Σ(t)`` and ``tr(MΣ(t))`` with :func:`fieldwatch.riccati.evaluate`
+        (at ``rtol = 1e-9``). The path must then start at ``p0``.
+    batch : int
+        Runs advanced together (memory ``~ batch × 256 × (2n + 1)`` floats).
+    progress : bool
+        Show an updating progress line on stderr when the simulation takes
+        more than a second.
+
+    Returns
+    -------
+    Simulation
+    """
+    path = _held_path(problem) if path is None else path
+    runs = _count(runs, "runs", 1)
+    keep = min(_count(keep, "keep", 0), runs)
+    first_run = _count(first_run, "first_run", 0)
+    batch = _count(batch, "batch", 1)
+    seed = _count(seed, "seed", 0)
+    gain_scale = as_float(gain_scale, "gain_scale", positive=True)
+    n = problem.n
+    mean = np.zeros(n) if x0_mean is None else as_vector(x0_mean, n, "x0_mean")
+    start = time.perf_counter()
+
+    t, P, K = filter_covariance(problem, path, dt, gain_scale=gain_scale)
+    N = t.size - 1
+    h = float(t[1] - t[0])
+    s = 0.5 * (t[1:] + t[:-1])
+    ps = path.p(s)
+    c = problem.C(ps)
+    M = problem.gram
+    filter_error = np.einsum("ij,kji->k", M, P)
+
+    Sigma = predicted = None
+    if predict:
+        from .riccati import evaluate
+
+        # rtol 1e-9: far below both the MC noise and the O(dt²) bias of P
+        Sigma = evaluate(problem, path, t_eval=t, rtol=1e-9).Sigma
+        predicted = np.einsum("ij,kji->k", M, Sigma)
+
+    Fh, Qh = discretize(problem.A, problem.Q, h / 2)
+    FhT, LhT = Fh.T, sqrt_psd(Qh).T
+    L0T = sqrt_psd(problem.Sigma0).T
+    sR = np.sqrt(problem.R / h)
+
+    # sums of (error − tr(MP)) and its square over runs: shifted for accuracy
+    s1 = np.zeros(N + 1)
+    s2 = np.zeros(N + 1)
+    integrated = np.empty(runs)
+    xk = np.empty((N + 1, keep, n))
+    xhk = np.empty((N + 1, keep, n))
+    yk = np.empty((N, keep))
+    ek = np.empty((N + 1, keep))
+    meter = _Progress(runs * N, enabled=progress)
+
+    for b0 in range(0, runs, batch):
+        gens = [
+            np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(first_run + r,)))
+            for r in range(b0, min(b0 + batch, runs))
+        ]
+        B = len(gens)
+        kb = max(0, min(keep - b0, B))  # kept runs in this batch
+        x = np.stack([g.standard_normal(n) for g in gens]) @ L0T + mean  # x(t0) ~ N(x̄0, Σ0)
+        xh = np.broadcast_to(mean, (B, n)).copy()
+        err = field_error(xh - x, M)  # eᵀ M e
+        acc = 0.5 * err
+        d = err - filter_error[0]
+        s1[0] += d.sum()
+        s2[0] += d @ d
+        sl = slice(b0, b0 + kb)
+        xk[0, sl], xhk[0, sl], ek[0, sl] = x[:kb], xh[:kb], err[:kb]
+        noise = np.empty((B, _BLOCK, 2 * n + 1))
+        for j0 in range(0, N, _BLOCK):
+            jl = min(_BLOCK, N - j0)
+            for i, g in enumerate(gens):
+                g.standard_normal(out=noise[i, :jl])
+            for j in range(jl):
+                k = j0 + j
+                W = noise[:, j]
+                x = x @ FhT + W[:, :n] @ LhT  # x(s_k) = F x(t_k) + w
+                y = x @ c[k] + sR * W[:, 2 * n]  # y_k = C(p(s_k)) x(s_k) + v_k
+                xh = xh @ FhT  # predict to s_k
+                xh += (y - xh @ c[k])[:, None] * K[k]  # update with the reading
+                x = x @ FhT + W[:, n : 2 * n] @ LhT  # x(t_{k+1})
+                xh = xh @ FhT  # predict to t_{k+1}
+                e = xh - x
+                err = np.sum((e @ M) * e, axis=1)  # eᵀ M e, as field_error()
+                acc += err
+                d = err - filter_error[k + 1]
+                s1[k + 1] += d.sum()
+                s2[k + 1] += d @ d
+                if kb:
+                    xk[k + 1, sl], xhk[k + 1, sl], ek[k + 1, sl] = x[:kb], xh[:kb], err[:kb]
+                    yk[k, sl] = y[:kb]
+            meter.update(b0 * N + (j0 + jl) * B)
+        integrated[b0 : b0 + B] = h * (acc - 0.5 * err)
+    meter.close()
+
+    mean_error = filter_error + s1 / runs
+    var = (s2 - s1**2 / runs) / (runs - 1) if runs > 1 else np.full(N + 1, np.nan)
+    return Simulation(
+        t=t,
+        p=path.p(t),
+        readings_t=s,
+        readings_p=ps,
+        dt=h,
+        runs=runs,
+        seed=seed,
+        first_run=first_run,
+        gain_scale=gain_scale,
+        estimation_weight=problem.estimation_weight,
+        P=P,
+        Sigma=Sigma,
+        filter_error=filter_error,
+        predicted=predicted,
+        mean_error=mean_error,
+        std_error=np.sqrt(np.clip(var, 0.0, None)),
+        integrated_error=integrated,
+        x=xk,
+        xhat=xhk,
+        y=yk,
+        errors=ek,
+        wall_time=time.perf_counter() - start,
+    )
+
+
+def _count(value: Any, param: str, minimum: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise invalid(param, f"must be a whole number; got {value!r}")
+    if value < minimum:
+        raise invalid(param, f"must be >= {minimum}; got {value!r}")
+    return int(value)
+
+
+class _Progress:
+    """One updating line on stderr, shown only once a second has passed."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total = max(total, 1)
+        self.enabled = enabled
+        self.start = time.perf_counter()
+        self.last = 0.0
+        self.shown = False
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter() - self.start
+        if now < 1.0 or now - self.last < 0.2:
+            return
+        self.last = now
+        self.shown = True
+        frac = done / self.total
+        eta = now * (1 - frac) / max(frac, 1e-9)
+        sys.stderr.write(
+            f"\rsimulate: {100 * frac:5.1f}%  {now:6.1f} s elapsed, ~{eta:.0f} s left "
+        )
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write(
+                f"\rsimulate: 100.0%  {time.perf_counter() - self.start:6.1f} s" + " " * 20 + "\n"
+            )
+            sys.stderr.flush()
+
+
+# --------------------------------------------------------------------------- reports and pictures
+
+
+def summary(sim: Simulation, level: float = 0.95) -> dict[str, Any]:
+    """Predicted vs measured mean error, as plain numbers (what ``fieldwatch simulate`` prints).
+
+    ``z`` values are (measured − predicted) / standard error; ``coverage`` is
+    the fraction of grid times whose ``level`` band holds the prediction.
+    """
+    out: dict[str, Any] = {
+        "runs": sim.runs,
+        "seed": sim.seed,
+        "dt": sim.dt,
+        "steps": sim.t.size - 1,
+        "gain_scale": sim.gain_scale,
+        "level": level,
+        "estimation_weight": sim.estimation_weight,
+        "wall_time": sim.wall_time,
+    }
+    integ = sim.integrated(level)
+    out["integrated"] = integ
+    half = float(ndtri(0.5 + level / 2)) * sim.standard_error[-1]
+    out["final"] = {
+        "t": float(sim.t[-1]),
+        "measured": float(sim.mean_error[-1]),
+        "half_width": float(half),
+        "filter": float(sim.filter_error[-1]),
+    }
+    if sim.predicted is not None:
+        pred = sim.predicted
+        out["final"]["predicted"] = float(pred[-1])
+        se_int = integ["standard_error"]
+        out["integrated"]["z"] = (integ["measured"] - integ["predicted"]) / se_int
+        out["final"]["z"] = float((sim.mean_error[-1] - pred[-1]) / sim.standard_error[-1])
+        lo, hi = sim.band(level)
+        inside = (pred >= lo) & (pred <= hi)
+        out["coverage"] = float(np.mean(inside[1:]))  # t0: no noise in the mean of a known prior
+        out["discretisation_bias"] = float(np.max(np.abs(sim.filter_error - pred) / pred))
+    return out
+
+
+def format_summary(s: dict[str, Any], label: str) -> list[str]:
+    """Lines of text for :func:`summary`'s result."""
+    pct = f"{100 * s['level']:.0f}%"
+    lines = [
+        f"{label}",
+        f"  {s['runs']} runs (seed {s['seed']}), dt = {s['dt']:.6g} ({s['steps']} steps), "
+        f"{s['wall_time']:.2f} s",
+        "  field error ∫_Q (φ̂ − φ)² dq; Theorem 1: its mean is tr(MΣ(t)) with M = ∫CᵀC",
+        f"  {'':18s}{'predicted':>14s}   measured mean ± {pct} band",
+    ]
+    for key, name in (("integrated", "∫ over [t0, tf]"), ("final", f"at t = {s['final']['t']:g}")):
+        r = s[key]
+        pred = f"{r['predicted']:14.6g}" if "predicted" in r else f"{'-':>14s}"
+        z = f"   (z = {r['z']:+.2f})" if "z" in r else ""
+        lines.append(f"  {name:18s}{pred}   {r['measured']:.6g} ± {r['half_width']:.3g}{z}")
+    if "coverage" in s:
+        lines.append(
+            f"  the {pct} band holds the prediction at {100 * s['coverage']:.1f}% of the grid times"
+        )
+        lines.append(
+            f"  discretisation: |tr(MP) − tr(MΣ)| / tr(MΣ) <= {s['discretisation_bias']:.2g}"
+        )
+    if s["gain_scale"] != 1.0:
+        lines.append(f"  filter gain scaled by {s['gain_scale']:g} (not the Kalman filter)")
+    if s["estimation_weight"] != 1.0:
+        lines.append(
+            f"  (the cost's tr(MΣ) is estimation_weight = {s['estimation_weight']:.6g} times these)"
+        )
+    return lines
+
+
+def plot_error(sim: Simulation, ax=None, level: float = 0.95):
+    """Predicted ``tr(MΣ(t))`` against the measured mean error with its band; returns ``ax``."""
+    if ax is None:
+        from matplotlib.figure import Figure
+
+        ax = Figure(figsize=(8, 4.5), layout="constrained").add_subplot()
+    lo, hi = sim.band(level)
+    top = [hi.max()]
+    if sim.errors.shape[1]:
+        ax.plot(sim.t, sim.errors[:, 0], color="0.7", lw=0.6, label="one run")
+    ax.fill_between(
+        sim.t, lo, hi, color="C0", alpha=0.3, lw=0, label=f"{level:.0%} band of the mean"
+    )
+    ax.plot(sim.t, sim.mean_error, color="C0", lw=1.0, label=f"measured mean, {sim.runs} runs")
+    if sim.predicted is not None:
+        ax.plot(sim.t, sim.predicted, "k--", lw=1.2, label="predicted tr(MΣ(t)), Theorem 1")
+        top.append(sim.predicted.max())
+    ax.set_ylim(0, 1.25 * max(top))
+    ax.set_xlim(sim.t[0], sim.t[-1])
+    ax.set_xlabel("t")
+    ax.set_ylabel("∫ (φ̂ − φ)² dq")
+    ax.set_title("Field error: predicted and measured")
+    ax.legend(loc="upper right", fontsize="small")
+    return ax
+
+
+def _panel_size(problem: Problem, columns: int) -> tuple[float, float]:
+    """Figure size for two rows of ``columns`` maps of the domain, 3 inches wide each."""
+    d = problem.domain
+    aspect = (d.y[1] - d.y[0]) / (d.x[1] - d.x[0])
+    return 3.0 * columns + 1.5, 2 * 3.0 * aspect + 1.2
+
+
+def _image(ax, grid: np.ndarray, values: np.ndarray, **kwargs):
+    """``values`` on the points of ``Domain.grid`` as an image, one cell centred on each."""
+    x, y = grid[0, :, 0], grid[:, 0, 1]
+    dx, dy = (x[-1] - x[0]) / max(x.size - 1, 1), (y[-1] - y[0]) / max(y.size - 1, 1)
+    extent = (x[0] - dx / 2, x[-1] + dx / 2, y[0] - dy / 2, y[-1] + dy / 2)
+    im = ax.imshow(values, origin="lower", extent=extent, interpolation="nearest", **kwargs)
+    ax.set_xlim(x[0], x[-1])
+    ax.set_ylim(y[0], y[-1])
+    return im
+
+
+def plot_fields(
+    problem: Problem, sim: Simulation, times: Any, run: int = 0, nx: int = 50, fig=None
+):
+    """True field ``C(q)x(t)`` (top row) and its estimate ``C(q)x̂(t)`` (bottom) at ``times``.
+
+    The robot is the yellow circle, its path so far the black line, the basis
+    centres the crosses. Returns the figure.
+    """
+    from matplotlib.figure import Figure
+
+    if not 0 <= run < sim.x.shape[1]:
+        raise invalid("run", f"must be one of the {sim.x.shape[1]} kept runs; got {run}")
+    k = sim.index(times)
+    if fig is None:
+        fig = Figure(figsize=_panel_size(problem, k.size))
+    axes = fig.subplots(2, k.size, squeeze=False, sharex=True, sharey=True)
+    fig.subplots_adjust(left=0.05, right=0.86, bottom=0.08, top=0.92, wspace=0.15, hspace=0.3)
+    grid = problem.domain.grid(nx)
+    Cq = problem.C(grid)
+    fields = [np.einsum("abi,ti->tab", Cq, a[k, run]) for a in (sim.x, sim.xhat)]
+    vmax = max(float(np.max(np.abs(f))) for f in fields) or 1.0
+    mesh = None
+    for row, (f, name) in enumerate(zip(fields, ("true φ", "estimate φ̂"), strict=True)):
+        for col, kk in enumerate(k):
+            ax = axes[row, col]
+            mesh = _image(ax, grid, f[col], cmap="RdBu_r", vmin=-vmax, vmax=vmax)
+            ax.plot(sim.p[: kk + 1, 0], sim.p[: kk + 1, 1], "k-", lw=1)
+            ax.plot(*sim.p[kk], "o", ms=8, mfc="yellow", mec="k")
+            ax.plot(problem.basis.centres[:, 0], problem.basis.centres[:, 1], "k+", ms=8)
+            ax.set_aspect("equal")
+            ax.set_title(f"{name}, t = {sim.t[kk]:.4g}", fontsize="small")
+    fig.colorbar(mesh, ax=axes, shrink=0.8, label="φ")
+    return fig
+
+
+def plot_estimate(problem: Problem, est: Estimate, times: Any, nx: int = 50, fig=None):
+    """The field estimate ``C(q)x̂(t)`` (top row) and its standard deviation (bottom) at ``times``.
+
+    The black line is the robot's path (the readings' positions) up to each
+    time. Returns the figure.
+    """
+    from matplotlib.figure import Figure
+
+    tau = as_array(times, "times").reshape(-1)
+    grid, phi, var = est.field(tau, nx)
+    if fig is None:
+        fig = Figure(figsize=_panel_size(problem, tau.size))
+    axes = fig.subplots(2, tau.size, squeeze=False, sharex=True, sharey=True)
+    fig.subplots_adjust(left=0.05, right=0.86, bottom=0.08, top=0.92, wspace=0.15, hspace=0.3)
+    vmax = float(np.max(np.abs(phi))) or 1.0
+    std = np.sqrt(np.clip(var, 0.0, None))
+    top = bottom = None
+    for col, tc in enumerate(tau):
+        upto = est.t <= tc
+        for row, ax in enumerate(axes[:, col]):
+            if row == 0:
+                top = _image(ax, grid, phi[col], cmap="RdBu_r", vmin=-vmax, vmax=vmax)
+                ax.set_title(f"estimate φ̂, t = {tc:.4g}", fontsize="small")
+            else:
+                bottom = _image(ax, grid, std[col], cmap="viridis", vmin=0.0, vmax=std.max())
+                ax.set_title(f"std of φ̂, t = {tc:.4g}", fontsize="small")
+            ax.plot(est.p[upto, 0], est.p[upto, 1], "k-", lw=1)
+            if upto.any():
+                ax.plot(*est.p[upto][-1], "o", ms=8, mfc="yellow", mec="k")
+            ax.plot(problem.basis.centres[:, 0], problem.basis.centres[:, 1], "k+", ms=8)
+            ax.set_aspect("equal")
+    fig.colorbar(top, ax=axes[0, :], shrink=0.8, label="φ̂")
+    fig.colorbar(bottom, ax=axes[1, :], shrink=0.8, label="std")
+    return fig
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def resolve_target(ref: str, trajectory: str | None = None) -> tuple[Scenario, Path | None, str]:
+    """What ``fieldwatch simulate`` runs along: ``(scenario, path, label)``.
+
+    ``ref`` is a run directory (written by :meth:`fieldwatch.solution.Solution.save`:
+    its ``scenario.toml`` and trajectory are used), or a scenario name or file;
+    then ``trajectory`` is a CSV (``t,x,y[,ux,uy]``), or None for the robot
+    held at ``p0`` (path None).
+
+    Raises
+    ------
+    InputError
+        Missing or malformed files, or a trajectory given with a run directory.
+    """
+    from pathlib import Path as FilePath
+
+    from .solution import load_solution
+
+    d = FilePath(ref)
+    if d.is_dir():
+        if trajectory is not None:
+            raise invalid(
+                "--trajectory", f"cannot be combined with a run directory ({ref}): it has its own"
+            )
+        if not (d / "scenario.toml").is_file():
+            raise InputError(f"run directory {ref!r}: missing scenario.toml", param="run_dir")
+        scenario = load_scenario(d / "scenario.toml")
+        sol = load_solution(d)
+        path = path_from_samples(sol.t, sol.p, sol.u)
+        status = "verified" if sol.success else "NOT verified"
+        label = f"run directory {ref} ({sol.method}, {status})"
+        return scenario, path, f"{scenario.name}: along the solved trajectory of {label}"
+    scenario = load_scenario(ref)
+    if trajectory is not None:
+        t, p, u = read_trajectory_csv(trajectory)
+        return scenario, path_from_samples(t, p, u), f"{scenario.name}: along {trajectory}"
+    p0 = scenario.problem.p0.tolist()
+    return scenario, None, f"{scenario.name}: robot held at p0 = {p0}"
+
+
+def plot_times(scenario: Scenario, times: Any = None, end: float | None = None) -> np.ndarray:
+    """Times of the field panels: ``times``, else the scenario's, else 4 evenly spaced ones.
+
+    All must lie in ``[t0, end]`` (``end`` defaults to ``tf``).
+    """
+    pr = scenario.problem
+    end = pr.tf if end is None else end
+    if times is not None:
+        tau = as_array(list(times), "--times").reshape(-1)
+        bad = tau[(tau < pr.t0) | (tau > end)]
+        if tau.size == 0 or bad.size:
+            raise invalid("--times", f"must lie in [{pr.t0}, {end:g}]; got {tau.tolist()}")
+        return tau
+    own = np.array([t for t in scenario.plot_times if pr.t0 <= t <= end])
+    return own if own.size else np.linspace(pr.t0, end, 5)[1:]
+
+
+def write_outputs(out_dir, scenario: Scenario, sim: Simulation, times: Any, report: dict) -> list:
+    """Write ``error.png``, ``field.png``, ``simulation.csv``, ``readings.csv`` and
+    ``summary.json`` into ``out_dir``; returns the paths."""
+    import json
+    from pathlib import Path as FilePath
+
+    out = FilePath(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise invalid("--out", f"cannot create {str(out)!r}: {exc}") from None
+    files = []
+    ax = plot_error(sim)
+    ax.figure.savefig(out / "error.png", dpi=120)
+    files.append(out / "error.png")
+    if sim.x.shape[1]:
+        plot_fields(scenario.problem, sim, times).savefig(out / "field.png", dpi=100)
+        files.append(out / "field.png")
+        write_readings_csv(out / "readings.csv", sim.sample(0))
+        files.append(out / "readings.csv")
+    lo, hi = sim.band(report["level"])
+    pred = sim.predicted if sim.predicted is not None else np.full(sim.t.size, np.nan)
+    cols = [sim.t, pred, sim.filter_error, sim.mean_error, lo, hi, sim.standard_error]
+    np.savetxt(
+        out / "simulation.csv",
+        np.column_stack(cols),
+        delimiter=",",
+        header="t,predicted,filter,measured_mean,band_low,band_high,standard_error",
+        comments="",
+        fmt="%.10g",
+    )
+    files.append(out / "simulation.csv")
+    doc = {"scenario": scenario.name, **report}
+    (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    files.append(out / "summary.json")
+    return files
+
+
+def write_estimate_outputs(out_dir, scenario: Scenario, est: Estimate, times: Any) -> list:
+    """Write ``estimate.csv`` (``t,x,y,xhat_1..xhat_n,expected_error``) and ``field.png``.
+
+    ``expected_error`` is ``tr(M P)`` with ``M = ∫CᵀC``, the filter's own
+    expectation of ``∫_Q (φ̂ − φ)² dq`` (Theorem 1). Returns the paths.
+    """
+    from pathlib import Path as FilePath
+
+    out = FilePath(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise invalid("--out", f"cannot create {str(out)!r}: {exc}") from None
+    pr = scenario.problem
+    expected = np.einsum("ij,kji->k", pr.gram, est.P)
+    names = ",".join(f"xhat_{i + 1}" for i in range(pr.n))
+    np.savetxt(
+        out / "estimate.csv",
+        np.column_stack([est.t, est.p, est.xhat, expected]),
+        delimiter=",",
+        header=f"t,x,y,{names},expected_error",
+        comments="",
+        fmt="%.17g",
+    )
+    plot_estimate(pr, est, times).savefig(out / "field.png", dpi=100)
+    return [out / "estimate.csv", out / "field.png"]
