@@ -165,5 +165,12 @@ def test_converters():
         as_array([1, 10**400], "a")
     with pytest.raises(InputError, match=r"^a must hold only numbers; got \{'b': 1\}"):
         as_array([{"b": 1}], "a")
+    # a list of arrays (positions built from p0) is an array of numbers
+    p0 = np.array([1.0, 2.0])
+    np.testing.assert_array_equal(as_array([p0, p0 + 1], "p"), [[1.0, 2.0], [2.0, 3.0]])
+    with pytest.raises(InputError, match=r"^p must hold only numbers; got array\(\['a'"):
+        as_array([p0, np.array(["a", "b"])], "p")
+    with pytest.raises(InputError, match=r"^p must hold only numbers; got array\(\[ True"):
+        as_array([np.array([True, False])], "p")
     np.testing.assert_array_equal(as_vector((1, 2), 2, "v"), [1.0, 2.0])
     np.testing.assert_array_equal(as_matrix(2, 3, "S"), 2 * np.eye(3))
