@@ -175,6 +175,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_evaluate)
 
+    p = sub.add_parser("solve", help="find a verified, locally optimal trajectory")
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument("--out", metavar="DIR", help="run directory (default runs/NAME)")
+    p.add_argument("--method", choices=["indirect"], default="indirect", help="solver")
+    p.add_argument("--tol", type=float, default=None, help="solver tolerance")
+    p.add_argument("--max-nodes", type=int, default=None, help="cap on the BVP mesh")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_solve)
+
     p = sub.add_parser(
         "simulate",
         help="Monte Carlo of field, sensor and filter: Theorem 1's predicted vs measured error",

@@ -428,7 +428,7 @@ def solve_indirect(
                 end_position=ev.p[-1].tolist(),
                 verification=figures,
             )
-            if not failures and (best is None or ev.cost < best[0].cost):
+            if not failures and (best is None or ev.cost < best[0].cost * (1 - 1e-9)):
                 best = (ev, figures, sol, H, cand.label)
         else:
             record.update(cost=None, verified=False, failures=["solve_bvp did not converge"])

@@ -1,0 +1,70 @@
+"""`fieldwatch solve`: exit statuses, the run directory and its files."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from fieldwatch.cli import main
+from fieldwatch.riccati import evaluate
+from fieldwatch.scenario import load_scenario, scenario_to_toml
+from fieldwatch.solution import load_solution
+
+
+def test_solve_paper_a_writes_a_verified_run(tmp_path, capsys):
+    out = tmp_path / "run-a"
+    assert main(["solve", "paper-a", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "J            = 2791.47" in captured.out
+    assert "candidate" in captured.err  # progress on stderr
+    summary = json.loads((out / "solution.json").read_text())
+    for key in (
+        "scenario",
+        "method",
+        "success",
+        "status",
+        "message",
+        "cost",
+        "control_cost",
+        "estimation_cost",
+        "terminal_cost",
+        "diagnostics",
+        "wall_time",
+    ):
+        assert key in summary
+    assert summary["success"] is True and summary["method"] == "indirect"
+    with open(out / "trajectory.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["t", "x", "y", "ux", "uy", "trace_MSigma"]
+    data = np.array(rows[1:], dtype=float)
+    assert data[0, 0] == 0.0 and data[-1, 0] == 10.0
+    # the CSV alone re-costs to the reported J
+    problem = load_scenario(str(out / "scenario.toml")).problem
+    ev = evaluate(problem, data[:, 0], data[:, 1:3], data[:, 3:5])
+    assert ev.cost == pytest.approx(summary["cost"], rel=1e-9)
+    sol = load_solution(out)
+    assert sol.Lam.shape == (sol.t.size, 1, 1) and sol.cost == summary["cost"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp dirs left
+
+
+def test_solve_bad_scenario_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[domain\nx = [0, 1]\n")
+    assert main(["solve", str(bad), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not valid TOML" in err[0]
+    assert not (tmp_path / "x").exists()
+
+
+def test_solve_mesh_limit_exits_1_with_message(tmp_path, capsys):
+    text = scenario_to_toml(load_scenario("paper-a")).replace("tf = 10.0", "tf = 400.0")
+    assert "tf = 400.0" in text
+    scen = tmp_path / "long.toml"
+    scen.write_text(text)
+    out = tmp_path / "run"
+    assert main(["solve", str(scen), "--max-nodes", "60", "--quiet", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "no verified solution" in err and "max_nodes" in err
+    assert "Traceback" not in err
+    assert not out.exists()
