@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.integrate import dblquad
@@ -57,9 +59,13 @@ def test_gram_entry_matches_scipy_dblquad():
     M = basis.gram(domain)
     i, j = 0, 3
 
-    def integrand(y, x):
-        c = _explicit_C(basis, np.array([x, y]))
-        return c[i] * c[j]
+    (xi, yi), (xj, yj) = basis.centres[i], basis.centres[j]
+    K, s2 = basis.K, 2 * basis.sigma**2
+
+    def integrand(y, x):  # c_i(q) c_j(q)
+        return (
+            K * K * math.exp(-((x - xi) ** 2 + (y - yi) ** 2 + (x - xj) ** 2 + (y - yj) ** 2) / s2)
+        )
 
     ref, err = dblquad(integrand, *domain.x, *domain.y, epsabs=0, epsrel=1e-12)
     assert abs(M[i, j] - ref) <= 1e-9 * abs(ref) + err

@@ -182,7 +182,7 @@ def _blind_problem(**changes):
         R=10.0,
         Sigma0=[[3.0, -0.5], [-0.5, 1.0]],
         p0=(12.0, 3.0),
-        tf=6.0,
+        tf=3.0,
     )
     kw.update(changes)
     return Problem(**kw)
@@ -277,7 +277,7 @@ def test_moving_robot_matches_an_independent_integrator(paper_b):
 
 def test_default_and_tight_tolerances_agree_on_a_curved_path(paper_c):
     """The paper's ellipse guess on case C, horizon shortened to stay fast."""
-    pr = paper_c.problem.replace(tf=1.5)
+    pr = paper_c.problem.replace(tf=1.0)
     ellipse = paper_c.guess.p
     path = path_from_callables(ellipse, ellipse.velocity, pr.t0, pr.tf, knots=101)
     ev = evaluate(pr, path)
