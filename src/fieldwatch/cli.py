@@ -224,6 +224,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as exc:
         print(f"fieldwatch: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RuntimeError as exc:  # a numerical failure (integrator, solver), not bad input
+        print(f"fieldwatch: failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("fieldwatch: interrupted", file=sys.stderr)
         return 130
