@@ -167,11 +167,20 @@ def loop_path(problem: Problem, laps: float) -> Path:
 
 @dataclass(frozen=True)
 class Candidate:
-    """A starting point: a path to sweep from, or an explicit BVP guess."""
+    """A starting point: a path to sweep from, or an explicit BVP guess.
+
+    ``mesh`` with ``y`` (shape (2m + 4, N), the layout of
+    :class:`fieldwatch.pmp.Layout`) is a ready BVP start, e.g. another
+    method's solution with its costates; it is tried once, on the full mesh
+    limit, without continuation. ``mesh`` with ``path`` sweeps the path on
+    that mesh instead of a uniform one.
+    """
 
     label: str
     path: Path | None = None
     guess: Guess | None = None
+    mesh: np.ndarray | None = None
+    y: np.ndarray | None = None
 
 
 def plain_candidates(problem: Problem) -> list[Candidate]:
@@ -280,6 +289,11 @@ def _extended(problem: Problem, sol, nc: NecessaryConditions, tf: float) -> Path
 
 def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress):
     """solve_bvp from one candidate: directly, else by continuation in tf, else in R."""
+    if cand.mesh is not None:
+        y = cand.y if cand.y is not None else sweep_guess(problem, cand.path, cand.mesh)
+        return _run_bvp(
+            problem, cand.mesh, y, tol, max_nodes, cand.label, "polish", attempts, progress
+        )
     t = np.linspace(problem.t0, problem.tf, nodes)
 
     def start(pr: Problem, tt: np.ndarray) -> np.ndarray:
@@ -481,6 +495,31 @@ def solve_indirect(
         diagnostics=diagnostics,
         wall_time=clock.elapsed,
         **ev.parts(),
+    )
+
+
+def polish(
+    problem: Problem,
+    start: Solution,
+    *,
+    tol: float = 1e-6,
+    max_nodes: int | None = None,
+    progress: Progress | None = None,
+) -> Solution:
+    """Polish another method's solution into a PMP-verified one.
+
+    Two starts on the other solution's own time grid: its states with its
+    costates (when it has them, e.g. from a direct solver's multipliers), and
+    its path with costates swept anew (:func:`sweep_guess`).
+    """
+    path = path_from_samples(start.t, start.p, start.u)
+    cands = []
+    if start.Lam is not None and start.lam is not None:
+        y = Layout(problem.n).stack(start.Sigma, start.p, start.Lam, start.lam)
+        cands.append(Candidate("its states and costates", mesh=start.t, y=y))
+    cands.append(Candidate("its path, costates swept", path=path, mesh=start.t))
+    return solve_indirect(
+        problem, candidates=cands, tol=tol, max_nodes=max_nodes, progress=progress
     )
 
 
