@@ -146,7 +146,7 @@ def test_closed_form_field_error_against_grid_quadrature(paper_b, patrol_b):
 
 def test_default_dt_and_grid(paper_b, paper_c):
     assert default_dt(paper_b.problem) == pytest.approx(0.01)  # duration / 1000
-    assert default_dt(paper_c.problem) < 0.003  # K = 30: 0.05 / (0.99 + 30 √0.5)
+    assert default_dt(paper_c.problem) == pytest.approx(0.25 / (0.99 + 30 * np.sqrt(0.5)))
     t = time_grid(paper_b.problem, 0.3)
     assert t[0] == 0.0 and t[-1] == 10.0 and np.diff(t).max() <= 0.3
     np.testing.assert_allclose(np.diff(t), 10 / 34)

@@ -55,16 +55,18 @@ _BLOCK = 256  # time steps of noise drawn at once per run (fixed: streams must n
 
 
 def default_dt(problem: Problem) -> float:
-    """A step fine enough that discretisation bias is well under the MC noise.
+    """A step whose discretisation bias is far below the Monte Carlo noise.
 
-    ``min(duration / 1000, 0.05 / rate)`` with ``rate = ‖A‖ + K √(‖Q‖/R)``,
-    a bound on the filter's fastest time constant (the high-SNR closed-loop
-    rate of a sensor of gain ``K``).
+    ``min(duration / 1000, 0.25 / rate)`` with ``rate = ‖A‖ + K √(‖Q‖/R)``,
+    a bound on the filter's fastest rate (the high-SNR closed-loop rate of a
+    sensor of gain ``K``). The bias of ``tr(MP)`` is ``O(dt²)``: ~1e-6
+    relative on paper-b (dt = 0.01), ~2e-4 on paper-c (dt = 0.011), against a
+    Monte Carlo standard error of ~1e-2 for 1,000 runs.
     """
     rate = float(np.linalg.norm(problem.A, 2)) + problem.basis.K * np.sqrt(
         float(np.linalg.norm(problem.Q, 2)) / problem.R
     )
-    return float(min(problem.duration / 1000.0, 0.05 / rate))
+    return float(min(problem.duration / 1000.0, 0.25 / rate))
 
 
 def time_grid(problem: Problem, dt: float | None) -> np.ndarray:
@@ -523,7 +525,7 @@ def plot_error(sim: Simulation, ax=None, level: float = 0.95):
     lo, hi = sim.band(level)
     top = [hi.max()]
     if sim.errors.shape[1]:
-        ax.plot(sim.t, sim.errors[:, 0], color="0.7", lw=0.6, label="one run")
+        ax.plot(sim.t, sim.errors[:, 0], color="0.75", lw=0.4, alpha=0.6, label="one run")
     ax.fill_between(
         sim.t, lo, hi, color="C0", alpha=0.3, lw=0, label=f"{level:.0%} band of the mean"
     )
