@@ -158,7 +158,12 @@ def test_intervals_of_midpoint_readings_are_the_step():
     r = Readings(t=t, p=np.zeros((20, 2)), y=np.zeros(20))
     np.testing.assert_allclose(r.intervals(1.0), h, rtol=1e-12)
     uneven = Readings(t=[1.0, 2.0, 4.0], p=np.zeros((3, 2)), y=np.zeros(3))
-    np.testing.assert_allclose(uneven.intervals(0.0), [1.5, 1.5, 2.0])
+    np.testing.assert_allclose(uneven.intervals(0.0), [1.0, 1.5, 2.0])  # edges 0.5, 1.5, 3, 5
+    # readings long after t0 do not claim the whole gap as averaging time
+    late = Readings(t=[100.0, 100.2], p=np.zeros((2, 2)), y=np.zeros(2))
+    np.testing.assert_allclose(late.intervals(0.0), [0.2, 0.2])
+    # ...but an interval never starts before t0
+    np.testing.assert_allclose(uneven.intervals(0.9), [0.6, 1.5, 2.0])
 
 
 def test_readings_csv_round_trip(tmp_path):

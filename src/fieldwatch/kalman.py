@@ -6,7 +6,8 @@ continuous sensor cannot be sampled pointwise (white noise has infinite
 variance); what can be sampled is its average over an interval of length
 ``Δ``, whose noise has variance ``R/Δ``. So reading ``k`` is
 ``y_k = C(p_k) x(t_k) + v_k``, ``v_k ~ N(0, R/Δ_k)``, taken in the middle of
-its averaging interval (:meth:`Readings.intervals`).
+its averaging interval; the intervals are bounded by the midpoints between
+readings (:meth:`Readings.intervals`).
 
 The filter (Theorem 2, Remark 1, on these readings):
 
@@ -207,13 +208,14 @@ class Readings:
     def intervals(self, t0: float) -> np.ndarray:
         """Lengths ``Δ_k`` of the averaging intervals, shape (N,).
 
-        The edges are ``t0``, the midpoints between consecutive readings, and
-        after the last reading its mirror image (so that the last reading sits
-        in the middle of its interval). Readings ``t0 + (k + ½)h`` get ``Δ = h``.
+        Interior edges are the midpoints between consecutive readings; the
+        first and last readings sit in the middle of their intervals, except
+        that no interval starts before ``t0`` (a single reading's interval is
+        ``[t0, 2 t_0 − t0]``). Readings ``t0 + (k + ½)h`` get ``Δ = h``.
         """
         t = self.t
         edges = np.empty(t.size + 1)
-        edges[0] = t0
+        edges[0] = t0 if t.size == 1 else max(t0, 1.5 * t[0] - 0.5 * t[1])
         edges[1:-1] = 0.5 * (t[1:] + t[:-1])
         edges[-1] = 2.0 * t[-1] - edges[-2]
         return np.diff(edges)
