@@ -104,6 +104,20 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .plot import animate, load_run, write_figures
+
+    run = load_run(args.run_dir)
+    what = args.what or (None if args.animate else "all")
+    out = args.out if args.out is not None else args.run_dir
+    files = [] if what is None else write_figures(run, out, what, times=args.times, seed=args.seed)
+    if args.animate:
+        opts = dict(frames=args.frames, duration=args.duration, span=args.span, trail=args.trail)
+        files.append(animate(run, args.animate, **opts))
+    print(f"{run.label}: wrote {', '.join(str(f) for f in files)}")
+    return EXIT_OK
+
+
 def _progress_printer(quiet: bool):
     """Progress lines on stderr, stamped with the elapsed time."""
     import time
@@ -150,6 +164,11 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     end = solution.p[-1]
     print(f"  ends at ({end[0]:.4g}, {end[1]:.4g}); fastest speed {v['max_speed']:.4g}")
     print(f"  wall time {solution.wall_time:.1f} s; files in {run_dir}")
+    if args.plot:
+        from .plot import Run, write_figures
+
+        files = write_figures(Run(scenario, solution, str(run_dir)), run_dir)
+        print(f"  figures: {', '.join(f.name for f in files)}")
     return EXIT_OK
 
 
@@ -182,6 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", type=float, default=None, help="solver tolerance")
     p.add_argument("--max-nodes", type=int, default=None, help="cap on the BVP mesh")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument(
+        "--plot", action="store_true", help="also write maps.png, field.png, diagnostics.png"
+    )
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser(
@@ -212,6 +234,31 @@ def build_parser() -> argparse.ArgumentParser:
         "--times", type=float, nargs="+", default=None, metavar="T", help="times of the field plot"
     )
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser(
+        "plot", help="figures of a run directory: uncertainty maps, field, diagnostics, animation"
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by fieldwatch solve")
+    p.add_argument(
+        "--times", type=float, nargs="+", metavar="T", help="panel times (default the scenario's)"
+    )
+    p.add_argument(
+        "--what",
+        choices=["maps", "field", "diagnostics", "all"],
+        help="figures to write (default all; none when only --animate is given)",
+    )
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default RUN_DIR)")
+    p.add_argument("--animate", default=None, metavar="FILE", help="write a .gif (or .mp4: ffmpeg)")
+    p.add_argument("--frames", type=int, default=100, metavar="N", help="animation frames (100)")
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="playing time (10 s)")
+    p.add_argument(
+        "--span", type=float, nargs=2, metavar=("T0", "T1"), help="animate only [T0, T1]"
+    )
+    p.add_argument(
+        "--trail", type=float, metavar="S", help="seconds of path behind the animated robot (all)"
+    )
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the field sample (0)")
+    p.set_defaults(func=_cmd_plot)
     return parser
 
 
