@@ -172,6 +172,27 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from pathlib import Path as FilePath
+
+    from .compare import as_json, check_methods, compare, format_table, plot
+
+    scenario = load_scenario(args.scenario)
+    methods = check_methods(args.methods)
+    if args.plot is not None and not FilePath(args.plot).resolve().parent.is_dir():
+        raise InputError(f"--plot {args.plot!r}: no such directory", param="plot")
+    rows = compare(scenario, methods, progress=_progress_printer(args.quiet))
+    if args.json:
+        print(json.dumps(as_json(scenario.name, rows)))
+    else:
+        print(format_table(scenario.name, rows))
+    if args.plot is not None:
+        plot(scenario.name, rows, args.plot)
+        if not args.json:
+            print(f"wrote {args.plot}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="fieldwatch",
@@ -259,6 +280,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the field sample (0)")
     p.set_defaults(func=_cmd_plot)
+
+    p = sub.add_parser("compare", help="baselines and solvers side by side: J, parts, wall time")
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        metavar="M",
+        help="baselines (stay best-spot loop lawnmower greedy random-loops) and solver "
+        "methods to run (default all)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE", help="write a bar chart (PNG)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_compare)
     return parser
 
 
