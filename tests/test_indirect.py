@@ -151,3 +151,11 @@ def test_constrained_problem_is_refused():
     problem = load_scenario("paper-a").problem.replace(u_max=1.0)
     with pytest.raises(InputError, match="constraints"):
         solve_indirect(problem)
+
+
+def test_time_limit_stops_starting_new_attempts():
+    problem = load_scenario("paper-b").problem
+    sol = solve_indirect(problem, time_limit=1e-9)
+    assert not sol.success
+    assert "time limit" in sol.message
+    assert all(c["failures"][0].startswith("not tried") for c in sol.diagnostics["candidates"])

@@ -140,6 +140,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         method=args.method,
         tol=args.tol,
         max_nodes=args.max_nodes,
+        time_limit=args.time_limit,
         progress=_progress_printer(args.quiet),
     )
     if not solution.success:
@@ -221,6 +222,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["indirect"], default="indirect", help="solver")
     p.add_argument("--tol", type=float, default=None, help="solver tolerance")
     p.add_argument("--max-nodes", type=int, default=None, help="cap on the BVP mesh")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=900.0,
+        metavar="S",
+        help="start no new attempt after S seconds (default 900)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
         "--plot", action="store_true", help="also write maps.png, field.png, diagnostics.png"

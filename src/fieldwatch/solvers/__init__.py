@@ -20,6 +20,7 @@ def solve(
     method: str = "indirect",
     tol: float | None = None,
     max_nodes: int | None = None,
+    time_limit: float | None = None,
     progress: Progress | None = None,
 ) -> Solution:
     """Solve a scenario with the named method, using its ``[solver]`` and ``[guess]`` settings.
@@ -43,6 +44,7 @@ def solve(
             tol=settings.get("tol", 1e-6),
             initial_nodes=settings.get("initial_nodes"),
             max_nodes=settings.get("max_nodes"),
+            time_limit=time_limit,
             progress=progress,
         )
     raise InputError(f"method must be one of {list(METHODS)}; got {method!r}", param="method")

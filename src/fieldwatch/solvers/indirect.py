@@ -287,8 +287,11 @@ def _extended(problem: Problem, sol, nc: NecessaryConditions, tf: float) -> Path
     )
 
 
-def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress):
-    """solve_bvp from one candidate: directly, else by continuation in tf, else in R."""
+def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, out_of_time):
+    """solve_bvp from one candidate: directly, else by continuation in tf, else in R.
+
+    ``out_of_time()`` is checked between attempts (a running solve_bvp is not
+    interrupted)."""
     if cand.mesh is not None:
         y = cand.y if cand.y is not None else sweep_guess(problem, cand.path, cand.mesh)
         return _run_bvp(
@@ -309,6 +312,8 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress):
     if sol is not None:
         return sol
 
+    if out_of_time():
+        return None
     # continuation in the horizon: solve a short one, hold its end, extend
     fractions = (0.125, 0.25, 0.5, 1.0)
     prev = None
@@ -327,6 +332,8 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress):
     if prev is not None:
         return prev
 
+    if out_of_time():
+        return None
     # continuation in the sensor: a weak sensor (large R) first, then the real one
     prev = None
     for factor in (100.0, 10.0, 1.0):
@@ -381,6 +388,7 @@ def solve_indirect(
     max_nodes: int | None = None,
     progress: Progress | None = None,
     raise_on_failure: bool = False,
+    time_limit: float | None = None,
 ) -> Solution:
     """Solve the necessary conditions (16) from several starts; return the best verified one.
 
@@ -403,6 +411,9 @@ def solve_indirect(
     raise_on_failure : bool
         Raise :class:`~fieldwatch.errors.SolverError` instead of returning an
         unsuccessful Solution.
+    time_limit : float, optional
+        Seconds after which no new attempt is started (a running solve_bvp
+        finishes first); the candidates not tried are listed as such.
 
     Returns
     -------
@@ -428,10 +439,28 @@ def solve_indirect(
     attempts: list[Attempt] = []
     records: list[dict] = []
     best = None
+
+    def out_of_time() -> bool:
+        return time_limit is not None and clock.elapsed > time_limit
+
     for k, cand in enumerate(cands, start=1):
+        if out_of_time():
+            records.append(
+                {
+                    "candidate": cand.label,
+                    "converged": False,
+                    "cost": None,
+                    "verified": False,
+                    "seconds": 0.0,
+                    "failures": [f"not tried: time limit of {time_limit:g} s reached"],
+                }
+            )
+            continue
         progress(f"candidate {k}/{len(cands)}: {cand.label}")
         c_clock = Stopwatch()
-        sol = _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress)
+        sol = _solve_candidate(
+            problem, cand, nodes, tol, max_nodes, attempts, progress, out_of_time
+        )
         record: dict = {"candidate": cand.label, "converged": sol is not None}
         if sol is not None:
             ev, figures, failures, H = _verify(problem, sol, cand.label)
@@ -462,7 +491,8 @@ def solve_indirect(
             f"no candidate converged to a verified solution ({len(cands)} tried: "
             + "; ".join(f"{r['candidate']}: {r['failures'][0]}" for r in records)
             + f"). Try a larger max_nodes (now {max_nodes}), a looser tol (now {tol:g}), "
-            "a [guess] in the scenario, or --method direct."
+            + (f"a longer time limit (now {time_limit:g} s), " if time_limit else "")
+            + "a [guess] in the scenario, or --method direct."
         )
         if raise_on_failure:
             raise SolverError(message)
@@ -482,6 +512,17 @@ def solve_indirect(
             f"verified local optimum from candidate '{label}' "
             f"(lowest of {sum(1 for r in records if r.get('verified'))} verified, "
             f"{better} worse stationary points found)"
+            + (
+                f"; {skipped} candidate(s) not tried within the time limit"
+                if (
+                    skipped := sum(
+                        1
+                        for r in records
+                        if r["failures"][:1] and r["failures"][0].startswith("not tried")
+                    )
+                )
+                else ""
+            )
         ),
         t=sol.x,
         p=p,
