@@ -14,7 +14,7 @@ from fieldwatch.solution import load_solution
 
 def test_solve_paper_a_writes_a_verified_run(tmp_path, capsys):
     out = tmp_path / "run-a"
-    assert main(["solve", "paper-a", "--out", str(out)]) == 0
+    assert main(["solve", "paper-a", "--method", "indirect", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert "J            = 2791.47" in captured.out
     assert "candidate" in captured.err  # progress on stderr
@@ -63,8 +63,22 @@ def test_solve_mesh_limit_exits_1_with_message(tmp_path, capsys):
     scen = tmp_path / "long.toml"
     scen.write_text(text)
     out = tmp_path / "run"
-    assert main(["solve", str(scen), "--max-nodes", "60", "--quiet", "--out", str(out)]) == 1
+    args = ["solve", str(scen), "--method", "indirect", "--max-nodes", "60", "--quiet"]
+    assert main(args + ["--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "no verified solution" in err and "max_nodes" in err
     assert "Traceback" not in err
     assert not out.exists()
+
+
+def test_solve_default_is_auto_direct_then_polish(tmp_path, capsys):
+    out = tmp_path / "run-auto"
+    assert main(["solve", "paper-a", "--quiet", "--out", str(out)]) == 0
+    summary = json.loads((out / "solution.json").read_text())
+    assert summary["method"] == "auto" and summary["success"] is True
+    diag = summary["diagnostics"]
+    assert diag["path"] == "direct -> indirect polish"
+    assert diag["direct"]["success"] and diag["polish"]["success"]
+    # direct and indirect agree on J (issue: <= 1e-4 relative; measured ~1e-10)
+    assert abs(diag["direct"]["cost"] - summary["cost"]) <= 1e-4 * summary["cost"]
+    assert summary["cost"] == pytest.approx(2791.4712, rel=1e-6)

@@ -30,12 +30,12 @@ def check_verified(sol, problem=None):
 
 @pytest.fixture(scope="module")
 def paper_a():
-    return solve(load_scenario("paper-a"))
+    return solve(load_scenario("paper-a"), method="indirect")
 
 
 @pytest.fixture(scope="module")
 def paper_b():
-    return solve(load_scenario("paper-b"))
+    return solve(load_scenario("paper-b"), method="indirect")
 
 
 def test_paper_a_verified_and_reaches_the_basis(paper_a):
@@ -119,7 +119,7 @@ def test_useless_sensor_gives_open_loop_lyapunov_cost():
     """With R huge the sensor is worthless: the optimum barely moves and J → M ∫Σ_open dt,
     Σ_open(t) = q/(2|a|) + (s0 − q/(2|a|)) e^{2at}."""
     problem = scalar_problem([5.0, 5.0], R=1e12)
-    sol = solve(Scenario(problem=problem))
+    sol = solve(Scenario(problem=problem), method="indirect")
     check_verified(sol, problem)
     a, q, s0 = -0.99, 5.0, 3.0
     s_inf = q / (2 * abs(a))

@@ -219,7 +219,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("solve", help="find a verified, locally optimal trajectory")
     p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/NAME)")
-    p.add_argument("--method", choices=["indirect"], default="indirect", help="solver")
+    p.add_argument(
+        "--method",
+        choices=["auto", "direct", "indirect"],
+        default="auto",
+        help="auto (default): direct collocation for the basin, then the indirect "
+        "method to polish it; direct: CasADi + IPOPT only; indirect: solve_bvp only",
+    )
     p.add_argument("--tol", type=float, default=None, help="solver tolerance")
     p.add_argument("--max-nodes", type=int, default=None, help="cap on the BVP mesh")
     p.add_argument(

@@ -806,7 +806,7 @@ def candidate_costs(run: Run) -> list[dict]:
     for rec in diag.get("candidates", []):
         cost = rec.get("cost")
         if isinstance(cost, (int, float)) and np.isfinite(cost):
-            label = str(rec.get("candidate", "?"))
+            label = str(rec.get("candidate", rec.get("start", "?")))  # indirect / direct
             out.append(
                 dict(
                     label=label,

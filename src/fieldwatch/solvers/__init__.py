@@ -1,6 +1,9 @@
 """Solvers: one module per method, each returning a :class:`~fieldwatch.solution.Solution`.
 
 - :mod:`.indirect`: the necessary conditions (16) as a BVP (``scipy.integrate.solve_bvp``)
+- :mod:`.direct`: Radau collocation NLP (CasADi + IPOPT)
+- :mod:`.auto`: direct for the basin, indirect to polish (the default)
+- :mod:`.periodic`: the periodic loop of least average cost (persistent monitoring)
 - :mod:`.common`: verification shared by every method
 """
 
@@ -11,13 +14,13 @@ from ..scenario import Scenario
 from ..solution import Solution
 from .common import Progress
 
-METHODS = ("indirect",)
+METHODS = ("auto", "direct", "indirect")
 
 
 def solve(
     scenario: Scenario,
     *,
-    method: str = "indirect",
+    method: str = "auto",
     tol: float | None = None,
     max_nodes: int | None = None,
     time_limit: float | None = None,
@@ -45,6 +48,19 @@ def solve(
             initial_nodes=settings.get("initial_nodes"),
             max_nodes=settings.get("max_nodes"),
             time_limit=time_limit,
+            progress=progress,
+        )
+    if method == "direct":
+        from .direct import solve_direct
+
+        return solve_direct(scenario.problem, progress=progress)
+    if method == "auto":
+        from .auto import solve_auto
+
+        return solve_auto(
+            scenario.problem,
+            tol=settings.get("tol", 1e-6),
+            max_nodes=settings.get("max_nodes"),
             progress=progress,
         )
     raise InputError(f"method must be one of {list(METHODS)}; got {method!r}", param="method")
