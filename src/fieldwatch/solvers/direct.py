@@ -73,6 +73,7 @@ STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NOT_VERIFIED = 0, 1, 2
 
 #: lower bound on the diagonal of Σ, relative to the largest of Σ0 and Q/|A|
 SIGMA_FLOOR = 1e-8
+SAFETY_BOX = None
 
 #: NLP state for the covariance: Σ itself, or the information matrix P = Σ⁻¹
 FORMS = ("covariance", "information")
@@ -80,7 +81,7 @@ FORMS = ("covariance", "information")
 #: loop start: radius as a fraction of the mean distance from the centroid to
 #: the centres, and period in seconds
 LOOP_RADIUS = 0.3
-LOOP_PERIOD = 2.0
+LOOP_PERIOD = 1.5
 
 #: horizons longer than this (s) are solved by continuation: a short horizon first
 CONTINUATION_HORIZON = 20.0
@@ -417,6 +418,12 @@ def transcribe(
     if problem.stay_in_domain:
         lx[:, :2] = bounds[:, 0]
         ux[:, :2] = bounds[:, 1]
+    elif SAFETY_BOX is not None:
+        margin = SAFETY_BOX * problem.basis.sigma
+        lx[:, :2] = bounds[:, 0] - margin
+        ux[:, :2] = bounds[:, 1] + margin
+        lxi[:, :, :2] = bounds[:, 0] - margin
+        uxi[:, :, :2] = bounds[:, 1] + margin
     x0 = np.concatenate([problem.p0, to_state(problem.Sigma0, form)])
     lx[0], ux[0] = x0, x0
     lbx = np.concatenate([lx.ravel(), lxi.ravel(), np.full(2 * N * d, -np.inf)])
@@ -683,7 +690,8 @@ def plain_starts(problem: Problem) -> list[tuple[str, Path]]:
 
     - ``stay``: the robot held at p0;
     - ``line-i``: a smooth flight (``smoothstep``, at rest at both ends) from
-      p0 to centre i (projected into the domain), then held there; it takes
+      p0 to centre i (projected into the domain if the robot must stay in
+      it), then held there; it takes
       ``dist / v`` seconds with ``v`` a tenth of the domain's diagonal per
       second, at most 40 % of the horizon and no faster than ``u_max``;
     - ``loop`` (two centres or more): a circle around the centres' centroid,
@@ -710,7 +718,8 @@ def plain_starts(problem: Problem) -> list[tuple[str, Path]]:
     starts.append(("stay", path_from_callables(stay_p, stay_u, t0, tf)))
     v_ref = pr.domain.size / 10
     for i, q in enumerate(pr.basis.centres):
-        q = np.clip(q, lo, hi)
+        if pr.stay_in_domain:
+            q = np.clip(q, lo, hi)
         dist = float(np.linalg.norm(q - p0))
         if dist == 0:
             continue
@@ -767,7 +776,10 @@ class SteadyMotion:
     Attributes
     ----------
     t_cut : float
-        End of the part kept as it is (before the end effect ``u(tf) → 0``).
+        Where the steady part ends and the end effect (``u(tf) → 0``,
+        ``Λ(tf) = 0``) begins.
+    t_end : float
+        The short horizon's tf.
     period : float or None
         Period of the motion before ``t_cut``; None when the robot is parked.
     mismatch : float
@@ -777,17 +789,36 @@ class SteadyMotion:
     """
 
     t_cut: float
+    t_end: float
     period: float | None
     mismatch: float
     rate: float
 
-    def fold(self, t: np.ndarray) -> np.ndarray:
-        """Times of the short solution that stand in for ``t`` (periodic extension)."""
+    def time_map(self, t: np.ndarray, tf: float) -> tuple[np.ndarray, np.ndarray]:
+        """Times ``s(t)`` of the short solution that stand in for ``t ∈ [t0, tf]``, and ``ds/dt``.
+
+        Head ``[t0, t_cut]`` as it is; the tail ``[t_cut, t_end]`` moved to the
+        end of ``[t0, tf]``; between them the last period before ``t_cut``
+        played ``k`` times, stretched to fill the gap exactly (so that the
+        phase at the tail matches), or the robot held at ``t_cut`` if parked.
+        """
         t = np.asarray(t, dtype=float)
+        tail = self.t_end - self.t_cut
+        gap = max(tf - tail - self.t_cut, 0.0)
+        s = t.copy()
+        rate = np.ones_like(t)
+        mid = (t > self.t_cut) & (t < self.t_cut + gap)
+        end = t >= self.t_cut + gap
         if self.period is None:
-            return np.minimum(t, self.t_cut)
-        T = self.period
-        return np.where(t <= self.t_cut, t, self.t_cut - T + np.mod(t - self.t_cut, T))
+            s[mid], rate[mid] = self.t_cut, 0.0
+        elif gap > 0:
+            T = self.period
+            k = max(1, round(gap / T))
+            stretch = gap / k
+            s[mid] = self.t_cut - T + T * np.mod((t[mid] - self.t_cut) / stretch, 1.0)
+            rate[mid] = T / stretch
+        s[end] = t[end] - gap
+        return s, rate
 
 
 def steady_motion(problem: Problem, S: Samples) -> SteadyMotion:
@@ -797,7 +828,11 @@ def steady_motion(problem: Problem, S: Samples) -> SteadyMotion:
     past the start transient and before the end effect. The period is the
     smallest shift ``T`` whose mean squared mismatch ``‖p(t + T) − p(t)‖²``
     is a local minimum below 5 % of the positions' variance in the window and
-    within a factor 2 of the smallest such mismatch.
+    within a factor 2 of the smallest such mismatch or below 10⁻³ of the
+    variance (a loop that repeats three slightly different laps is taken by
+    its lap, not its triple period: the shorter period needs a smaller
+    change of horizon in :func:`_match_periods`), refined on the continuous
+    path.
     """
     from scipy.interpolate import CubicHermiteSpline
 
@@ -815,7 +850,7 @@ def steady_motion(problem: Problem, S: Samples) -> SteadyMotion:
         return float(np.trapezoid(ell[k], S.t[k]) / max(S.t[k][-1] - S.t[k][0], 1e-300))
 
     if var <= (1e-3 * problem.domain.size) ** 2:
-        return SteadyMotion(w1, None, math.sqrt(var), float(np.interp(w1, S.t, ell)))
+        return SteadyMotion(w1, tf, None, math.sqrt(var), float(np.interp(w1, S.t, ell)))
     dt = tw[1] - tw[0]
     shifts = np.arange(3, tw.size // 2)
     E = np.array([np.mean(np.sum((pw[s:] - pw[:-s]) ** 2, axis=1)) for s in shifts])
@@ -825,11 +860,24 @@ def steady_motion(problem: Problem, S: Samples) -> SteadyMotion:
         if E[i] <= E[i - 1] and E[i] <= E[i + 1] and E[i] < 0.05 * var
     ]
     if not minima:
-        return SteadyMotion(w1, None, math.sqrt(var), float(np.interp(w1, S.t, ell)))
+        return SteadyMotion(w1, tf, None, math.sqrt(var), float(np.interp(w1, S.t, ell)))
     best = min(E[i] for i in minima)
-    i = next(i for i in minima if E[i] <= 2 * best + 1e-12 * var)
-    T = float(shifts[i] * dt)
-    return SteadyMotion(w1, T, math.sqrt(float(E[i])), mean_rate(w1 - T, w1))
+    i = next(i for i in minima if E[i] <= max(2 * best, 1e-3 * var))
+
+    def mismatch(T: float) -> float:  # on the continuous path, for a precise period
+        ts = np.linspace(w0, w1 - T, 1201)
+        return float(np.mean(np.sum((path(ts + T) - path(ts)) ** 2, axis=1)))
+
+    from scipy.optimize import minimize_scalar
+
+    opt = minimize_scalar(
+        mismatch,
+        bounds=(shifts[i - 1] * dt, shifts[i + 1] * dt),
+        method="bounded",
+        options={"xatol": 1e-9 * H},
+    )
+    T = float(opt.x)
+    return SteadyMotion(w1, tf, T, math.sqrt(float(opt.fun)), mean_rate(w1 - T, w1))
 
 
 def _running_cost(problem: Problem, S: Samples) -> np.ndarray:
@@ -840,15 +888,22 @@ def _running_cost(problem: Problem, S: Samples) -> np.ndarray:
     return ell
 
 
-def extended_guess(
-    tr: Transcription, S: Samples, motion: SteadyMotion
-) -> tuple[np.ndarray, np.ndarray]:
-    """Primal and multiplier start for ``tr`` from a short solution ``S`` extended by ``motion``.
+def extended_guess(tr: Transcription, S: Samples, time_map) -> tuple[np.ndarray, np.ndarray]:
+    """Primal and multiplier start for ``tr`` from another solution ``S``.
+
+    Parameters
+    ----------
+    tr : Transcription
+    S : Samples
+        A solution on another horizon or mesh.
+    time_map : callable
+        ``t -> (s(t), ds/dt)``: the times of ``S`` that stand in for ``t``
+        (e.g. :meth:`SteadyMotion.time_map`, or a uniform scaling).
 
     Returns
     -------
     w0 : ndarray
-        States and controls at ``motion.fold`` of the node times.
+        States and controls at the node times mapped by ``time_map``.
     lam_g0 : ndarray
         Multipliers of the collocation equations from the costates the same
         way (the inverse of the scaling in :func:`samples`); zero for the
@@ -859,9 +914,9 @@ def extended_guess(
     T = tr.node_times()
     path = CubicHermiteSpline(S.t, S.p, S.u, axis=0)
     sig = CubicSpline(S.t, to_state(S.Sigma, tr.form), axis=0)
-    ft = motion.fold(T)
+    ft, rate = time_map(T)
     X = np.concatenate([path(ft), sig(ft)], axis=-1)
-    U = path.derivative()(ft[:, 1:])
+    U = rate[:, 1:, None] * path.derivative()(ft[:, 1:])
     n = tr.problem.n
     i, j = triu(n)
     Pi = pack(costate_to_state(S.Lam, S.Sigma, tr.form))
@@ -1159,28 +1214,27 @@ def solve_direct(
             res = solve_nlp(tr_s, tr_s.guess(sp), label=f"direct {name} (short): ")
             S = samples(tr_s, res)
             motion = steady_motion(short, S)
-            ell = _running_cost(short, S)
-            k_cut = S.t <= motion.t_cut
-            estimate = float(np.trapezoid(ell[k_cut], S.t[k_cut])) + motion.rate * (
-                problem.tf - motion.t_cut
-            )
+            # the short solution's cost, plus its steady rate over the added time
+            estimate = res.cost + motion.rate * (problem.tf - short.tf)
             rec = _record(name, H_short, tr_s, res)
-            rec.update(period=motion.period, estimated_cost=estimate)
+            rec.update(period=motion.period, rate=motion.rate, estimated_cost=estimate)
             records.append(rec)
             shorts.append((estimate, name, S, motion, res.converged))
         shorts.sort(key=lambda c: (not c[4], c[0]))
         tr = build(problem, default_mesh(problem))
         diag["continuation"] = {"short_horizon": H_short, "short_intervals": tr_s.N}
         for estimate, name, S, motion, _ in shorts[:extend]:
-            what = "parked" if motion.period is None else f"period {motion.period:.4g} s"
+            if motion.period is not None:
+                S, motion = _match_periods(problem, S, motion, build, records, name, say)
+            what = "parked" if motion.period is None else f"period {motion.period:.6g} s"
             say(
                 f"direct: extending {name} ({what}, estimated J = {estimate:.8g}) to "
                 f"{problem.duration:g} s, {tr.N} intervals"
             )
-            w0, lam_g0 = extended_guess(tr, S, motion)
-            res = solve_nlp(tr, w0, lam_g0=lam_g0, label=f"direct {name}: ")
+            w0, _ = extended_guess(tr, S, lambda t, m=motion: m.time_map(t, problem.tf))
+            res = solve_nlp(tr, w0, label=f"direct {name}: ")
             rec = _record(name, problem.duration, tr, res)
-            rec["extended_from"] = H_short
+            rec["extended_from"] = float(S.t[-1] - S.t[0])
             records.append(rec)
             finals.append(finish(name, tr, res, rec))
 
@@ -1194,8 +1248,8 @@ def solve_direct(
         mesh = np.sort(np.concatenate([best.tr.mesh, 0.5 * (best.tr.mesh[1:] + best.tr.mesh[:-1])]))
         tr = build(problem, mesh)
         say(f"direct {best.name}: refining the mesh to {tr.N} intervals")
-        w0, lam_g0 = extended_guess(tr, best.S, SteadyMotion(problem.tf, None, 0.0, 0.0))
-        res = solve_nlp(tr, w0, lam_g0=lam_g0, label=f"direct {best.name} (refined): ")
+        w0, _ = extended_guess(tr, best.S, lambda t: (t, np.ones_like(t)))
+        res = solve_nlp(tr, w0, label=f"direct {best.name} (refined): ")
         rec = _record(best.name, problem.duration, tr, res)
         rec["refined"] = True
         records.append(rec)
@@ -1206,6 +1260,36 @@ def solve_direct(
     if raise_on_failure and not sol.success:
         raise SolverError(sol.message)
     return sol
+
+
+def _match_periods(problem, S, motion, build, records, name, say):
+    """Re-solve the short problem on ``tf − k T`` so that tiling it adds whole periods.
+
+    Inserting a non-integer number of periods shifts the phase between the
+    start transient and the end effect; spread over the inserted loops as a
+    stretch, that left IPOPT creeping along the phase direction (a long curved
+    valley) for hundreds of iterations on case C. A uniform rescaling of the
+    short solution by up to ``T / 2H`` (≈ 5 %) converges in a few tens.
+    """
+    t0, H = problem.t0, float(S.t[-1] - S.t[0])
+    k = max(1, round((problem.tf - t0 - H) / motion.period))
+    H1 = problem.tf - t0 - k * motion.period
+    if abs(H1 - H) <= 1e-9 * problem.duration or H1 <= 0.5 * H:
+        return S, motion
+    matched = problem.replace(tf=t0 + H1)
+    tr_m = build(matched, default_mesh(matched))
+    say(f"direct {name}: matching the short horizon to {k} periods: {H1:.6g} s")
+    r = H / H1
+    w0, _ = extended_guess(tr_m, S, lambda t: (t0 + (t - t0) * r, np.full_like(t, r)))
+    res = solve_nlp(tr_m, w0, label=f"direct {name} (matched): ")
+    rec = _record(name, H1, tr_m, res)
+    S1 = samples(tr_m, res)
+    m1 = steady_motion(matched, S1)
+    rec.update(period=m1.period, rate=m1.rate)
+    records.append(rec)
+    if not res.converged or m1.period is None:
+        return S, motion
+    return S1, m1
 
 
 def _choose(finals: list[_Final]) -> _Final:
