@@ -218,7 +218,7 @@ def measure(
                 )
             break
         r = run_once((*job[:3], allowed, *job[4:]), allowed, memory_gb)
-        if allowed < budget and r["outcome"] == "timed out":
+        if allowed < budget - 1 and r["outcome"] == "timed out":
             r["message"] += f" (trimmed from {budget:g} s by the benchmark's deadline)"
         runs.append(r)
         log(
@@ -305,6 +305,24 @@ def report(
         f"rtol {settings['baseline_rtol']}.",
         "",
     ]
+    notes = list(notes)
+    short = sorted(
+        {
+            sc
+            for sc, res in results.items()
+            for r in res["runs"].values()
+            if r["outcome"] == "timed out"
+            and r.get("budget", settings["budget"]) < settings["budget"] - 1
+        },
+        key=list(results).index,
+    )
+    if short:
+        notes.append(
+            f"On {', '.join(short)} runs timed out with less than the {settings['budget']:g} s "
+            f"budget: the deadline ({settings['deadline']:g} s for the whole benchmark, to stay "
+            "under 20 minutes) was shared among the runs still to do. For full budgets run "
+            "`python benchmarks/run.py --deadline 2400` (about 40 minutes)."
+        )
     lines += [f"- {n}" for n in notes]
     if notes:
         lines.append("")
@@ -349,10 +367,25 @@ def report(
             cells = []
             for m in fw_methods:
                 f = res["runs"].get(m)
-                if f is None or f["outcome"] != "verified":
-                    cells.append(f"fieldwatch {f['outcome'] if f else 'not run'}")
-                elif r["outcome"] != "verified":
-                    cells.append(f"{r['outcome']} after {r['median_time']:.1f} s")
+                f_ok, r_ok = (
+                    f is not None and f["outcome"] == "verified",
+                    r["outcome"] == "verified",
+                )
+                if not f_ok and not r_ok:
+                    cells.append(
+                        f"neither (reference {r['outcome']}, fieldwatch "
+                        f"{f['outcome'] if f else 'not run'})"
+                    )
+                elif not f_ok:
+                    cells.append(
+                        f"fieldwatch {f['outcome'] if f else 'not run'}; reference "
+                        f"verified in {r['median_time']:.1f} s"
+                    )
+                elif not r_ok:
+                    cells.append(
+                        f"reference {r['outcome']} after {r['median_time']:.1f} s; "
+                        f"fieldwatch verified in {f['median_time']:.1f} s"
+                    )
                 else:
                     cells.append(
                         f"{r['median_time'] / f['median_time']:.2f}×, "
@@ -486,7 +519,21 @@ def main(argv: list[str] | None = None) -> int:
         help="seconds of the deadline kept for the baselines",
     )
     parser.add_argument("--out", default=str(HERE / "RESULTS.md"))
+    parser.add_argument(
+        "--from-json",
+        metavar="FILE",
+        help="only re-write the Markdown report from a RESULTS.json of an earlier run",
+    )
     args = parser.parse_args(argv)
+    if args.from_json:
+        doc = json.loads(Path(args.from_json).read_text(encoding="utf-8"))
+        fw = doc["settings"].get("fieldwatch_methods") or [
+            m for m in solvers.METHODS if any(m in r["runs"] for r in doc["results"].values())
+        ]
+        text = report(doc["results"], doc["settings"], doc["machine"], fw, doc.get("notes", []))
+        Path(args.out).write_text(text, encoding="utf-8")
+        print(f"wrote {args.out} from {args.from_json}")
+        return 0
 
     started = time.perf_counter()
     MACHINE.update(machine())
@@ -572,7 +619,8 @@ def _write(args, results, fw_methods, notes, started) -> None:
     info = MACHINE
     Path(args.out).write_text(report(results, settings, info, fw_methods, notes), encoding="utf-8")
     raw = Path(args.out).with_suffix(".json")
-    doc = _finite({"settings": settings, "machine": info, "results": results})
+    settings["fieldwatch_methods"] = fw_methods
+    doc = _finite({"settings": settings, "machine": info, "notes": notes, "results": results})
     raw.write_text(json.dumps(doc, indent=1, default=str) + "\n", encoding="utf-8")
 
 
