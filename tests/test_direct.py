@@ -165,6 +165,25 @@ def test_multipliers_are_the_costates_of_the_necessary_conditions(sol_a, paper_a
     assert np.min(np.linalg.eigvalsh(sol.Lam)) > -1e-6 * np.max(np.abs(sol.Lam))
 
 
+def test_direct_and_indirect_agree_on_cost_path_and_costates(sol_a, paper_a):
+    """The two methods, independent transcriptions of the same problem, meet at one optimum."""
+    from scipy.interpolate import CubicSpline
+
+    from fieldwatch.solvers.indirect import solve_indirect
+
+    ind = solve_indirect(paper_a.problem)
+    assert ind.success, ind.message
+    assert sol_a.cost == pytest.approx(ind.cost, rel=1e-8)  # measured: 5e-11
+
+    def at(arr):  # the indirect arrays at the direct's sample times
+        return CubicSpline(ind.t, arr.reshape(len(ind.t), -1), axis=0)(sol_a.t)
+
+    assert np.max(np.abs(sol_a.p - at(ind.p))) < 1e-4  # measured: 1.8e-5
+    lam, Lam = at(ind.lam), at(ind.Lam).reshape(sol_a.Lam.shape)
+    assert np.max(np.abs(sol_a.lam - lam)) < 1e-3 * np.max(np.abs(lam))  # measured: 2.3e-4
+    assert np.max(np.abs(sol_a.Lam - Lam)) < 3e-3 * np.max(np.abs(Lam))  # measured: 1.2e-3
+
+
 def test_costate_error_falls_with_the_mesh(paper_a):
     """λ from the multipliers converges to the sweep's λ as the mesh is refined."""
     pr = paper_a.problem

@@ -61,8 +61,9 @@ LOOP_PERIOD = 1.5
 #: horizons longer than twice this (s) are solved by continuation from this one
 CONTINUATION_HORIZON = 20.0
 
-#: IPOPT iteration cap on the short-horizon solves of the continuation
-SHORT_MAX_ITER = 500
+#: IPOPT iteration cap on the short-horizon solves of the continuation (on case C
+#: the starts that converged took 7–91 iterations, those that did not wandered)
+SHORT_MAX_ITER = 300
 
 
 # --------------------------------------------------------------------------- plain starts
