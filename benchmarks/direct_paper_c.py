@@ -25,6 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="paper-c")
     ap.add_argument("--starts", help="comma-separated start names (default: all plain starts)")
     ap.add_argument("--extend", type=int, default=1, help="short solutions extended to tf")
+    ap.add_argument("--time-limit", type=float, help="seconds (default: none)")
     ap.add_argument("--out", help="save the run directory here")
     args = ap.parse_args(argv)
 
@@ -37,13 +38,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{time.perf_counter() - t0:7.1f} s] {line}", flush=True)
 
     starts = args.starts.split(",") if args.starts else None
-    sol = solve_direct(problem, starts=starts, extend=args.extend, progress=progress)
+    sol = solve_direct(
+        problem, starts=starts, extend=args.extend, time_limit=args.time_limit, progress=progress
+    )
     wall = time.perf_counter() - t0
 
     print(f"\n{problem.name}: success={sol.success}  J = {sol.cost:.10g}  wall {wall:.1f} s")
     print(f"  {sol.message}")
     print(f"\n  {'start':8s} {'horizon':>9s} {'J':>14s} {'status':28s} {'iter':>5s} {'time':>7s}")
     for c in sol.diagnostics["candidates"]:
+        if c["status"].startswith("not tried"):
+            print(f"  {c['start']:8s} {c['horizon']:9.4g} {'':14s} {c['status']}")
+            continue
         J = c.get("cost", c["nlp_cost"])
         print(
             f"  {c['start']:8s} {c['horizon']:9.4g} {J:14.8g} {c['status']:28s} "

@@ -304,11 +304,35 @@ def test_steady_motion_finds_the_period_and_maps_time():
         ({"starts": ["nowhere"]}, ValueError, "starts"),
         ({"starts": [3]}, TypeError, "starts"),
         ({"continuation": -1.0}, ValueError, "continuation"),
+        ({"time_limit": 0}, ValueError, "time_limit"),
     ],
 )
 def test_bad_options_are_refused(paper_a, kwargs, error, match):
     with pytest.raises(error, match=match):
         solve_direct(paper_a.problem, **kwargs)
+
+
+def test_time_limit_lists_the_starts_not_tried(paper_b):
+    sol = solve_direct(paper_b.problem, time_limit=1e-3)  # over before the first solve
+    assert not sol.success and "time limit" in sol.message
+    statuses = [c["status"] for c in sol.diagnostics["candidates"]]
+    assert len(statuses) == 4 and all(s.startswith("not tried") for s in statuses)
+    assert np.all(sol.p == paper_b.problem.p0) and np.all(sol.u == 0)  # held at p0, unverified
+
+
+def test_deadline_stops_ipopt(paper_a):
+    import time
+
+    from fieldwatch.solvers import collocation as Co  # noqa: N812
+
+    pr = paper_a.problem
+    sch = Co.radau_scheme(3)
+    mesh = Co.default_mesh(pr)
+    tr = Co.transcribe(pr, mesh, sch, obj_scale=1.0, ipopt={"print_level": 0, "sb": "yes"})
+    w0 = tr.guess(dict(D.plain_starts(pr))["line-0"])
+    res = Co.solve_nlp(tr, w0, deadline=time.perf_counter())
+    assert res.status == "User_Requested_Stop" and not res.converged
+    assert Co.solve_nlp(tr, w0).converged  # the same solver, no deadline
 
 
 def test_raise_on_failure(paper_a):

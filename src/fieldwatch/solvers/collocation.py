@@ -48,6 +48,7 @@ equation (6), becomes an NLP on a mesh of intervals ``[t_k, t_k + h_k]``:
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -409,10 +410,8 @@ def transcribe(
 
     gg = ca.vertcat(*g)
     opts: dict[str, Any] = {"ipopt": ipopt, "print_time": False, }
-    callback = None
-    if progress is not None:
-        callback = _Iterations(nw, gg.numel(), progress)
-        opts["iteration_callback"] = callback
+    callback = _Iterations(nw, gg.numel(), progress)  # also enforces deadlines
+    opts["iteration_callback"] = callback
     solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": obj_scale * J, "g": gg}, opts)
     return Transcription(
         problem=problem,
@@ -434,18 +433,23 @@ def transcribe(
 
 
 class _Iterations(ca.Callback):
-    """IPOPT iteration callback: one line per iteration to ``progress``."""
+    """IPOPT iteration callback: one line per iteration to ``progress``; stops at a deadline."""
 
-    def __init__(self, nx: int, ng: int, progress: Progress):
+    def __init__(self, nx: int, ng: int, progress: Progress | None):
         ca.Callback.__init__(self)
         self.nx, self.ng = nx, ng
         self.progress = progress
         self.reset("", 1.0, None, None)
         self.construct("iterations", {})
 
-    def reset(self, label: str, obj_scale: float, lbg, ubg) -> None:
-        """Start counting a new solve; objectives are reported unscaled."""
+    def reset(self, label: str, obj_scale: float, lbg, ubg, deadline: float | None = None) -> None:
+        """Start counting a new solve; objectives are reported unscaled.
+
+        ``deadline`` is a ``time.perf_counter()`` value after which IPOPT is
+        stopped (it returns ``User_Requested_Stop``).
+        """
         self.label, self.obj_scale, self.lbg, self.ubg = label, obj_scale, lbg, ubg
+        self.deadline = deadline
         self.iteration = -1
 
     def get_n_in(self) -> int:
@@ -472,6 +476,9 @@ class _Iterations(ca.Callback):
 
     def eval(self, arg):
         self.iteration += 1
+        stop = self.deadline is not None and time.perf_counter() > self.deadline
+        if self.progress is None:
+            return [int(stop)]
         g = np.asarray(arg[2]).ravel()
         inf = 0.0
         if self.lbg is not None and g.size:
@@ -480,7 +487,7 @@ class _Iterations(ca.Callback):
             f"{self.label}iter {self.iteration:4d}  "
             f"objective {float(arg[1]) / self.obj_scale:.10g}  infeasibility {inf:.2e}"
         )
-        return [0]
+        return [int(stop)]
 
 
 # --------------------------------------------------------------------------- one NLP solve
@@ -521,17 +528,11 @@ def solve_nlp(
     w0: np.ndarray,
     *,
     label: str = "",
-    lam_g0: np.ndarray | None = None,
-    lam_x0: np.ndarray | None = None,
+    deadline: float | None = None,
 ) -> NLPResult:
-    """Solve the NLP from ``w0`` (and multipliers, for a warm start)."""
-    if tr.callback is not None:
-        tr.callback.reset(label, tr.obj_scale, tr.lbg, tr.ubg)
+    """Solve the NLP from ``w0``; stop at ``deadline`` (a ``time.perf_counter()`` value)."""
+    tr.callback.reset(label, tr.obj_scale, tr.lbg, tr.ubg, deadline)
     args: dict[str, Any] = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
-    if lam_g0 is not None:
-        args["lam_g0"] = lam_g0
-    if lam_x0 is not None:
-        args["lam_x0"] = lam_x0
     clock = Stopwatch()
     out = tr.solver(**args)
     stats = tr.solver.stats()

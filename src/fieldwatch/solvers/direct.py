@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import SolverError, invalid
 from ..problem import Problem
+from ..riccati import evaluate
 from ..solution import Solution
 from ..trajectory import Path, path_from_callables
 from .collocation import (
@@ -353,13 +354,14 @@ def solve_direct(
     intervals: int | None = None,
     degree: int = 3,
     tol: float = 1e-8,
-    max_iter: int = 3000,
+    max_iter: int = 1000,
     verbose: bool = False,
     progress: Progress | None = None,
     form: str = "covariance",
     continuation: float | None = None,
     extend: int = 1,
     refine: int = 1,
+    time_limit: float | None = None,
     raise_on_failure: bool = False,
 ) -> Solution:
     """Solve the monitoring problem by Radau collocation and IPOPT (the direct method).
@@ -404,6 +406,10 @@ def solve_direct(
     refine : int
         Mesh refinements (halving every interval) allowed when the NLP's cost
         and the evaluator's differ by more than the verification tolerance.
+    time_limit : float, optional
+        Seconds after which running IPOPT solves are stopped and no new one is
+        started (the evaluator's verification of answers already found still
+        runs); the starts not tried are listed as such.
     raise_on_failure : bool
         Raise :class:`~fieldwatch.errors.SolverError` instead of returning an
         unsuccessful Solution.
@@ -440,12 +446,32 @@ def solve_direct(
         isinstance(continuation, (int, float)) and continuation >= 0
     ):
         raise invalid("continuation", f"must be a number >= 0; got {continuation!r}")
+    if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
+        raise invalid("time_limit", f"must be a number > 0; got {time_limit!r}")
     for name, value in (("extend", extend), ("refine", refine)):
         if isinstance(value, bool) or not isinstance(value, int) or value < (name == "extend"):
             raise invalid(name, f"must be an integer >= {int(name == 'extend')}; got {value!r}")
     paths = _resolve_starts(problem, starts)
 
     clock = Stopwatch()
+    deadline = None if time_limit is None else clock.start + time_limit
+
+    def out_of_time(name: str, horizon: float) -> bool:
+        if deadline is None or clock.elapsed < time_limit:
+            return False
+        records.append(
+            {
+                "start": name,
+                "horizon": horizon,
+                "status": f"not tried: time limit of {time_limit:g} s reached",
+                "cost": None,
+                "iterations": 0,
+                "time": 0.0,
+                "verified": False,
+            }
+        )
+        return True
+
     say = progress or no_progress
     scheme = radau_scheme(degree)
     ipopt = _ipopt_options(tol, max_iter, verbose)
@@ -480,8 +506,10 @@ def solve_direct(
     if not use_continuation:
         tr = build(problem, default_mesh(problem, intervals))
         for k, (name, path) in enumerate(paths):
+            if out_of_time(name, problem.duration):
+                continue
             say(f"direct: start {name} ({k + 1}/{len(paths)}), {tr.N} intervals")
-            res = solve_nlp(tr, tr.guess(path), label=f"direct {name}: ")
+            res = solve_nlp(tr, tr.guess(path), label=f"direct {name}: ", deadline=deadline)
             rec = _record(name, problem.duration, tr, res)
             records.append(rec)
             finals.append(finish(name, tr, res, rec))
@@ -490,12 +518,16 @@ def solve_direct(
         tr_s = build(short, default_mesh(short), min(max_iter, SHORT_MAX_ITER))
         shorts = []
         for k, (name, path) in enumerate(paths):
+            if out_of_time(name, H_short):
+                continue
             say(
                 f"direct: start {name} ({k + 1}/{len(paths)}) on the short horizon "
                 f"{H_short:g} s, {tr_s.N} intervals"
             )
             sp = path_from_callables(path.p, path.u, short.t0, short.tf)
-            res = solve_nlp(tr_s, tr_s.guess(sp), label=f"direct {name} (short): ")
+            res = solve_nlp(
+                tr_s, tr_s.guess(sp), label=f"direct {name} (short): ", deadline=deadline
+            )
             S = samples(tr_s, res)
             motion = steady_motion(short, S)
             # the short solution's cost, plus its steady rate over the added time
@@ -508,6 +540,8 @@ def solve_direct(
         tr = build(problem, default_mesh(problem))
         diag["continuation"] = {"short_horizon": H_short, "short_intervals": tr_s.N}
         for estimate, name, S, motion, _ in shorts[:extend]:
+            if out_of_time(name, problem.duration):
+                continue
             if motion.period is not None:
                 S, motion = _match_periods(
                     problem,
@@ -517,6 +551,7 @@ def solve_direct(
                     records,
                     name,
                     say,
+                    deadline,
                 )
             what = "parked" if motion.period is None else f"period {motion.period:.6g} s"
             say(
@@ -524,24 +559,26 @@ def solve_direct(
                 f"{problem.duration:g} s, {tr.N} intervals"
             )
             w0 = extended_guess(tr, S, lambda t, m=motion: m.time_map(t, problem.tf))
-            res = solve_nlp(tr, w0, label=f"direct {name}: ")
+            res = solve_nlp(tr, w0, label=f"direct {name}: ", deadline=deadline)
             rec = _record(name, problem.duration, tr, res)
             rec["extended_from"] = float(S.t[-1] - S.t[0])
             records.append(rec)
             finals.append(finish(name, tr, res, rec))
 
+    if not finals:
+        return _no_answer(problem, diag, clock.elapsed, raise_on_failure)
     best = _choose(finals)
     for _ in range(refine):
         only_mesh = best.res.converged and best.failures and all(
             "evaluator cost" in f for f in best.failures
         )
-        if not only_mesh:
+        if not only_mesh or out_of_time(best.name, problem.duration):
             break
         mesh = np.sort(np.concatenate([best.tr.mesh, 0.5 * (best.tr.mesh[1:] + best.tr.mesh[:-1])]))
         tr = build(problem, mesh)
         say(f"direct {best.name}: refining the mesh to {tr.N} intervals")
         w0 = extended_guess(tr, best.S, lambda t: (t, np.ones_like(t)))
-        res = solve_nlp(tr, w0, label=f"direct {best.name} (refined): ")
+        res = solve_nlp(tr, w0, label=f"direct {best.name} (refined): ", deadline=deadline)
         rec = _record(best.name, problem.duration, tr, res)
         rec["refined"] = True
         records.append(rec)
@@ -554,7 +591,7 @@ def solve_direct(
     return sol
 
 
-def _match_periods(problem, S, motion, build, records, name, say):
+def _match_periods(problem, S, motion, build, records, name, say, deadline):
     """Re-solve the short problem on ``tf − k T`` so that tiling it adds whole periods.
 
     Returns the new short solution and its steady motion, or the old ones if
@@ -576,7 +613,7 @@ def _match_periods(problem, S, motion, build, records, name, say):
     say(f"direct {name}: matching the short horizon to {k} periods: {H1:.6g} s")
     r = H / H1
     w0 = extended_guess(tr_m, S, lambda t: (t0 + (t - t0) * r, np.full_like(t, r)))
-    res = solve_nlp(tr_m, w0, label=f"direct {name} (matched): ")
+    res = solve_nlp(tr_m, w0, label=f"direct {name} (matched): ", deadline=deadline)
     rec = _record(name, H1, tr_m, res)
     S1 = samples(tr_m, res)
     m1 = steady_motion(matched, S1)
@@ -585,6 +622,38 @@ def _match_periods(problem, S, motion, build, records, name, say):
     if not res.converged or m1.period is None:
         return S, motion
     return S1, m1
+
+
+def _no_answer(problem: Problem, diag: dict[str, Any], wall: float, raise_: bool) -> Solution:
+    """No full-horizon solve was made (time limit): report the robot held at p0, unverified."""
+    message = (
+        "time limit reached before any full-horizon solve; raise time_limit, or give fewer "
+        "starts"
+    )
+    if raise_:
+        raise SolverError(message)
+    path = dict(plain_starts(problem))["stay"]
+    t = np.linspace(problem.t0, problem.tf, 201)
+    p, u = path.p(t), path.u(t)
+    ev = evaluate(problem, t, p, u)
+    return Solution(
+        scenario=problem.name,
+        method="direct",
+        success=False,
+        status=STATUS_NOT_CONVERGED,
+        message=message,
+        t=t,
+        p=p,
+        u=u,
+        Sigma=ev.Sigma,
+        trace_MSigma=ev.trace_MSigma,
+        cost=ev.cost,
+        control_cost=ev.control_cost,
+        estimation_cost=ev.estimation_cost,
+        terminal_cost=ev.terminal_cost,
+        diagnostics=diag,
+        wall_time=wall,
+    )
 
 
 def _choose(finals: list[_Final]) -> _Final:
@@ -614,9 +683,10 @@ def _solution(problem: Problem, best: _Final, diag: dict[str, Any], wall: float)
             f"J = {ev.cost:.10g} verified by the evaluator"
         )
     elif not res.converged:
+        why = " (stopped by the time limit)" if res.status == "User_Requested_Stop" else ""
         status, message = STATUS_NOT_CONVERGED, (
             f"IPOPT did not converge from any start (best: {best.name!r}, status "
-            f"{res.status}); try more iterations (max_iter), other starts, or a finer mesh"
+            f"{res.status}{why}); try more iterations (max_iter), other starts, or a finer mesh"
         )
     else:
         status, message = STATUS_NOT_VERIFIED, (
