@@ -396,10 +396,12 @@ def solve_direct(
         NLP state for the covariance: ``pack(Σ)`` or ``pack(Σ⁻¹)``.
     continuation : float, optional
         Short horizon (s) for continuation in tf: each start is solved on
-        ``[t0, t0 + continuation]``, its steady motion (a period, or parking)
-        is tiled over the full horizon and the best ``extend`` of them are
-        solved on it. Default: 20 s when the horizon is longer than 40 s; 0
-        turns it off.
+        ``[t0, t0 + continuation]`` (at most ``SHORT_MAX_ITER`` iterations),
+        its steady motion found (a period, or parking); the best ``extend``
+        of them are re-solved on a horizon that leaves room for whole
+        periods, extended by them to tf and solved there. Every step is a
+        candidate in the diagnostics. Default: 20 s when the horizon is
+        longer than 40 s; 0 turns it off.
     extend : int
         Number of short-horizon solutions extended to the full horizon
         (lowest estimated full cost first).
