@@ -53,7 +53,7 @@ def solve(
     if method == "direct":
         from .direct import solve_direct
 
-        return solve_direct(scenario.problem, progress=progress)
+        return solve_direct(scenario.problem, time_limit=time_limit, progress=progress)
     if method == "auto":
         from .auto import solve_auto
 
@@ -61,6 +61,7 @@ def solve(
             scenario.problem,
             tol=settings.get("tol", 1e-6),
             max_nodes=settings.get("max_nodes"),
+            time_limit=time_limit,
             progress=progress,
         )
     raise InputError(f"method must be one of {list(METHODS)}; got {method!r}", param="method")

@@ -28,6 +28,7 @@ def solve_auto(
     *,
     tol: float = 1e-6,
     max_nodes: int | None = None,
+    time_limit: float | None = None,
     progress: Progress | None = None,
     direct_options: dict | None = None,
 ) -> Solution:
@@ -38,6 +39,10 @@ def solve_auto(
     problem : Problem
     tol, max_nodes
         For the indirect polish (solve_bvp).
+    time_limit : float, optional
+        Seconds for both stages together: the direct solver gets all of it,
+        the polish what is left (checked between its solve_bvp attempts). The
+        direct answer is returned, verified, when no time is left to polish.
     progress : callable, optional
     direct_options : dict, optional
         Keyword arguments for :func:`~fieldwatch.solvers.direct.solve_direct`.
@@ -55,7 +60,9 @@ def solve_auto(
     progress = progress or no_progress
     clock = Stopwatch()
     progress("auto: direct collocation (IPOPT) for the basin")
-    direct = solve_direct(problem, progress=progress, **(direct_options or {}))
+    options = dict(direct_options or {})
+    options.setdefault("time_limit", time_limit)
+    direct = solve_direct(problem, progress=progress, **options)
     diagnostics: dict = {"direct": _stage_record(direct)}
 
     def finish(sol: Solution, path: str, message: str) -> Solution:
@@ -81,8 +88,18 @@ def solve_auto(
             "direct (constraints: no PMP polish)",
             f"{direct.message}; not polished: eq. (16) is for the unconstrained problem",
         )
+    left = None if time_limit is None else time_limit - clock.elapsed
+    if left is not None and left <= 0:
+        diagnostics["polish"] = None
+        return finish(
+            direct,
+            "direct (time limit: no polish)",
+            f"{direct.message}; not polished: the time limit of {time_limit:g} s was used up",
+        )
     progress("auto: polishing the direct answer with the indirect method (solve_bvp)")
-    polished = polish(problem, direct, tol=tol, max_nodes=max_nodes, progress=progress)
+    polished = polish(
+        problem, direct, tol=tol, max_nodes=max_nodes, time_limit=left, progress=progress
+    )
     diagnostics["polish"] = _stage_record(polished)
     if polished.success and polished.cost <= direct.cost * (1 + COST_RTOL):
         rel = abs(polished.cost - direct.cost) / abs(direct.cost)

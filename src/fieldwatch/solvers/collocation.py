@@ -409,7 +409,10 @@ def transcribe(
     ubx = np.concatenate([ux.ravel(), uxi.ravel(), np.full(2 * N * d, np.inf)])
 
     gg = ca.vertcat(*g)
-    opts: dict[str, Any] = {"ipopt": ipopt, "print_time": False, }
+    opts: dict[str, Any] = {
+        "ipopt": ipopt,
+        "print_time": False,
+    }
     callback = _Iterations(nw, gg.numel(), progress)  # also enforces deadlines
     opts["iteration_callback"] = callback
     solver = ca.nlpsol("direct", "ipopt", {"x": w, "f": obj_scale * J, "g": gg}, opts)

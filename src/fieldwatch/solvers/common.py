@@ -25,6 +25,12 @@ Progress = Callable[[str], None]
 #: relative agreement required between a solver's cost and the evaluator's
 COST_RTOL = 1e-6
 
+#: the evaluator's tolerance when it verifies a solver's answer: three orders
+#: looser than its default and still far inside COST_RTOL (paper-c's 200 s
+#: direct answer: J at rtol 1e-9 and 1e-11 agree to 1.8e-12 relative, in 40 s
+#: instead of 120 s)
+VERIFY_RTOL = 1e-9
+
 
 def no_progress(message: str) -> None:
     """Default progress sink: discard."""
@@ -74,7 +80,7 @@ def verify_trajectory(
     failures : list of str
         Checks that failed (empty when all passed).
     """
-    ev = evaluate(problem, path_from_samples(t, p, u))
+    ev = evaluate(problem, path_from_samples(t, p, u), rtol=VERIFY_RTOL)
     rel = abs(solver_cost - ev.cost) / max(abs(ev.cost), np.finfo(float).tiny)
     speed = np.linalg.norm(u, axis=1)
     figures: dict[str, Any] = {

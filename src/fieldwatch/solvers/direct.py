@@ -571,8 +571,10 @@ def solve_direct(
         return _no_answer(problem, diag, clock.elapsed, raise_on_failure)
     best = _choose(finals)
     for _ in range(refine):
-        only_mesh = best.res.converged and best.failures and all(
-            "evaluator cost" in f for f in best.failures
+        only_mesh = (
+            best.res.converged
+            and best.failures
+            and all("evaluator cost" in f for f in best.failures)
         )
         if not only_mesh or out_of_time(best.name, problem.duration):
             break
@@ -629,8 +631,7 @@ def _match_periods(problem, S, motion, build, records, name, say, deadline):
 def _no_answer(problem: Problem, diag: dict[str, Any], wall: float, raise_: bool) -> Solution:
     """No full-horizon solve was made (time limit): report the robot held at p0, unverified."""
     message = (
-        "time limit reached before any full-horizon solve; raise time_limit, or give fewer "
-        "starts"
+        "time limit reached before any full-horizon solve; raise time_limit, or give fewer starts"
     )
     if raise_:
         raise SolverError(message)
@@ -680,21 +681,30 @@ def _solution(problem: Problem, best: _Final, diag: dict[str, Any], wall: float)
         h_max=float(np.max(np.diff(tr.mesh))),
     )
     if best.ok:
-        status, message = STATUS_OK, (
-            f"IPOPT converged from start {best.name!r} in {res.iterations} iterations; "
-            f"J = {ev.cost:.10g} verified by the evaluator"
+        status, message = (
+            STATUS_OK,
+            (
+                f"IPOPT converged from start {best.name!r} in {res.iterations} iterations; "
+                f"J = {ev.cost:.10g} verified by the evaluator"
+            ),
         )
     elif not res.converged:
         why = " (stopped by the time limit)" if res.status == "User_Requested_Stop" else ""
-        status, message = STATUS_NOT_CONVERGED, (
-            f"IPOPT did not converge from any start (best: {best.name!r}, status "
-            f"{res.status}{why}); try more iterations (max_iter), other starts, or a finer mesh"
+        status, message = (
+            STATUS_NOT_CONVERGED,
+            (
+                f"IPOPT did not converge from any start (best: {best.name!r}, status "
+                f"{res.status}{why}); try more iterations (max_iter), other starts, or a finer mesh"
+            ),
         )
     else:
-        status, message = STATUS_NOT_VERIFIED, (
-            f"IPOPT converged from {best.name!r} but verification failed: "
-            + "; ".join(best.failures)
-            + " (try more intervals)"
+        status, message = (
+            STATUS_NOT_VERIFIED,
+            (
+                f"IPOPT converged from {best.name!r} but verification failed: "
+                + "; ".join(best.failures)
+                + " (try more intervals)"
+            ),
         )
     return Solution(
         scenario=problem.name,

@@ -81,6 +81,11 @@ def sweep_guess(problem: Problem, path: Path, t: np.ndarray) -> np.ndarray:
 DEFAULT_INITIAL_NODES = 200
 #: default cap on mesh nodes (solve_bvp's max_nodes)
 DEFAULT_MAX_NODES = 50_000
+
+#: polish: default cap on mesh nodes, per node of the solution polished (paper-c's
+#: 200 s direct answer has 11,077 samples; solve_bvp needs 113,138 nodes to meet
+#: tol = 1e-6 on it)
+POLISH_NODES_PER_SAMPLE = 15
 #: relative drift of the Hamiltonian allowed in a verified solution
 HAMILTONIAN_RTOL = 1e-4
 
@@ -389,6 +394,7 @@ def solve_indirect(
     progress: Progress | None = None,
     raise_on_failure: bool = False,
     time_limit: float | None = None,
+    first_verified: bool = False,
 ) -> Solution:
     """Solve the necessary conditions (16) from several starts; return the best verified one.
 
@@ -414,6 +420,10 @@ def solve_indirect(
     time_limit : float, optional
         Seconds after which no new attempt is started (a running solve_bvp
         finishes first); the candidates not tried are listed as such.
+    first_verified : bool
+        Stop at the first candidate that verifies (for :func:`polish`, whose
+        candidates are two views of one answer); the rest are listed as not
+        tried.
 
     Returns
     -------
@@ -444,7 +454,12 @@ def solve_indirect(
         return time_limit is not None and clock.elapsed > time_limit
 
     for k, cand in enumerate(cands, start=1):
-        if out_of_time():
+        if out_of_time() or (first_verified and best is not None):
+            why = (
+                "an earlier candidate verified"
+                if best is not None and first_verified
+                else f"time limit of {time_limit:g} s reached"
+            )
             records.append(
                 {
                     "candidate": cand.label,
@@ -452,7 +467,7 @@ def solve_indirect(
                     "cost": None,
                     "verified": False,
                     "seconds": 0.0,
-                    "failures": [f"not tried: time limit of {time_limit:g} s reached"],
+                    "failures": [f"not tried: {why}"],
                 }
             )
             continue
@@ -518,7 +533,8 @@ def solve_indirect(
                     skipped := sum(
                         1
                         for r in records
-                        if r["failures"][:1] and r["failures"][0].startswith("not tried")
+                        if r["failures"][:1]
+                        and r["failures"][0].startswith("not tried: time limit")
                     )
                 )
                 else ""
@@ -545,6 +561,7 @@ def polish(
     *,
     tol: float = 1e-6,
     max_nodes: int | None = None,
+    time_limit: float | None = None,
     progress: Progress | None = None,
 ) -> Solution:
     """Polish another method's solution into a PMP-verified one.
@@ -560,7 +577,13 @@ def polish(
         cands.append(Candidate("its states and costates", mesh=start.t, y=y))
     cands.append(Candidate("its path, costates swept", path=path, mesh=start.t))
     return solve_indirect(
-        problem, candidates=cands, tol=tol, max_nodes=max_nodes, progress=progress
+        problem,
+        candidates=cands,
+        tol=tol,
+        max_nodes=max_nodes or max(DEFAULT_MAX_NODES, POLISH_NODES_PER_SAMPLE * start.t.size),
+        time_limit=time_limit,
+        progress=progress,
+        first_verified=True,
     )
 
 
