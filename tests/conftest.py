@@ -20,3 +20,11 @@ def paper_b():
 @pytest.fixture(scope="session")
 def paper_c():
     return load_scenario("paper-c")
+
+
+@pytest.fixture(scope="session")
+def paper_c_orbit(paper_c):
+    """paper-c's periodic loop of least average cost (about 20 s)."""
+    from fieldwatch.solvers.periodic import solve_periodic
+
+    return solve_periodic(paper_c.problem, radii=(0.4,), periods=(1.5,))

@@ -17,8 +17,8 @@ def problem():
 
 
 @pytest.fixture(scope="module")
-def orbit(problem):
-    return solve_periodic(problem, radii=(0.4,), periods=(1.5,))
+def orbit(paper_c_orbit):
+    return paper_c_orbit
 
 
 def test_orbit_is_verified(orbit):

@@ -63,8 +63,9 @@ LOOP_PERIOD = 1.5
 CONTINUATION_HORIZON = 20.0
 
 #: IPOPT iteration cap on the short-horizon solves of the continuation (on case C
-#: the starts that converged took 7–91 iterations, those that did not wandered)
-SHORT_MAX_ITER = 300
+#: the starts that converged took 7–91 iterations; those that did not, stay and
+#: line-0, wandered for 300 iterations and 100 s without converging)
+SHORT_MAX_ITER = 150
 
 
 # --------------------------------------------------------------------------- plain starts
