@@ -264,3 +264,44 @@ def test_compare_usage_error_exits_2(capsys):
     with pytest.raises(SystemExit) as info:
         main(["compare", "paper-a", "--methods"])
     assert info.value.code == 2
+
+
+def test_compare_passes_its_time_limit_to_every_solver_method(monkeypatch, capsys):
+    import fieldwatch.solvers as solvers
+
+    seen = {}
+
+    def fake_solve(scenario, *, method, time_limit=None, **kw):
+        seen[method] = time_limit
+        return bl.stay(scenario.problem, rtol=1e-6)
+
+    monkeypatch.setattr(solvers, "METHODS", ("first", "second"))
+    monkeypatch.setattr(solvers, "solve", fake_solve)
+    argv = ["compare", "paper-a", "--methods", "stay", "first", "second", "--json", "--quiet"]
+    assert main([*argv, "--time-limit", "7.5"]) == 0
+    assert seen == {"first": 7.5, "second": 7.5}
+    assert main(argv) == 0
+    assert seen == {"first": 900.0, "second": 900.0}  # the default, as for fieldwatch solve
+    capsys.readouterr()
+
+
+def test_compare_time_limit_stops_a_real_solver(capsys):
+    # far too short for any IPOPT solve: the direct method reports that, as a failed row
+    code = main(
+        ["compare", "paper-a", "--methods", "stay", "direct", "--time-limit", "0.001", "--json"]
+    )
+    out, err = capsys.readouterr()
+    assert code == 0
+    rows = {r["method"]: r for r in json.loads(out)["rows"]}
+    assert rows["stay"]["success"] is True
+    assert rows["direct"]["success"] is False and rows["direct"]["cost"] is None
+    assert "time limit reached before any full-horizon solve" in rows["direct"]["message"]
+    assert rows["direct"]["wall_time"] < 30
+
+
+@pytest.mark.parametrize("limit", ["0", "-1", "nan"])
+def test_compare_refuses_a_time_limit_not_above_zero(capsys, limit):
+    code = main(["compare", "paper-a", "--methods", "stay", "--time-limit", limit])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    assert "time_limit must be a number > 0" in err and "Traceback" not in err

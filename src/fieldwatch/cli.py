@@ -182,7 +182,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     methods = check_methods(args.methods)
     if args.plot is not None and not FilePath(args.plot).resolve().parent.is_dir():
         raise InputError(f"--plot {args.plot!r}: no such directory", param="plot")
-    rows = compare(scenario, methods, progress=_progress_printer(args.quiet))
+    rows = compare(
+        scenario, methods, time_limit=args.time_limit, progress=_progress_printer(args.quiet)
+    )
     if args.json:
         print(json.dumps(as_json(scenario.name, rows)))
     else:
@@ -303,6 +305,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="M",
         help="baselines (stay best-spot loop lawnmower greedy random-loops) and solver "
         "methods to run (default all)",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=900.0,
+        metavar="S",
+        help="seconds for each solver method: it starts no new attempt after S (default 900)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE", help="write a bar chart (PNG)")

@@ -112,6 +112,7 @@ def compare(
     scenario: Scenario,
     methods: Sequence[str] | None = None,
     *,
+    time_limit: float | None = None,
     progress: Progress | None = None,
 ) -> list[Row]:
     """Run each method on the scenario; one :class:`Row` per method, in the order given.
@@ -121,11 +122,25 @@ def compare(
     scenario : Scenario
     methods : sequence of str, optional
         Baseline names and solver methods (default :func:`all_methods`).
+    time_limit : float, optional
+        Seconds for each solver method, passed to
+        :func:`fieldwatch.solvers.solve` as its ``time_limit`` (no new attempt
+        is started after it; the best verified answer so far is returned).
+        Baselines have no limit: each search's cost is bounded by design.
     progress : callable, optional
         Receives one line as each method finishes.
+
+    Raises
+    ------
+    InputError
+        An unknown or repeated method, or ``time_limit`` not > 0.
     """
     from .solvers import solve
 
+    if time_limit is not None and not (
+        isinstance(time_limit, (int, float)) and not isinstance(time_limit, bool) and time_limit > 0
+    ):
+        raise InputError(f"time_limit must be a number > 0; got {time_limit!r}", param="time_limit")
     progress = progress or (lambda message: None)
     rows = []
     for m in check_methods(methods):
@@ -135,7 +150,7 @@ def compare(
             if kind == "baseline":
                 sol = run_baseline(scenario.problem, m)
             else:
-                sol = solve(scenario, method=m)
+                sol = solve(scenario, method=m, time_limit=time_limit)
             message = sol.message
         except Exception as exc:  # a failure is a row, never the end of the comparison
             sol, message = None, f"{type(exc).__name__}: {exc}"
