@@ -82,3 +82,60 @@ def test_solve_default_is_auto_direct_then_polish(tmp_path, capsys):
     # direct and indirect agree on J (issue: <= 1e-4 relative; measured ~1e-10)
     assert abs(diag["direct"]["cost"] - summary["cost"]) <= 1e-4 * summary["cost"]
     assert summary["cost"] == pytest.approx(2791.4712, rel=1e-6)
+
+
+class _Stream:
+    """A stand-in for stderr: records what is written, says whether it is a terminal."""
+
+    def __init__(self, tty: bool):
+        self.tty, self.text = tty, ""
+
+    def isatty(self) -> bool:
+        return self.tty
+
+    def write(self, s: str) -> None:
+        self.text += s
+
+    def flush(self) -> None:
+        pass
+
+
+def _feed(printer, clock_values):
+    times = iter(clock_values)
+    printer._clock = lambda: next(times)
+    printer.start = 0.0
+    printer("direct: start loop (1/1)")
+    for k in range(4):
+        printer(f"direct loop: iter {k:4d}  objective 1.0  infeasibility 1e-3")
+    printer("direct loop: verifying")
+    printer.close()
+
+
+def test_ipopt_iterations_share_one_updating_line_on_a_terminal():
+    from fieldwatch.cli import _ProgressPrinter
+
+    stream = _Stream(tty=True)
+    _feed(_ProgressPrinter(False, stream), [0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    lines = stream.text.split("\n")
+    assert lines[0].endswith("direct: start loop (1/1)")
+    # the four iterations on one line, each overwriting the last (\r, clear to end)
+    assert lines[1].count("\r") == 4 and lines[1].count("iter") == 4
+    assert lines[1].endswith("iter    3  objective 1.0  infeasibility 1e-3\x1b[K")
+    assert lines[2].endswith("direct loop: verifying")
+    assert lines[3] == ""
+
+
+def test_ipopt_iterations_are_thinned_in_a_log_and_quiet_prints_nothing():
+    from fieldwatch.cli import ITERATION_LINE_EVERY, _ProgressPrinter
+
+    stream = _Stream(tty=False)
+    step = 0.4 * ITERATION_LINE_EVERY
+    _feed(_ProgressPrinter(False, stream), [k * step for k in range(6)])
+    lines = stream.text.splitlines()
+    assert "\r" not in stream.text
+    # iterations at 0.4, 0.8, 1.2, 1.6 intervals: the first, then the first a whole interval on
+    assert [line.split("iter")[1].split()[0] for line in lines if "iter" in line] == ["0", "3"]
+    assert lines[-1].endswith("direct loop: verifying")
+    quiet = _Stream(tty=False)
+    _feed(_ProgressPrinter(True, quiet), [0.0] * 6)
+    assert quiet.text == ""

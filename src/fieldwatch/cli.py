@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 import sys
 from collections.abc import Sequence
 
@@ -118,31 +120,75 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _progress_printer(quiet: bool):
-    """Progress lines on stderr, stamped with the elapsed time."""
-    import time
+#: IPOPT's per-iteration progress messages (from the direct solver)
+_ITERATION = re.compile(r"\biter\s+\d+\b")
 
-    start = time.perf_counter()
+#: away from a terminal, at most one iteration line per this many seconds
+ITERATION_LINE_EVERY = 5.0
 
-    def show(message: str) -> None:
-        if not quiet:
-            print(f"[{time.perf_counter() - start:7.1f} s] {message}", file=sys.stderr, flush=True)
 
-    return show
+class _ProgressPrinter:
+    """Progress on stderr, stamped with the elapsed time.
+
+    IPOPT's iteration messages share one updating line on a terminal (each
+    overwrites the last; the next other message starts a new line). Away from
+    a terminal (a log file) they are thinned to one every
+    ``ITERATION_LINE_EVERY`` seconds, so that a long solve's log stays short.
+    """
+
+    def __init__(self, quiet: bool, stream=None):
+        import time
+
+        self._clock = time.perf_counter
+        self.start = self._clock()
+        self.quiet = quiet
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._open_line = False  # an iteration line is showing, without its newline
+        self._last_iteration_line = -math.inf
+
+    def __call__(self, message: str) -> None:
+        if self.quiet:
+            return
+        now = self._clock() - self.start
+        line = f"[{now:7.1f} s] {message}"
+        if _ITERATION.search(message):
+            if self.tty:
+                self.stream.write("\r" + line + "\x1b[K")
+                self._open_line = True
+            elif now - self._last_iteration_line >= ITERATION_LINE_EVERY:
+                self.stream.write(line + "\n")
+                self._last_iteration_line = now
+        else:
+            self.stream.write(("\n" if self._open_line else "") + line + "\n")
+            self._open_line = False
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End an open iteration line (before printing a summary)."""
+        if self._open_line and not self.quiet:
+            self.stream.write("\n")
+            self.stream.flush()
+        self._open_line = False
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
     from .solvers import solve
 
     scenario = load_scenario(args.scenario)
-    solution = solve(
-        scenario,
-        method=args.method,
-        tol=args.tol,
-        max_nodes=args.max_nodes,
-        time_limit=args.time_limit,
-        progress=_progress_printer(args.quiet),
-    )
+    progress = _ProgressPrinter(args.quiet)
+    try:
+        solution = solve(
+            scenario,
+            method=args.method,
+            tol=args.tol,
+            max_nodes=args.max_nodes,
+            time_limit=args.time_limit,
+            verbose=args.verbose,
+            progress=progress,
+        )
+    finally:
+        progress.close()
     if not solution.success:
         print(f"fieldwatch: no verified solution: {solution.message}", file=sys.stderr)
         return EXIT_FAILED
@@ -182,9 +228,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     methods = check_methods(args.methods)
     if args.plot is not None and not FilePath(args.plot).resolve().parent.is_dir():
         raise InputError(f"--plot {args.plot!r}: no such directory", param="plot")
-    rows = compare(
-        scenario, methods, time_limit=args.time_limit, progress=_progress_printer(args.quiet)
-    )
+    progress = _ProgressPrinter(args.quiet)
+    try:
+        rows = compare(scenario, methods, time_limit=args.time_limit, progress=progress)
+    finally:
+        progress.close()
     if args.json:
         print(json.dumps(as_json(scenario.name, rows)))
     else:
@@ -238,6 +286,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="start no new attempt after S seconds (default 900)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument(
+        "--verbose",
+        action="store_true",
+        help="also print IPOPT's own log (direct and auto methods)",
+    )
     p.add_argument(
         "--plot", action="store_true", help="also write maps.png, field.png, diagnostics.png"
     )

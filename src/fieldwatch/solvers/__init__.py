@@ -24,11 +24,13 @@ def solve(
     tol: float | None = None,
     max_nodes: int | None = None,
     time_limit: float | None = None,
+    verbose: bool = False,
     progress: Progress | None = None,
 ) -> Solution:
     """Solve a scenario with the named method, using its ``[solver]`` and ``[guess]`` settings.
 
-    Arguments given here override the scenario's.
+    Arguments given here override the scenario's. ``verbose`` prints IPOPT's
+    own log (the direct and auto methods).
     """
     settings = dict(scenario.solver)
     if tol is not None:
@@ -53,7 +55,9 @@ def solve(
     if method == "direct":
         from .direct import solve_direct
 
-        return solve_direct(scenario.problem, time_limit=time_limit, progress=progress)
+        return solve_direct(
+            scenario.problem, time_limit=time_limit, verbose=verbose, progress=progress
+        )
     if method == "auto":
         from .auto import solve_auto
 
@@ -63,5 +67,6 @@ def solve(
             max_nodes=settings.get("max_nodes"),
             time_limit=time_limit,
             progress=progress,
+            direct_options={"verbose": verbose},
         )
     raise InputError(f"method must be one of {list(METHODS)}; got {method!r}", param="method")
