@@ -11,10 +11,9 @@ stopped after ``--timeout`` seconds. The figure ``OUT/CASE.png`` shows the
 uncertainty maps at the scenario's plot times (the paper's), one colour scale
 for all panels.
 
-A case without a verified solution (paper-c, until the solver handles it) is
-skipped and said so; its PNG is not written, and an older one is left as it
-is. As soon as ``fieldwatch solve paper-c`` succeeds, running this script
-again draws it.
+A case without a verified solution is skipped and said so; its PNG is not
+written, and an older one is left as it is. Solving all three takes about
+5 minutes (paper-c's 200 s horizon takes 4 of them).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Tests for the direct solver (Radau collocation + IPOPT).
 
-Fast cases only (paper-a, paper-b, short horizons); case C's 200 s run is in
-``benchmarks/direct_paper_c.py``.
+Fast cases only (paper-a, paper-b, short horizons); case C's 200 s run is
+checked in ``test_paper_c.py`` (and timed in ``benchmarks/direct_paper_c.py``).
 """
 
 from __future__ import annotations
