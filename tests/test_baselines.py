@@ -2,7 +2,7 @@
 
 Each baseline's trajectory must start at p0, span [t0, tf] and re-cost to the
 reported J from its samples alone; the speed searches must really minimise;
-and on the paper's cases A and B the indirect solver must do at least as well
+and on the paper's cases A and B the indirect and direct solvers must do at least as well
 as every baseline.
 """
 
@@ -80,6 +80,14 @@ def test_indirect_solver_is_at_or_below_every_baseline(runs, indirect, case):
     assert all(gap >= -1e-9 * sol.cost for gap in worst_gap.values()), worst_gap
     # and the best baseline is not far off: the comparison is not vacuous
     assert min(worst_gap.values()) < 0.01 * sol.cost
+
+
+@pytest.mark.parametrize("case", ["paper-a", "paper-b"])
+def test_direct_solver_is_at_or_below_every_baseline(runs, scenarios, case):
+    sol = solve(scenarios[case], method="direct")
+    assert sol.success, sol.message
+    gaps = {name: b.cost - sol.cost for name, b in runs[case].items()}
+    assert all(gap >= -1e-9 * sol.cost for gap in gaps.values()), gaps
 
 
 def _speed_cost(problem, loop, v):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fieldwatch.baselines import BASELINES, run_baseline
 from fieldwatch.riccati import evaluate
 from fieldwatch.solvers.direct import solve_direct
 from fieldwatch.trajectory import path_from_callables
@@ -75,3 +76,19 @@ def test_paper_c_flies_the_periodic_loop_of_least_average_cost(sol_c, paper_c, p
     assert rate == pytest.approx(orbit.average_cost, rel=1e-4)  # measured: 1e-6
     # the whole horizon costs ρ·200 plus what the start and the end add
     assert sol.cost == pytest.approx(200.0 * orbit.average_cost, rel=5e-3)
+
+
+#: the baselines compared here: all but ``random-loops``, whose re-costing of the winning
+#: fast loop by the evaluator alone takes over a minute on case C (its J, 114,257, is in
+#: benchmarks/RESULTS.md, beside this answer's)
+CHEAP_BASELINES = ("stay", "best-spot", "loop", "lawnmower", "greedy")
+
+
+def test_paper_c_is_at_or_below_the_baselines(sol_c, paper_c):
+    assert set(CHEAP_BASELINES) | {"random-loops"} == set(BASELINES)
+    costs = {name: run_baseline(paper_c.problem, name).cost for name in CHEAP_BASELINES}
+    assert sol_c.success, sol_c.message
+    gaps = {name: cost - sol_c.cost for name, cost in costs.items()}
+    assert all(gap > 0 for gap in gaps.values()), gaps
+    # measured: best-spot comes closest, 116,945 against 109,076
+    assert min(costs.values()) < 1.1 * sol_c.cost
