@@ -35,13 +35,13 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 from scipy.interpolate import CubicHermiteSpline
 
-from .errors import InputError, invalid
-from .field import pointwise_variance
-from .problem import Problem, as_array
-from .riccati import evaluate, riccati_rhs
-from .scenario import Scenario, load_scenario
-from .solution import Solution, load_solution
-from .trajectory import Path, path_from_samples
+from ..errors import InputError, invalid
+from ..field import pointwise_variance
+from ..problem import Problem, as_array
+from ..riccati import evaluate, riccati_rhs
+from ..scenario import Scenario, load_scenario
+from ..solution import Solution, load_solution
+from ..trajectory import Path, path_from_samples
 
 #: colour maps: uncertainty (sequential, dark where it is low) and field (diverging about 0)
 UNCERTAINTY_CMAP = "viridis"
@@ -521,7 +521,7 @@ def sample_field(problem: Problem, times: Any, seed: int = 0, steps: int = 2000)
         The grid times used.
     x : ndarray, shape (k, n)
     """
-    from .simulate import simulate
+    from ..simulate import simulate
 
     tau = np.asarray(times, dtype=float).reshape(-1)
     end = max(float(tau.max()), problem.t0 + 1e-3 * problem.duration)

@@ -1,0 +1,27 @@
+"""Pictures of a solved run (being split into one module per idea)."""
+
+from .maps import (  # noqa: F401
+    FIGURE_FILES,
+    MAX_FRAMES,
+    WHAT_CHOICES,
+    MapArtists,
+    Run,
+    animate,
+    candidate_costs,
+    check_times,
+    field_times,
+    load_run,
+    plot_candidates,
+    plot_costates,
+    plot_diagnostics,
+    plot_field,
+    plot_hamiltonian,
+    plot_speed,
+    plot_trace,
+    plot_uncertainty,
+    plot_uncertainty_panels,
+    sample_field,
+    uncertainty,
+    uncertainty_label,
+    write_figures,
+)
