@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtri
 
-from .errors import InputError, invalid
+from .errors import invalid
 from .kalman import (
     Estimate,
     Readings,
@@ -444,7 +444,7 @@ class _Progress:
             sys.stderr.flush()
 
 
-# --------------------------------------------------------------------------- reports and pictures
+# --------------------------------------------------------------------------- reports
 
 
 def summary(sim: Simulation, level: float = 0.95) -> dict[str, Any]:
@@ -516,121 +516,6 @@ def format_summary(s: dict[str, Any], label: str) -> list[str]:
     return lines
 
 
-def plot_error(sim: Simulation, ax=None, level: float = 0.95):
-    """Predicted ``tr(MΣ(t))`` against the measured mean error with its band; returns ``ax``."""
-    if ax is None:
-        from matplotlib.figure import Figure
-
-        ax = Figure(figsize=(8, 4.5), layout="constrained").add_subplot()
-    lo, hi = sim.band(level)
-    top = [hi.max()]
-    if sim.errors.shape[1]:
-        ax.plot(sim.t, sim.errors[:, 0], color="0.75", lw=0.4, alpha=0.6, label="one run")
-    ax.fill_between(
-        sim.t, lo, hi, color="C0", alpha=0.3, lw=0, label=f"{level:.0%} band of the mean"
-    )
-    ax.plot(sim.t, sim.mean_error, color="C0", lw=1.0, label=f"measured mean, {sim.runs} runs")
-    if sim.predicted is not None:
-        ax.plot(sim.t, sim.predicted, "k--", lw=1.2, label="predicted tr(MΣ(t)), Theorem 1")
-        top.append(sim.predicted.max())
-    ax.set_ylim(0, 1.25 * max(top))
-    ax.set_xlim(sim.t[0], sim.t[-1])
-    ax.set_xlabel("t")
-    ax.set_ylabel("∫ (φ̂ − φ)² dq")
-    ax.set_title("Field error: predicted and measured")
-    ax.legend(loc="upper right", fontsize="small")
-    return ax
-
-
-def _panel_size(problem: Problem, columns: int) -> tuple[float, float]:
-    """Figure size for two rows of ``columns`` maps of the domain, 3 inches wide each."""
-    d = problem.domain
-    aspect = (d.y[1] - d.y[0]) / (d.x[1] - d.x[0])
-    return 3.0 * columns + 1.5, 2 * 3.0 * aspect + 1.2
-
-
-def _image(ax, grid: np.ndarray, values: np.ndarray, **kwargs):
-    """``values`` on the points of ``Domain.grid`` as an image, one cell centred on each."""
-    x, y = grid[0, :, 0], grid[:, 0, 1]
-    dx, dy = (x[-1] - x[0]) / max(x.size - 1, 1), (y[-1] - y[0]) / max(y.size - 1, 1)
-    extent = (x[0] - dx / 2, x[-1] + dx / 2, y[0] - dy / 2, y[-1] + dy / 2)
-    im = ax.imshow(values, origin="lower", extent=extent, interpolation="nearest", **kwargs)
-    ax.set_xlim(x[0], x[-1])
-    ax.set_ylim(y[0], y[-1])
-    return im
-
-
-def plot_fields(
-    problem: Problem, sim: Simulation, times: Any, run: int = 0, nx: int = 50, fig=None
-):
-    """True field ``C(q)x(t)`` (top row) and its estimate ``C(q)x̂(t)`` (bottom) at ``times``.
-
-    The robot is the yellow circle, its path so far the black line, the basis
-    centres the crosses. Returns the figure.
-    """
-    from matplotlib.figure import Figure
-
-    if not 0 <= run < sim.x.shape[1]:
-        raise invalid("run", f"must be one of the {sim.x.shape[1]} kept runs; got {run}")
-    k = sim.index(times)
-    if fig is None:
-        fig = Figure(figsize=_panel_size(problem, k.size))
-    axes = fig.subplots(2, k.size, squeeze=False, sharex=True, sharey=True)
-    fig.subplots_adjust(left=0.05, right=0.86, bottom=0.08, top=0.92, wspace=0.15, hspace=0.3)
-    grid = problem.domain.grid(nx)
-    Cq = problem.C(grid)
-    fields = [np.einsum("abi,ti->tab", Cq, a[k, run]) for a in (sim.x, sim.xhat)]
-    vmax = max(float(np.max(np.abs(f))) for f in fields) or 1.0
-    mesh = None
-    for row, (f, name) in enumerate(zip(fields, ("true φ", "estimate φ̂"), strict=True)):
-        for col, kk in enumerate(k):
-            ax = axes[row, col]
-            mesh = _image(ax, grid, f[col], cmap="RdBu_r", vmin=-vmax, vmax=vmax)
-            ax.plot(sim.p[: kk + 1, 0], sim.p[: kk + 1, 1], "k-", lw=1)
-            ax.plot(*sim.p[kk], "o", ms=8, mfc="yellow", mec="k")
-            ax.plot(problem.basis.centres[:, 0], problem.basis.centres[:, 1], "k+", ms=8)
-            ax.set_aspect("equal")
-            ax.set_title(f"{name}, t = {sim.t[kk]:.4g}", fontsize="small")
-    fig.colorbar(mesh, ax=axes, shrink=0.8, label="φ")
-    return fig
-
-
-def plot_estimate(problem: Problem, est: Estimate, times: Any, nx: int = 50, fig=None):
-    """The field estimate ``C(q)x̂(t)`` (top row) and its standard deviation (bottom) at ``times``.
-
-    The black line is the robot's path (the readings' positions) up to each
-    time. Returns the figure.
-    """
-    from matplotlib.figure import Figure
-
-    tau = as_array(times, "times").reshape(-1)
-    grid, phi, var = est.field(tau, nx)
-    if fig is None:
-        fig = Figure(figsize=_panel_size(problem, tau.size))
-    axes = fig.subplots(2, tau.size, squeeze=False, sharex=True, sharey=True)
-    fig.subplots_adjust(left=0.05, right=0.86, bottom=0.08, top=0.92, wspace=0.15, hspace=0.3)
-    vmax = float(np.max(np.abs(phi))) or 1.0
-    std = np.sqrt(np.clip(var, 0.0, None))
-    top = bottom = None
-    for col, tc in enumerate(tau):
-        upto = est.t <= tc
-        for row, ax in enumerate(axes[:, col]):
-            if row == 0:
-                top = _image(ax, grid, phi[col], cmap="RdBu_r", vmin=-vmax, vmax=vmax)
-                ax.set_title(f"estimate φ̂, t = {tc:.4g}", fontsize="small")
-            else:
-                bottom = _image(ax, grid, std[col], cmap="viridis", vmin=0.0, vmax=std.max())
-                ax.set_title(f"std of φ̂, t = {tc:.4g}", fontsize="small")
-            ax.plot(est.p[upto, 0], est.p[upto, 1], "k-", lw=1)
-            if upto.any():
-                ax.plot(*est.p[upto][-1], "o", ms=8, mfc="yellow", mec="k")
-            ax.plot(problem.basis.centres[:, 0], problem.basis.centres[:, 1], "k+", ms=8)
-            ax.set_aspect("equal")
-    fig.colorbar(top, ax=axes[0, :], shrink=0.8, label="φ̂")
-    fig.colorbar(bottom, ax=axes[1, :], shrink=0.8, label="std")
-    return fig
-
-
 # --------------------------------------------------------------------------- the command line
 
 
@@ -649,22 +534,17 @@ def resolve_target(ref: str, trajectory: str | None = None) -> tuple[Scenario, P
     """
     from pathlib import Path as FilePath
 
-    from .solution import load_solution
+    from .plot.run import load_run
 
-    d = FilePath(ref)
-    if d.is_dir():
+    if FilePath(ref).is_dir():
         if trajectory is not None:
             raise invalid(
                 "--trajectory", f"cannot be combined with a run directory ({ref}): it has its own"
             )
-        if not (d / "scenario.toml").is_file():
-            raise InputError(f"run directory {ref!r}: missing scenario.toml", param="run_dir")
-        scenario = load_scenario(d / "scenario.toml")
-        sol = load_solution(d)
-        path = path_from_samples(sol.t, sol.p, sol.u)
-        status = "verified" if sol.success else "NOT verified"
-        label = f"run directory {ref} ({sol.method}, {status})"
-        return scenario, path, f"{scenario.name}: along the solved trajectory of {label}"
+        run = load_run(ref)
+        status = "verified" if run.solution.success else "NOT verified"
+        label = f"run directory {ref} ({run.solution.method}, {status})"
+        return run.scenario, run.path, f"{run.name}: along the solved trajectory of {label}"
     scenario = load_scenario(ref)
     if trajectory is not None:
         t, p, u = read_trajectory_csv(trajectory)
@@ -695,6 +575,8 @@ def write_outputs(out_dir, scenario: Scenario, sim: Simulation, times: Any, repo
     ``summary.json`` into ``out_dir``; returns the paths."""
     import json
     from pathlib import Path as FilePath
+
+    from .plot.simulation import plot_error, plot_fields
 
     out = FilePath(out_dir)
     try:
@@ -735,6 +617,8 @@ def write_estimate_outputs(out_dir, scenario: Scenario, est: Estimate, times: An
     expectation of ``∫_Q (φ̂ − φ)² dq`` (Theorem 1). Returns the paths.
     """
     from pathlib import Path as FilePath
+
+    from .plot.simulation import plot_estimate
 
     out = FilePath(out_dir)
     try:
