@@ -507,7 +507,8 @@ def solve_indirect(
             + "; ".join(f"{r['candidate']}: {r['failures'][0]}" for r in records)
             + f"). Try a larger max_nodes (now {max_nodes}), a looser tol (now {tol:g}), "
             + (f"a longer time limit (now {time_limit:g} s), " if time_limit else "")
-            + "a [guess] in the scenario, or --method direct."
+            + "a [guess] in the scenario, or --method auto (direct collocation first, then "
+            + "this method from its answer)."
         )
         if raise_on_failure:
             raise SolverError(message)
