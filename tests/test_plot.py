@@ -25,7 +25,9 @@ from fieldwatch.plot import (  # noqa: E402
     Run,
     animate,
     candidate_costs,
+    detail_window,
     load_run,
+    motion_period,
     plot_candidates,
     plot_diagnostics,
     plot_field,
@@ -198,8 +200,11 @@ def test_diagnostics_draw_the_solutions_arrays(run):
     np.testing.assert_array_equal(lines["lam0"].get_ydata(), sol.lam[:, 0])
     np.testing.assert_array_equal(lines["lam1"].get_ydata(), sol.lam[:, 1])
     np.testing.assert_array_equal(lines["Lam00"].get_ydata(), sol.Lam[:, 0, 0])
-    for line in lines.values():
-        np.testing.assert_array_equal(line.get_xdata(), sol.t)
+    for gid, line in lines.items():
+        if gid == "path":
+            np.testing.assert_array_equal(line.get_xydata(), sol.p)
+        else:
+            np.testing.assert_array_equal(line.get_xdata(), sol.t)
     # paper-a's solve tries several candidates: a bar per cost, the chosen one highlighted
     records = [r for r in sol.diagnostics["candidates"] if r["cost"] is not None]
     assert len(records) > 1
@@ -218,6 +223,110 @@ def test_diagnostics_without_several_candidates_has_no_bar_chart(run):
     assert not [p for ax in fig.axes for p in ax.patches if p.get_gid() == "candidates"]
     ax = plot_candidates(single)
     assert "no candidate costs" in ax.texts[0].get_text()
+
+
+def _looping(run, periods: int, period: float = 1.5, knots: int = 60) -> Run:
+    """``run``'s scenario over ``periods × period`` seconds, the robot circling every ``period`` s.
+
+    Synthetic arrays, ``knots`` samples a period: ``p`` a circle of radius 3
+    about (25, 25), ``u = ṗ``, ``λ = −u`` (as at an optimum), ``tr(MΣ)``, ``Λ``
+    and a flat ``H`` with the motion's period.
+    """
+    pr = run.problem.replace(tf=run.problem.t0 + periods * period)
+    t = np.linspace(pr.t0, pr.tf, periods * knots + 1)
+    w = 2 * np.pi / period
+    c, s = np.cos(w * (t - pr.t0)), np.sin(w * (t - pr.t0))
+    p = 25.0 + 3.0 * np.column_stack([c, s])
+    u = 3.0 * w * np.column_stack([-s, c])
+    n = pr.n
+    sol = dataclasses.replace(
+        run.solution,
+        t=t,
+        p=p,
+        u=u,
+        Sigma=np.broadcast_to(pr.Sigma0, (t.size, n, n)).copy(),
+        trace_MSigma=100.0 + 10.0 * s,
+        lam=-u,
+        Lam=(1.0 + 0.5 * c)[:, None, None] * np.eye(n),
+        H=5.0 + 1e-9 * c,
+        diagnostics={},
+    )
+    return Run(dataclasses.replace(run.scenario, problem=pr), sol)
+
+
+def test_motion_period_and_detail_window_follow_the_rule(run):
+    loop = _looping(run, periods=40)
+    # independent truth: the circle's period; mid-horizon, 4 periods wide
+    assert motion_period(loop) == pytest.approx(1.5, rel=1e-3)
+    a, b = detail_window(loop)
+    assert (a + b) / 2 == pytest.approx(30.0, abs=1e-9)
+    assert b - a == pytest.approx(4 * 1.5, rel=1e-3)
+    assert detail_window(loop, periods=2)[1] - detail_window(loop, periods=2)[0] == pytest.approx(
+        3.0, rel=1e-3
+    )
+    # 12 periods or fewer: the whole horizon is readable, no window
+    assert detail_window(_looping(run, periods=10)) is None
+    # paper-a flies to the basis and parks: it hardly turns (numerical noise is no turn)
+    assert detail_window(run) is None
+    with pytest.raises(InputError, match="periods must satisfy"):
+        detail_window(loop, periods=0)
+
+
+def test_fast_loop_diagnostics_add_a_detail_window_with_the_solutions_data(run):
+    loop = _looping(run, periods=40)
+    sol = loop.solution
+    fig = plot_diagnostics(loop)
+    a, b = detail_window(loop)
+    inside = (sol.t >= a) & (sol.t <= b)
+    lines = {x.get_gid(): x for ax in fig.axes for x in ax.get_lines() if x.get_gid()}
+    expected = {
+        "trace_MSigma": sol.trace_MSigma,
+        "speed": np.linalg.norm(sol.u, axis=1),
+        "hamiltonian": sol.H,
+        "lam0": sol.lam[:, 0],
+        "lam1": sol.lam[:, 1],
+        "Lam00": sol.Lam[:, 0, 0],
+    }
+    for gid, y in expected.items():
+        # the whole horizon as before, and the same quantity over the window only
+        np.testing.assert_array_equal(lines[gid].get_xdata(), sol.t)
+        np.testing.assert_array_equal(lines[gid].get_ydata(), y)
+        detail = lines[gid + "_detail"]
+        np.testing.assert_array_equal(detail.get_xdata(), sol.t[inside])
+        np.testing.assert_array_equal(detail.get_ydata(), y[inside])
+        assert detail.axes.get_xlim() == pytest.approx((a, b))
+        assert lines[gid].axes.get_xlim() == pytest.approx((sol.t[0], sol.t[-1]))
+    np.testing.assert_array_equal(lines["path_detail"].get_xydata(), sol.p[inside])
+    # about 4 periods × 60 samples in the window
+    assert 4 * 60 - 2 <= inside.sum() <= 4 * 60 + 2
+    # the window is shaded on the five whole-horizon time series
+    spans = [x for ax in fig.axes for x in ax.patches if x.get_gid() == "detail_window"]
+    assert len(spans) == 5
+    for span in spans:
+        assert (span.get_x(), span.get_x() + span.get_width()) == pytest.approx((a, b))
+    titles = [sf._suptitle.get_text() for sf in fig.subfigs if sf._suptitle]
+    assert any("4 periods of the motion (T ≈ 1.5 s)" in text for text in titles)
+    assert _png_size(fig, 20) == _expected_pixels(fig, 20)
+
+
+def test_detail_window_can_be_chosen_or_refused(run):
+    sol = run.solution
+    # paper-a: none by default; one on request
+    fig = plot_diagnostics(run)
+    assert not [
+        x for ax in fig.axes for x in ax.get_lines() if str(x.get_gid()).endswith("_detail")
+    ]
+    fig = plot_diagnostics(run, detail=(1.0, 2.0))
+    lines = {x.get_gid(): x for ax in fig.axes for x in ax.get_lines() if x.get_gid()}
+    inside = (sol.t >= 1.0) & (sol.t <= 2.0)
+    np.testing.assert_array_equal(lines["speed_detail"].get_xdata(), sol.t[inside])
+    # a fast loop without the window: only the whole horizon, nothing shaded
+    fig = plot_diagnostics(_looping(run, 40), detail=None)
+    gids = [str(x.get_gid()) for ax in fig.axes for x in [*ax.get_lines(), *ax.patches]]
+    assert "speed" in gids and not [g for g in gids if "detail" in g]
+    for bad in ((2.0, 1.0), (-1.0, 1.0), "some", (1.0,)):
+        with pytest.raises(InputError, match="detail must"):
+            plot_diagnostics(run, detail=bad)
 
 
 # --------------------------------------------------------------------------- animation

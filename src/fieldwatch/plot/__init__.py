@@ -14,7 +14,8 @@ One module per idea, the public names re-exported here:
   horizon, GIF (Pillow) or MP4 (ffmpeg);
 - :mod:`.diagnostics`: :func:`plot_diagnostics` and its parts: ``tr(MΣ(t))``,
   ``‖u(t)‖``, the Hamiltonian (8), the costates, and the costs of the solver's
-  candidates;
+  candidates, with a detail window when the robot goes round many times
+  (:func:`detail_window`);
 - :mod:`.simulation`: the Monte Carlo's and the estimator's pictures
   (:func:`plot_error`, :func:`plot_fields`, :func:`plot_estimate`);
 - :mod:`.files`: :func:`write_figures`, the figure files of a run directory;
@@ -29,6 +30,8 @@ optional ``ax`` (or ``fig``) to draw into and returns what it drew.
 from .animation import MAX_FRAMES as MAX_FRAMES
 from .animation import animate as animate
 from .diagnostics import candidate_costs as candidate_costs
+from .diagnostics import detail_window as detail_window
+from .diagnostics import motion_period as motion_period
 from .diagnostics import plot_candidates as plot_candidates
 from .diagnostics import plot_costates as plot_costates
 from .diagnostics import plot_diagnostics as plot_diagnostics
