@@ -20,6 +20,7 @@ from PIL import Image  # noqa: E402
 from fieldwatch.cli import main  # noqa: E402
 from fieldwatch.errors import InputError  # noqa: E402
 from fieldwatch.field import pointwise_variance  # noqa: E402
+from fieldwatch.kalman import estimate  # noqa: E402
 from fieldwatch.plot import (  # noqa: E402
     MAX_FRAMES,
     Run,
@@ -30,12 +31,15 @@ from fieldwatch.plot import (  # noqa: E402
     motion_period,
     plot_candidates,
     plot_diagnostics,
+    plot_estimate,
     plot_field,
+    plot_fields,
     plot_uncertainty,
     plot_uncertainty_panels,
     sample_field,
     uncertainty,
 )
+from fieldwatch.simulate import simulate  # noqa: E402
 
 GALLERY_SCRIPT = Path(__file__).resolve().parents[1] / "docs" / "make_gallery.py"
 
@@ -364,6 +368,58 @@ def test_animation_options_are_checked(run, tmp_path, monkeypatch):
 def test_mp4_with_ffmpeg(run, tmp_path):
     out = animate(run, tmp_path / "a.mp4", frames=3, nx=10, dpi=30)
     assert out.stat().st_size > 0
+
+
+# --------------------------------------------------------------------------- simulation pictures
+
+
+@pytest.fixture(scope="module")
+def sim_a(run):
+    """3 seeded Monte Carlo runs of paper-a along its solved path, the first kept."""
+    return simulate(run.problem, run.path, runs=3, keep=1, seed=11, dt=0.05, predict=True)
+
+
+def test_simulated_fields_are_the_true_and_estimated_weights_on_the_grid(run, sim_a):
+    pr, sim = run.problem, sim_a
+    fig = plot_fields(pr, sim, [1.0, 5.0], nx=30)
+    axes = _map_axes(fig)
+    assert len(axes) == 4  # true (top) and estimate (bottom) at two times
+    k = sim.index([1.0, 5.0])
+    Cq = pr.C(pr.domain.grid(30))
+    truth = [Cq @ sim.x[kk, 0] for kk in k] + [Cq @ sim.xhat[kk, 0] for kk in k]
+    top = max(float(np.max(np.abs(f))) for f in truth)
+    for ax, kk, field in zip(axes, [*k, *k], truth, strict=True):
+        (im,) = ax.images
+        np.testing.assert_allclose(im.get_array(), field, rtol=1e-12, atol=1e-12)
+        assert im.get_clim() == pytest.approx((-top, top))  # one symmetric scale for all
+        np.testing.assert_array_equal(_by_gid(ax, "trajectory").get_xydata(), sim.p[: kk + 1])
+        np.testing.assert_array_equal(_by_gid(ax, "robot").get_xydata(), sim.p[kk : kk + 1])
+        np.testing.assert_array_equal(_by_gid(ax, "centres").get_xydata(), pr.basis.centres)
+    assert _png_size(fig, 20) == _expected_pixels(fig, 20)
+    with pytest.raises(InputError, match="run must be one of the 1 kept runs"):
+        plot_fields(pr, sim, [1.0], run=1)
+
+
+def test_estimate_pictures_show_the_estimate_and_its_standard_deviation(run, sim_a):
+    pr = run.problem
+    est = estimate(pr, sim_a.sample(0))
+    fig = plot_estimate(pr, est, [2.0, 8.0], nx=20)
+    axes = _map_axes(fig)
+    assert len(axes) == 4
+    grid, phi, var = est.field([2.0, 8.0], 20)
+    std = np.sqrt(var)
+    for ax, values, lo_hi in zip(
+        axes,
+        [phi[0], phi[1], std[0], std[1]],
+        [(-np.abs(phi).max(), np.abs(phi).max())] * 2 + [(0.0, std.max())] * 2,
+        strict=True,
+    ):
+        (im,) = ax.images
+        np.testing.assert_allclose(im.get_array(), values, rtol=1e-12, atol=1e-12)
+        assert im.get_clim() == pytest.approx(lo_hi)
+    upto = est.t <= 8.0
+    np.testing.assert_array_equal(_by_gid(axes[1], "trajectory").get_xydata(), est.p[upto])
+    np.testing.assert_array_equal(_by_gid(axes[3], "robot").get_xydata(), est.p[upto][-1:])
 
 
 # --------------------------------------------------------------------------- run directories
