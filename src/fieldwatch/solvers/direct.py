@@ -632,7 +632,8 @@ def _match_periods(problem, S, motion, build, records, name, say, deadline):
 def _no_answer(problem: Problem, diag: dict[str, Any], wall: float, raise_: bool) -> Solution:
     """No full-horizon solve was made (time limit): report the robot held at p0, unverified."""
     message = (
-        "time limit reached before any full-horizon solve; raise time_limit, or give fewer starts"
+        "time limit reached before any full-horizon solve; raise time_limit "
+        "(fieldwatch solve --time-limit), or give fewer starts"
     )
     if raise_:
         raise SolverError(message)
