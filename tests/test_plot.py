@@ -34,6 +34,7 @@ from fieldwatch.plot import (  # noqa: E402
     plot_estimate,
     plot_field,
     plot_fields,
+    plot_speed,
     plot_uncertainty,
     plot_uncertainty_panels,
     sample_field,
@@ -328,9 +329,11 @@ def test_detail_window_can_be_chosen_or_refused(run):
     fig = plot_diagnostics(_looping(run, 40), detail=None)
     gids = [str(x.get_gid()) for ax in fig.axes for x in [*ax.get_lines(), *ax.patches]]
     assert "speed" in gids and not [g for g in gids if "detail" in g]
-    for bad in ((2.0, 1.0), (-1.0, 1.0), "some", (1.0,)):
+    for bad in ((2.0, 1.0), (-1.0, 1.0), "some", (1.0,), (1.0, 1.0 + 1e-9)):
         with pytest.raises(InputError, match="detail must"):
             plot_diagnostics(run, detail=bad)
+    with pytest.raises(InputError, match="window must satisfy t0 <= start < end"):
+        plot_speed(run, window=(2.0, 1.0))
 
 
 # --------------------------------------------------------------------------- animation

@@ -79,8 +79,9 @@ def detail_window(
 
     The rule: with ``T`` the :func:`motion_period`, a horizon ``[t0, tf]``
     longer than ``above · T`` (12 periods) gets the window of ``periods · T``
-    (4 periods) centred on ``(t0 + tf) / 2``. A robot that parks, or turns
-    fewer than ``above`` times, needs none.
+    (4 periods) centred on ``(t0 + tf) / 2``. A robot that hardly turns (a
+    straight flight, then parked: no period), or a horizon of ``above`` periods
+    or fewer, needs none.
 
     Parameters
     ----------
@@ -104,9 +105,11 @@ def detail_window(
 
 
 def _samples(run: Run, window: tuple[float, float] | None):
-    """The solution's samples in ``window`` (all of them without one)."""
-    t = run.solution.t
-    return slice(None) if window is None else (t >= window[0]) & (t <= window[1])
+    """The solution's samples in ``window`` (all of them without one); checks ``window``."""
+    if window is None:
+        return slice(None)
+    a, b = _check_window(run, window)
+    return (run.solution.t >= a) & (run.solution.t <= b)
 
 
 def _time_axis(ax, run: Run, window, ylabel: str, title: str, from_zero: bool = False):
@@ -128,7 +131,8 @@ def _gid(name: str, window) -> str:
 def plot_trace(run: Run, ax=None, window: tuple[float, float] | None = None):
     """``tr(MΣ(t))`` (the running estimation cost) over time; returns ``ax``.
 
-    ``window = (a, b)``: only the samples in ``[a, b]``, the y range fitted to them.
+    ``window = (a, b)``: only the samples in ``[a, b]`` (``t0 <= a < b <= tf``, two
+    samples or more), the y range fitted to them.
     """
     ax = _new_ax(ax)
     sol, k = run.solution, _samples(run, window)
@@ -159,7 +163,8 @@ def plot_hamiltonian(run: Run, ax=None, window: tuple[float, float] | None = Non
         return _empty(ax, "no Hamiltonian in this run", "Hamiltonian H(t)")
     mean = float(np.mean(sol.H))
     drift = float(np.ptp(sol.H)) / max(abs(mean), 1e-300)
-    t, H = sol.t[_samples(run, window)], sol.H[_samples(run, window)]
+    k = _samples(run, window)
+    t, H = sol.t[k], sol.H[k]
     ax.plot(t, H, color="C2", gid=_gid("hamiltonian", window))
     centre = float(np.mean(H))
     half = max(0.05 * abs(centre), 0.6 * float(np.ptp(H)), 1e-12)
@@ -270,7 +275,8 @@ def plot_diagnostics(run: Run, fig=None, detail: Any = "auto") -> Figure:
         ``"auto"``: the window of :func:`detail_window`, which is 4 periods of
         the motion mid-horizon when the horizon holds more than 12 of them (a
         fast loop: the whole-horizon series are solid bands), else none.
-        None: none. ``(a, b)``: that window, ``t0 <= a < b <= tf``.
+        None: none. ``(a, b)``: that window, ``t0 <= a < b <= tf``, holding two or
+        more of the solution's samples.
 
     Returns
     -------
@@ -322,15 +328,20 @@ def _check_detail(run: Run, detail: Any) -> tuple[float, float] | None:
         if detail != "auto":
             raise invalid("detail", f"must be 'auto', None or (start, end); got {detail!r}")
         return detail_window(run)
-    if detail is None:
-        return None
-    t0, tf = float(run.solution.t[0]), float(run.solution.t[-1])
+    return None if detail is None else _check_window(run, detail, "detail")
+
+
+def _check_window(run: Run, window: Any, param: str = "window") -> tuple[float, float]:
+    """``(a, b)`` with ``t0 <= a < b <= tf`` and two or more of the solution's samples in it."""
+    t = run.solution.t
     try:
-        a, b = (float(x) for x in detail)
+        a, b = (float(x) for x in window)
     except (TypeError, ValueError):
-        raise invalid("detail", f"must be 'auto', None or (start, end); got {detail!r}") from None
-    if not t0 <= a < b <= tf:
-        raise invalid("detail", f"must satisfy t0 <= start < end <= tf = {tf:g}; got {[a, b]}")
+        raise invalid(param, f"must be (start, end) in the horizon; got {window!r}") from None
+    if not t[0] <= a < b <= t[-1]:
+        raise invalid(param, f"must satisfy t0 <= start < end <= tf = {t[-1]:g}; got {[a, b]}")
+    if np.count_nonzero((t >= a) & (t <= b)) < 2:
+        raise invalid(param, f"must hold two or more of the solution's times; got {[a, b]}")
     return a, b
 
 
