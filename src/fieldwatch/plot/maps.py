@@ -90,6 +90,15 @@ def map_title(run: Run, t: float, Sigma: np.ndarray, spacing: float | None = Non
     return f"t = {time_text(t, spacing)}   tr(MΣ) = {np.trace(run.problem.M @ Sigma):.4g}"
 
 
+def _draw(ax, run: Run, t: float, Sigma, grid, values, norm, trail: float | None):
+    """One uncertainty map at ``t``: contours, the last ``trail`` seconds of path, the robot."""
+    since = None if trail is None else t - trail
+    title = map_title(run, t, Sigma)
+    pr = run.problem
+    robot = run.position(t)
+    return draw_map(ax, pr, grid, values, norm, UNCERTAINTY_CMAP, run.trail(t, since), robot, title)
+
+
 def plot_uncertainty(
     run: Run,
     t: float,
@@ -129,18 +138,7 @@ def plot_uncertainty(
     Sigma = run.covariance([t])[0]
     grid, values = uncertainty(run.problem, Sigma, nx)
     norm = colour_scale(values) if norm is None else norm
-    since = None if trail is None else t - trail
-    parts = draw_map(
-        ax,
-        run.problem,
-        grid,
-        values,
-        norm,
-        UNCERTAINTY_CMAP,
-        run.trail(t, since),
-        run.position(t),
-        map_title(run, t, Sigma),
-    )
+    parts = _draw(ax, run, t, Sigma, grid, values, norm, trail)
     cbar = None
     if colorbar:
         cbar = add_colorbar(ax.figure, parts[0], ax, uncertainty_label(run.problem))
@@ -185,18 +183,7 @@ def plot_uncertainty_panels(
     fig, axes = panel_figure(run.problem, tau.size, columns, fig)
     fill = None
     for ax, t, v, S in zip(axes, tau, values, Sigmas, strict=True):
-        since = None if trail is None else t - trail
-        fill = draw_map(
-            ax,
-            run.problem,
-            grid,
-            v,
-            norm,
-            UNCERTAINTY_CMAP,
-            run.trail(t, since),
-            run.position(t),
-            map_title(run, t, S),
-        )[0]
+        fill = _draw(ax, run, t, S, grid, v, norm, trail)[0]
     add_colorbar(
         fig,
         fill,
