@@ -22,6 +22,14 @@ imported libraries), timed inside the child around the call alone, so that a
 run over its time budget can be stopped and one that exhausts memory cannot
 take the benchmark down. Times are medians over repeats; a run slower than
 ``--repeat-below`` seconds is not repeated.
+
+Budgets: each run gets ``--budget`` seconds unless :data:`BUDGETS` names its
+scenario and method (paper-c's direct and auto runs need minutes to verify;
+runs that have never finished in minutes are capped short and reported as
+capped). One default run is planned to finish in under 20 minutes on 2 cores;
+``--deadline`` enforces it: a run gets its budget, or less when what is left
+of the deadline (less the baselines' reserve and :data:`MIN_BUDGET` for each
+run still to do) is less, and such a run is reported as trimmed.
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ import subprocess
 import sys
 import time
 import traceback
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -71,6 +80,82 @@ DEFAULT_NODES = 1000
 REF_A, REF_B = "ref-a: paper by hand", "ref-b: trapezoid NLP"
 #: fraction of the run's budget passed to fieldwatch as its own time_limit
 FIELDWATCH_LIMIT = 0.75
+#: seconds kept for each run still to do when the deadline trims a budget
+MIN_BUDGET = 10.0
+
+
+@dataclass(frozen=True)
+class Budget:
+    """A run's time budget (seconds) and why it is that."""
+
+    seconds: float
+    why: str
+    #: shorter than the run would need: it is not expected to verify, and is reported as capped
+    capped: bool = False
+    #: fieldwatch's own time_limit, when not FIELDWATCH_LIMIT × seconds
+    time_limit: float | None = None
+
+
+#: budgets by scenario and method where ``--budget`` (120 s) is not right, with the times
+#: they are based on (measured on the 2-core benchmark machine, 2026-12-13). The plan:
+#: paper-a and paper-b ≈ 2 min with repeats, paper-c ≈ 9 min, the grids ≈ 4.5 min, the
+#: baselines ≈ 1.5 min; the 19-minute deadline is the guard.
+BUDGETS: dict[str, dict[str, Budget]] = {
+    "paper-c": {
+        "auto": Budget(360, "verifies in ≈ 280 s: the direct stage ≈ 140 s, the polish ≈ 120 s"),
+        "direct": Budget(240, "verifies in ≈ 150 s, 38 s of it the evaluator's check"),
+        "indirect": Budget(
+            60,
+            "capped: its first candidate (held at p0) fails in ≈ 110 s (solve_bvp directly, "
+            "by continuation in tf, then in R), the other five would follow; the time limit "
+            "stops it after the continuation in tf",
+            capped=True,
+            time_limit=20,
+        ),
+        REF_A: Budget(
+            30,
+            "capped: measured apart, solve_bvp stops after 113 s with its 50 000-node mesh cap "
+            "exceeded",
+            capped=True,
+        ),
+        REF_B: Budget(
+            30,
+            "capped: measured apart, it did not return in 320 s with IPOPT's own wall-time "
+            "limit at 280 s",
+            capped=True,
+        ),
+    },
+    "grid-3x3": {
+        "direct": Budget(
+            40,
+            "capped: IPOPT takes 5–8 s per iteration here (n = 9); the first of 11 starts had "
+            "not converged after 17 iterations (100 s); the time limit stops IPOPT at 20 s",
+            capped=True,
+            time_limit=20,
+        ),
+        "auto": Budget(40, "capped: its direct stage, as direct", capped=True, time_limit=20),
+        "indirect": Budget(
+            90,
+            "its first candidate fails in ≈ 37 s, the second verifies by ≈ 55 s; the time limit "
+            "(45 s) stops it after that one",
+            time_limit=45,
+        ),
+        REF_A: Budget(30, "capped: out of its 4 GB at 52 s in the previous run", capped=True),
+        REF_B: Budget(30, "capped: timed out at 55 s in the previous run", capped=True),
+    },
+    "grid-5x5": {
+        "direct": Budget(
+            20,
+            "capped: building the NLP (n = 25: 325 covariance states) took over 200 s, before "
+            "IPOPT's first iteration",
+            capped=True,
+        ),
+        "auto": Budget(20, "capped: its direct stage, as direct", capped=True),
+        "indirect": Budget(30, "capped: timed out at 55 s in the previous run", capped=True),
+        REF_A: Budget(15, "out of its 4 GB within 5 s"),
+        REF_B: Budget(15, "capped: timed out at 105 s in the previous run", capped=True),
+    },
+}
 MACHINE: dict[str, str] = {}  # filled at the start, so the load average is the starting one
 
 
@@ -103,7 +188,12 @@ def _child(conn, memory_gb: float, job: tuple) -> None:
 
 
 def _execute(
-    kind: str, name: str, scenario_ref: str, budget: float, rtol: float | None = None
+    kind: str,
+    name: str,
+    scenario_ref: str,
+    budget: float,
+    rtol: float | None = None,
+    time_limit: float | None = None,
 ) -> dict[str, Any]:
     """One timed run inside the child."""
     scenario = load_scenario(scenario_ref)
@@ -113,13 +203,15 @@ def _execute(
         options = {}
         if "time_limit" in inspect.signature(solvers.solve).parameters:
             # the solver's own limit, so that it returns its best verified answer in the budget
-            options["time_limit"] = FIELDWATCH_LIMIT * budget
+            limit = FIELDWATCH_LIMIT * budget
+            options["time_limit"] = limit if time_limit is None else min(time_limit, limit)
         sol = solvers.solve(scenario, method=name, **options)
         seconds = time.perf_counter() - start
         out = {
             "outcome": "verified" if sol.success else "not converged",
             "message": sol.message,
             "time": seconds,
+            "time_limit": options.get("time_limit"),
         }
         if sol.success:
             out.update(cost=sol.cost, end=sol.p[-1].tolist())
@@ -200,11 +292,15 @@ def measure(
     log,
     deadline,
     reserve: float = 0.0,
+    planned: Budget | None = None,
 ):
     """Repeated runs of one job (a run's budget is ``job[3]``); the summary keeps every run's
-    outcome. ``reserve`` seconds of the deadline are kept for later work."""
+    outcome. ``reserve`` seconds of the deadline are kept for later work; ``planned`` is the
+    run's budget before the deadline trimmed it (an entry of :data:`BUDGETS`, or the default
+    with no reason given), recorded with it."""
     runs = []
     budget = job[3]
+    planned_seconds = planned.seconds if planned is not None else budget
     for _ in range(max(repeats, 1)):
         allowed = min(budget, deadline.left - reserve)
         if allowed < 5:
@@ -218,8 +314,10 @@ def measure(
                 )
             break
         r = run_once((*job[:3], allowed, *job[4:]), allowed, memory_gb)
-        if allowed < budget - 1 and r["outcome"] == "timed out":
-            r["message"] += f" (trimmed from {budget:g} s by the benchmark's deadline)"
+        if allowed < planned_seconds - 1 and r["outcome"] == "timed out":
+            r["message"] += f" (trimmed from {planned_seconds:g} s by the benchmark's deadline)"
+        elif planned is not None and planned.capped and r["outcome"] == "timed out":
+            r["message"] += f" ({planned.why})"
         runs.append(r)
         log(
             f"    {job[1]}: {r['outcome']}, {r['time']:.1f} s"
@@ -232,6 +330,10 @@ def measure(
     summary = dict(base)
     summary["repeats"] = len(runs)
     summary["budget"] = budget
+    summary["planned_budget"] = planned_seconds
+    if planned is not None and planned.why:
+        summary["budget_why"] = planned.why
+        summary["capped"] = planned.capped
     summary["times"] = [r["time"] for r in runs]
     summary["median_time"] = statistics.median(r["time"] for r in (good or runs))
     if len({r["outcome"] for r in runs}) > 1:
@@ -277,6 +379,15 @@ def _fmt_j(r: dict) -> str:
     return f"{r['cost']:.4f}" if "cost" in r and r["cost"] is not None else "—"
 
 
+def _budget(r: dict) -> str:
+    text = f"{r['budget']:.0f}"
+    if r.get("capped"):
+        text += " (capped)"
+    elif r.get("planned_budget") is not None and r["budget"] < r["planned_budget"] - 1:
+        text += f" (trimmed from {r['planned_budget']:.0f})"
+    return text
+
+
 def _outcome(r: dict) -> str:
     text = r["outcome"]
     if "outcomes" in r:
@@ -299,8 +410,10 @@ def report(
         "",
         f"Settings: up to {settings['repeats']} repeats per run (times are medians; runs "
         f"slower than {settings['repeat_below']:g} s are not repeated); each run's time budget "
-        f"is {settings['budget']:g} s, or its fair share of what is left of the "
-        f"{settings['deadline']:g} s deadline when that is less (the budget column); "
+        f"is {settings['budget']:g} s unless the `BUDGETS` table of `benchmarks/run.py` sets "
+        'another (listed under "Budgets" below; "capped" marks a budget set shorter than '
+        "the run would need), or less when what is left of the "
+        f"{settings['deadline']:g} s deadline is less (the budget column); "
         f"{settings['memory_gb']:g} GB of memory per run. Baselines' J re-costed at evaluator "
         f"rtol {settings['baseline_rtol']}.",
         "",
@@ -312,15 +425,16 @@ def report(
             for sc, res in results.items()
             for r in res["runs"].values()
             if r["outcome"] == "timed out"
-            and r.get("budget", settings["budget"]) < settings["budget"] - 1
+            and r.get("budget", settings["budget"])
+            < r.get("planned_budget", settings["budget"]) - 1
         },
         key=list(results).index,
     )
     if short:
         notes.append(
-            f"On {', '.join(short)} runs timed out with less than the {settings['budget']:g} s "
-            f"budget: the deadline ({settings['deadline']:g} s for the whole benchmark, to stay "
-            "under 20 minutes) was shared among the runs still to do. For full budgets run "
+            f"On {', '.join(short)} runs timed out with less than their planned budget: the "
+            f"deadline ({settings['deadline']:g} s for the whole benchmark, to stay under 20 "
+            "minutes) trimmed it. For full budgets run "
             "`python benchmarks/run.py --deadline 2400` (about 40 minutes)."
         )
     lines += [f"- {n}" for n in notes]
@@ -346,7 +460,7 @@ def report(
             )
             lines.append(
                 f"| {sc} | {res['n']} | {name} | {_outcome(r)} | {_fmt_j(r)} | {dj} | "
-                f"{r['median_time']:.1f} | {r['repeats']} | {r['budget']:.0f} |"
+                f"{r['median_time']:.1f} | {r['repeats']} | {_budget(r)} |"
             )
     lines += [
         "",
@@ -442,6 +556,28 @@ def report(
         if len(msg) > 400:
             msg = msg[:400] + " … (in full in RESULTS.json)"
         lines.append(f"- **{sc}, {name}**: {r['outcome']} after {r['median_time']:.1f} s — {msg}")
+    planned = [
+        (sc, name, r)
+        for sc, res in results.items()
+        for name, r in res["runs"].items()
+        if r.get("budget_why")
+    ]
+    if planned:
+        lines += [
+            "",
+            "## Budgets",
+            "",
+            f"Runs not listed here get {settings['budget']:g} s (`--budget`).",
+            "",
+            "| scenario | method | budget (s) | fieldwatch's time_limit (s) | why |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {sc} | {name} | {r['planned_budget']:.0f} | "
+            + (f"{r['time_limit']:.0f}" if r.get("time_limit") else "—")
+            + f" | {r['budget_why']} |"
+            for sc, name, r in planned
+        ]
     lines += [
         "",
         "## The set-ups",
@@ -449,9 +585,9 @@ def report(
         "- **fieldwatch methods**: `fieldwatch.solvers.solve(scenario, method=m)` with default "
         "settings and no hand-set guess (the scenario's `[guess]` is one candidate among its "
         "own), and `time_limit` = "
-        f"{FIELDWATCH_LIMIT:g} × the budget where `solve` takes one (it then stops between "
-        "attempts and returns its best verified answer so far); the time includes its "
-        "verification.",
+        f"{FIELDWATCH_LIMIT:g} × the budget unless the budgets table sets another (it then "
+        "stops IPOPT, or starts no new solve_bvp attempt, and returns its best verified answer "
+        "so far); the time includes its verification.",
         f"- **{REF_A}**: `scipy.integrate.solve_bvp` on eq. (16) with full n×n matrices "
         "flattened into the state, finite-difference Jacobians (no `fun_jac`), the scenario's "
         "constant `[guess]` (the paper's for A, B, C; paper-b style for the grids: p at the "
@@ -489,9 +625,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-baselines", action="store_true")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument(
-        "--repeat-below", type=float, default=20.0, help="repeat only runs faster than this (s)"
+        "--repeat-below", type=float, default=10.0, help="repeat only runs faster than this (s)"
     )
-    parser.add_argument("--budget", type=float, default=120.0, help="seconds per run")
+    parser.add_argument(
+        "--budget", type=float, default=120.0, help="seconds per run not named in BUDGETS"
+    )
     parser.add_argument(
         "--baseline-budget", type=float, default=300.0, help="seconds per baseline run"
     )
@@ -515,7 +653,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--baseline-reserve",
         type=float,
-        default=150.0,
+        default=100.0,
         help="seconds of the deadline kept for the baselines",
     )
     parser.add_argument("--out", default=str(HERE / "RESULTS.md"))
@@ -566,9 +704,10 @@ def main(argv: list[str] | None = None) -> int:
     baseline_jobs = 0 if args.no_baselines else len(args.baseline_scenarios) * len(BASELINES)
     reserve = args.baseline_reserve if baseline_jobs else 0.0
 
-    def budget_now(cap: float, left: int, keep: float) -> float:
-        """The cap, or this job's fair share of the time left when that is less."""
-        return max(min(cap, (deadline.left - keep) / max(left, 1)), 10.0)
+    def budget_now(planned: float, later: int, keep: float) -> float:
+        """The planned budget, or what is left of the deadline after ``keep`` seconds and
+        MIN_BUDGET for each of the ``later`` runs, when that is less."""
+        return max(min(planned, deadline.left - keep - MIN_BUDGET * later), MIN_BUDGET)
 
     for sc in args.scenarios:  # the solvers and the references first, scenario by scenario
         ref = SCENARIOS[sc]
@@ -577,9 +716,14 @@ def main(argv: list[str] | None = None) -> int:
         runs: dict[str, Any] = {}
         for name in names:
             kind = "fieldwatch" if name in fw_methods else "reference"
-            b = budget_now(args.budget, jobs_left, reserve)
-            runs[name] = measure((kind, name, ref, b), reserve=reserve, **kw)
+            planned = BUDGETS.get(sc, {}).get(name) or Budget(args.budget, "")
             jobs_left -= 1
+            b = budget_now(planned.seconds, jobs_left, reserve)
+            job = (kind, name, ref, b, None, planned.time_limit)
+            runs[name] = measure(job, reserve=reserve, planned=planned, **kw)
+            if kind == "fieldwatch":  # the limit it was given, also when it was stopped
+                limit = FIELDWATCH_LIMIT * runs[name]["budget"]
+                runs[name].setdefault("time_limit", min(limit, planned.time_limit or limit))
         fw = [runs[m]["cost"] for m in fw_methods if runs[m]["outcome"] == "verified"]
         results[sc] = {"n": n, "runs": runs, "fieldwatch_best": min(fw) if fw else None}
         _write(args, results, fw_methods, notes, started)  # the table so far
@@ -592,10 +736,11 @@ def main(argv: list[str] | None = None) -> int:
             ref = SCENARIOS[sc]
             results[sc]["baselines"] = {}
             for bname in BASELINES:
+                baseline_jobs -= 1
                 b = budget_now(args.baseline_budget, baseline_jobs, 0.0)
                 job = ("baseline", bname, ref, b, args.baseline_rtol)
-                results[sc]["baselines"][bname] = measure(job, **bkw)
-                baseline_jobs -= 1
+                planned = Budget(args.baseline_budget, "")
+                results[sc]["baselines"][bname] = measure(job, planned=planned, **bkw)
             _write(args, results, fw_methods, notes, started)
     log(f"done; wrote {args.out}")
     return 0
