@@ -139,3 +139,16 @@ def test_ipopt_iterations_are_thinned_in_a_log_and_quiet_prints_nothing():
     quiet = _Stream(tty=False)
     _feed(_ProgressPrinter(True, quiet), [0.0] * 6)
     assert quiet.text == ""
+
+
+def test_the_printer_knows_the_direct_solvers_iteration_messages(paper_a):
+    """The messages the real direct solver sends: iterations match, the others do not."""
+    from fieldwatch.cli import _ITERATION
+    from fieldwatch.solvers.direct import solve_direct
+
+    messages = []
+    solve_direct(paper_a.problem, starts=["line-0"], progress=messages.append)
+    iterations = [m for m in messages if _ITERATION.search(m)]
+    others = [m for m in messages if not _ITERATION.search(m)]
+    assert len(iterations) >= 3 and all("objective" in m for m in iterations)
+    assert others and not any("objective" in m for m in others)

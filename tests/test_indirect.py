@@ -159,3 +159,14 @@ def test_time_limit_stops_starting_new_attempts():
     assert not sol.success
     assert "time limit" in sol.message
     assert all(c["failures"][0].startswith("not tried") for c in sol.diagnostics["candidates"])
+
+
+def test_time_limit_stops_a_running_solve_bvp():
+    """paper-b's first attempt takes seconds; a limit of 0.3 s stops it inside solve_bvp."""
+    problem = load_scenario("paper-b").problem
+    sol = solve_indirect(problem, time_limit=0.3)
+    assert not sol.success
+    attempts = sol.diagnostics["attempts"]
+    assert attempts and attempts[0]["message"] == "stopped by the time limit"
+    assert attempts[0]["seconds"] < 5.0
+    assert "1 of " in sol.message  # one candidate tried, the rest listed as not tried

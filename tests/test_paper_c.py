@@ -35,7 +35,7 @@ def test_paper_c_is_solved_and_verified(sol_c):
     assert sol.success, sol.message
     v = sol.verification
     assert v["ipopt_status"] == "Solve_Succeeded"
-    assert v["cost_relative_error"] <= 1e-6  # measured: 1.7e-7
+    assert v["cost_relative_error"] <= 5e-7  # success needs 1e-6; measured: 1.7e-7
     assert v["min_eig_Sigma"] > 0
     assert v["u_tf_norm"] < 0.05 * v["max_speed"]  # measured 0.003 against 17.6
     assert v["hamiltonian_drift"] < 1e-2  # from the multipliers; measured 3e-4

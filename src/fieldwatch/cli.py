@@ -7,6 +7,7 @@ bad input (with a one-line message on stderr, never a traceback).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import re
@@ -131,19 +132,22 @@ class _ProgressPrinter:
     """Progress on stderr, stamped with the elapsed time.
 
     IPOPT's iteration messages share one updating line on a terminal (each
-    overwrites the last; the next other message starts a new line). Away from
-    a terminal (a log file) they are thinned to one every
-    ``ITERATION_LINE_EVERY`` seconds, so that a long solve's log stays short.
+    overwrites the last, cut to the terminal's width so that it never wraps;
+    the next other message starts a new line). Away from a terminal (a log
+    file), or with ``updating=False`` (when IPOPT's own log is printed too),
+    they are thinned to one every ``ITERATION_LINE_EVERY`` seconds of each
+    stage (the first of a stage always shows), so that a long solve's log
+    stays short.
     """
 
-    def __init__(self, quiet: bool, stream=None):
+    def __init__(self, quiet: bool, stream=None, updating: bool = True):
         import time
 
         self._clock = time.perf_counter
         self.start = self._clock()
         self.quiet = quiet
         self.stream = stream if stream is not None else sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.tty = updating and bool(getattr(self.stream, "isatty", lambda: False)())
         self._open_line = False  # an iteration line is showing, without its newline
         self._last_iteration_line = -math.inf
 
@@ -154,7 +158,10 @@ class _ProgressPrinter:
         line = f"[{now:7.1f} s] {message}"
         if _ITERATION.search(message):
             if self.tty:
-                self.stream.write("\r" + line + "\x1b[K")
+                import shutil
+
+                width = shutil.get_terminal_size().columns - 1
+                self.stream.write("\r" + line[:width] + "\x1b[K")
                 self._open_line = True
             elif now - self._last_iteration_line >= ITERATION_LINE_EVERY:
                 self.stream.write(line + "\n")
@@ -162,6 +169,7 @@ class _ProgressPrinter:
         else:
             self.stream.write(("\n" if self._open_line else "") + line + "\n")
             self._open_line = False
+            self._last_iteration_line = -math.inf  # a new stage: show its first iteration
         self.stream.flush()
 
     def close(self) -> None:
@@ -176,17 +184,20 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from .solvers import solve
 
     scenario = load_scenario(args.scenario)
-    progress = _ProgressPrinter(args.quiet)
+    progress = _ProgressPrinter(args.quiet, updating=not args.verbose)
+    # IPOPT's own log (--verbose) goes with the progress, to stderr: stdout is the summary
+    log_to_stderr = contextlib.redirect_stdout(sys.stderr) if args.verbose else None
     try:
-        solution = solve(
-            scenario,
-            method=args.method,
-            tol=args.tol,
-            max_nodes=args.max_nodes,
-            time_limit=args.time_limit,
-            verbose=args.verbose,
-            progress=progress,
-        )
+        with log_to_stderr or contextlib.nullcontext():
+            solution = solve(
+                scenario,
+                method=args.method,
+                tol=args.tol,
+                max_nodes=args.max_nodes,
+                time_limit=args.time_limit,
+                verbose=args.verbose,
+                progress=progress,
+            )
     finally:
         progress.close()
     if not solution.success:
@@ -276,8 +287,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="auto (default): direct collocation for the basin, then the indirect "
         "method to polish it; direct: CasADi + IPOPT only; indirect: solve_bvp only",
     )
-    p.add_argument("--tol", type=float, default=None, help="solver tolerance")
-    p.add_argument("--max-nodes", type=int, default=None, help="cap on the BVP mesh")
+    p.add_argument(
+        "--tol",
+        type=float,
+        default=None,
+        metavar="T",
+        help="solve_bvp's tolerance (indirect method, auto's polish; default 1e-6)",
+    )
+    p.add_argument(
+        "--max-nodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="cap on solve_bvp's mesh (indirect method, auto's polish)",
+    )
     p.add_argument(
         "--time-limit",
         type=float,

@@ -37,7 +37,12 @@ def solve(
         settings["tol"] = tol
     if max_nodes is not None:
         settings["max_nodes"] = max_nodes
-    for key, value in (("tol", settings.get("tol")), ("max_nodes", settings.get("max_nodes"))):
+    checks = (
+        ("tol", settings.get("tol")),
+        ("max_nodes", settings.get("max_nodes")),
+        ("time_limit", time_limit),
+    )
+    for key, value in checks:  # before any work, whichever method
         if value is not None and not value > 0:
             raise InputError(f"{key} must be > 0; got {value!r}", param=key)
     if method == "indirect":

@@ -25,8 +25,8 @@ Progress = Callable[[str], None]
 #: relative agreement required between a solver's cost and the evaluator's
 COST_RTOL = 1e-6
 
-#: the evaluator's tolerance when it verifies a solver's answer: three orders
-#: looser than its default and still far inside COST_RTOL (paper-c's 200 s
+#: the evaluator's tolerance when it verifies a solver's answer: two orders
+#: looser than its default (1e-11) and still far inside COST_RTOL (paper-c's 200 s
 #: direct answer: J at rtol 1e-9 and 1e-11 agree to 1.8e-12 relative, in 40 s
 #: instead of 120 s)
 VERIFY_RTOL = 1e-9

@@ -540,11 +540,13 @@ def solve_direct(
             records.append(rec)
             shorts.append((estimate, name, S, motion, res.converged))
         shorts.sort(key=lambda c: (not c[4], c[0]))
-        tr = build(problem, default_mesh(problem))
+        tr = None  # the full-horizon NLP, built once it is needed (not after the deadline)
         diag["continuation"] = {"short_horizon": H_short, "short_intervals": tr_s.N}
         for estimate, name, S, motion, _ in shorts[:extend]:
             if out_of_time(name, problem.duration):
                 continue
+            if tr is None:
+                tr = build(problem, default_mesh(problem))
             if motion.period is not None:
                 S, motion = _match_periods(
                     problem,
@@ -688,12 +690,17 @@ def _solution(problem: Problem, best: _Final, diag: dict[str, Any], wall: float)
             ),
         )
     elif not res.converged:
+        advice = (
+            "raise the time limit (fieldwatch solve --time-limit)"
+            if res.status == "User_Requested_Stop"
+            else "try more iterations (max_iter), other starts, or a finer mesh"
+        )
         why = " (stopped by the time limit)" if res.status == "User_Requested_Stop" else ""
         status, message = (
             STATUS_NOT_CONVERGED,
             (
                 f"IPOPT did not converge from any start (best: {best.name!r}, status "
-                f"{res.status}{why}); try more iterations (max_iter), other starts, or a finer mesh"
+                f"{res.status}{why}); {advice}"
             ),
         )
     else:

@@ -21,6 +21,7 @@ guess. Here the BVP is globalised so that a user does not have to babysit it:
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,7 +83,7 @@ DEFAULT_INITIAL_NODES = 200
 #: default cap on mesh nodes (solve_bvp's max_nodes)
 DEFAULT_MAX_NODES = 50_000
 
-#: polish: default cap on mesh nodes, per node of the solution polished (paper-c's
+#: polish: default cap on mesh nodes, per sample of the solution polished (paper-c's
 #: 200 s direct answer has 11,077 samples; solve_bvp needs 113,138 nodes to meet
 #: tol = 1e-6 on it)
 POLISH_NODES_PER_SAMPLE = 15
@@ -250,22 +251,45 @@ def bvp_cost(nc: NecessaryConditions, sol) -> float:
     return J
 
 
-def _run_bvp(problem, t, y, tol, max_nodes, label, stage, attempts, progress):
+class _OutOfTimeError(Exception):
+    """Raised from solve_bvp's callbacks once the time limit has passed."""
+
+
+def _until(fun, deadline: float | None):
+    """``fun``, raising :class:`_OutOfTimeError` when called after ``deadline`` (perf_counter)."""
+    if deadline is None:
+        return fun
+
+    def timed(*args):
+        if time.perf_counter() > deadline:
+            raise _OutOfTimeError
+        return fun(*args)
+
+    return timed
+
+
+def _run_bvp(problem, t, y, tol, max_nodes, label, stage, attempts, progress, deadline=None):
+    """One solve_bvp call, recorded in ``attempts``; None unless it converged.
+
+    Past ``deadline`` (a ``time.perf_counter()`` value) the right-hand side
+    raises, which stops solve_bvp within one of its Newton steps."""
     nc = NecessaryConditions(problem)
     progress(f"{label}: {stage}: solve_bvp from {t.size} nodes")
     clock = Stopwatch()
     try:
         sol = solve_bvp(
-            nc.rhs,
+            _until(nc.rhs, deadline),
             nc.bc,
             t,
             y,
-            fun_jac=nc.rhs_jacobian,
+            fun_jac=_until(nc.rhs_jacobian, deadline),
             bc_jac=nc.bc_jacobian,
             tol=tol,
             max_nodes=max_nodes,
         )
         ok, message, nodes = sol.status == 0, sol.message, sol.x.size
+    except _OutOfTimeError:
+        sol, ok, message, nodes = None, False, "stopped by the time limit", t.size
     except (MemoryError, np.linalg.LinAlgError, FloatingPointError) as exc:
         sol, ok, message, nodes = None, False, f"{type(exc).__name__}: {exc}", t.size
     if ok and not np.all(np.isfinite(sol.y)):
@@ -292,15 +316,26 @@ def _extended(problem: Problem, sol, nc: NecessaryConditions, tf: float) -> Path
     )
 
 
-def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, out_of_time):
+def _solve_candidate(
+    problem, cand, nodes, tol, max_nodes, attempts, progress, out_of_time, deadline=None
+):
     """solve_bvp from one candidate: directly, else by continuation in tf, else in R.
 
-    ``out_of_time()`` is checked between attempts (a running solve_bvp is not
-    interrupted)."""
+    ``out_of_time()`` is checked between attempts, and a running solve_bvp is
+    stopped at ``deadline`` (see :func:`_run_bvp`)."""
     if cand.mesh is not None:
         y = cand.y if cand.y is not None else sweep_guess(problem, cand.path, cand.mesh)
         return _run_bvp(
-            problem, cand.mesh, y, tol, max_nodes, cand.label, "polish", attempts, progress
+            problem,
+            cand.mesh,
+            y,
+            tol,
+            max_nodes,
+            cand.label,
+            "polish",
+            attempts,
+            progress,
+            deadline,
         )
     t = np.linspace(problem.t0, problem.tf, nodes)
 
@@ -312,7 +347,7 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, o
     # a quick direct try on a capped mesh: when it fails, it fails by growing the mesh
     cap = min(max_nodes, 10 * nodes)
     sol = _run_bvp(
-        problem, t, start(problem, t), tol, cap, cand.label, "direct", attempts, progress
+        problem, t, start(problem, t), tol, cap, cand.label, "direct", attempts, progress, deadline
     )
     if sol is not None:
         return sol
@@ -330,7 +365,7 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, o
         else:
             y = sweep_guess(pr, _extended(pr, prev, NecessaryConditions(pr), pr.tf), tt)
         prev = _run_bvp(
-            pr, tt, y, tol, max_nodes, cand.label, f"tf = {pr.tf:g}", attempts, progress
+            pr, tt, y, tol, max_nodes, cand.label, f"tf = {pr.tf:g}", attempts, progress, deadline
         )
         if prev is None:
             break
@@ -348,7 +383,7 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, o
         else:
             tt, y = prev.x, prev.y
         prev = _run_bvp(
-            pr, tt, y, tol, max_nodes, cand.label, f"R x {factor:g}", attempts, progress
+            pr, tt, y, tol, max_nodes, cand.label, f"R x {factor:g}", attempts, progress, deadline
         )
         if prev is None:
             break
@@ -418,8 +453,10 @@ def solve_indirect(
         Raise :class:`~fieldwatch.errors.SolverError` instead of returning an
         unsuccessful Solution.
     time_limit : float, optional
-        Seconds after which no new attempt is started (a running solve_bvp
-        finishes first); the candidates not tried are listed as such.
+        Seconds after which no new attempt is started and a running solve_bvp
+        is stopped (within one evaluation of the right-hand side; the
+        verification of an answer already found still runs); the candidates
+        not tried are listed as such.
     first_verified : bool
         Stop at the first candidate that verifies (for :func:`polish`, whose
         candidates are two views of one answer); the rest are listed as not
@@ -450,6 +487,8 @@ def solve_indirect(
     records: list[dict] = []
     best = None
 
+    deadline = None if time_limit is None else clock.start + time_limit
+
     def out_of_time() -> bool:
         return time_limit is not None and clock.elapsed > time_limit
 
@@ -474,7 +513,7 @@ def solve_indirect(
         progress(f"candidate {k}/{len(cands)}: {cand.label}")
         c_clock = Stopwatch()
         sol = _solve_candidate(
-            problem, cand, nodes, tol, max_nodes, attempts, progress, out_of_time
+            problem, cand, nodes, tol, max_nodes, attempts, progress, out_of_time, deadline
         )
         record: dict = {"candidate": cand.label, "converged": sol is not None}
         if sol is not None:
@@ -502,13 +541,21 @@ def solve_indirect(
         "max_nodes": max_nodes,
     }
     if best is None:
+        tried = sum(1 for r in records if not r["failures"][0].startswith("not tried"))
+        advice = (
+            f"Try a larger max_nodes (now {max_nodes}) or a looser tol (now {tol:g})."
+            if first_verified  # the polish of another method's answer
+            else (
+                f"Try a larger max_nodes (now {max_nodes}), a looser tol (now {tol:g}), "
+                + ("" if time_limit is None else f"a longer time limit (now {time_limit:g} s), ")
+                + "a [guess] in the scenario, or --method auto (direct collocation first, "
+                + "then this method from its answer)."
+            )
+        )
         message = (
-            f"no candidate converged to a verified solution ({len(cands)} tried: "
+            f"no candidate converged to a verified solution ({tried} of {len(cands)} tried: "
             + "; ".join(f"{r['candidate']}: {r['failures'][0]}" for r in records)
-            + f"). Try a larger max_nodes (now {max_nodes}), a looser tol (now {tol:g}), "
-            + (f"a longer time limit (now {time_limit:g} s), " if time_limit else "")
-            + "a [guess] in the scenario, or --method auto (direct collocation first, then "
-            + "this method from its answer)."
+            + f"). {advice}"
         )
         if raise_on_failure:
             raise SolverError(message)
@@ -569,7 +616,24 @@ def polish(
 
     Two starts on the other solution's own time grid: its states with its
     costates (when it has them, e.g. from a direct solver's multipliers), and
-    its path with costates swept anew (:func:`sweep_guess`).
+    its path with costates swept anew (:func:`sweep_guess`); the second only
+    when the first does not verify.
+
+    Parameters
+    ----------
+    problem : Problem
+    start : Solution
+        The answer to polish (``t``, ``p``, ``u``, ``Sigma``; ``Lam`` and
+        ``lam`` when it has them).
+    tol : float
+        solve_bvp's tolerance.
+    max_nodes : int, optional
+        solve_bvp's mesh cap; default ``POLISH_NODES_PER_SAMPLE`` times
+        ``start``'s sample count, at least ``DEFAULT_MAX_NODES`` (a long
+        horizon needs a large mesh: paper-c's took 113k nodes).
+    time_limit : float, optional
+        Seconds; a running solve_bvp is stopped when they are up.
+    progress : callable, optional
     """
     path = path_from_samples(start.t, start.p, start.u)
     cands = []
