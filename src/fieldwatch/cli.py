@@ -306,7 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=900.0,
         metavar="S",
-        help="start no new attempt after S seconds (default 900)",
+        help="stop after S seconds (default 900): no new attempt starts and a running "
+        "IPOPT or solve_bvp is stopped; an answer found by then is still verified",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
