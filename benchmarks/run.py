@@ -64,6 +64,12 @@ import references  # noqa: E402
 import scipy  # noqa: E402
 
 import fieldwatch.solvers as solvers  # noqa: E402
+
+# every solver module imported before forking, so that every run uses the code of the commit
+# recorded at the start, even if the working tree changes while the benchmark runs
+import fieldwatch.solvers.auto  # noqa: E402, F401
+import fieldwatch.solvers.direct  # noqa: E402, F401
+import fieldwatch.solvers.indirect  # noqa: E402, F401
 from fieldwatch.baselines import BASELINES, run_baseline  # noqa: E402
 from fieldwatch.scenario import load_scenario  # noqa: E402
 
@@ -102,7 +108,12 @@ class Budget:
 #: baselines ≈ 1.5 min; the 19-minute deadline is the guard.
 BUDGETS: dict[str, dict[str, Budget]] = {
     "paper-c": {
-        "auto": Budget(360, "verifies in ≈ 280 s: the direct stage ≈ 140 s, the polish ≈ 120 s"),
+        "auto": Budget(
+            420,
+            "verifies in ≈ 280 s: the direct stage ≈ 140 s, the polish ≈ 120 s (the time "
+            "limit, which stops the polish inside solve_bvp, leaves it room)",
+            time_limit=330,
+        ),
         "direct": Budget(240, "verifies in ≈ 150 s, 38 s of it the evaluator's check"),
         "indirect": Budget(
             60,
@@ -338,6 +349,7 @@ def measure(
     summary["median_time"] = statistics.median(r["time"] for r in (good or runs))
     if len({r["outcome"] for r in runs}) > 1:
         summary["outcomes"] = [r["outcome"] for r in runs]
+        summary["other_runs"] = [r for r in runs if r is not base]  # e.g. a repeat that failed
     return summary
 
 
@@ -360,6 +372,14 @@ def machine() -> dict[str, str]:
             text=True,
             check=False,
         ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(ROOT), "status", "--porcelain", "--", "src"],
+            capture_output=True,
+            text=True,
+            check=False,
+        ).stdout.strip()
+        if commit and dirty:
+            commit += " (with uncommitted changes under src/)"
     except OSError:
         commit = "?"
     return {
@@ -548,6 +568,14 @@ def report(
         for name, r in res.get(group, {}).items()
         if r["outcome"] not in ("verified", "evaluated")
     ]
+    failures += [  # a repeat that failed where another succeeded
+        (sc, f"{name} (one of its repeats)", other)
+        for sc, res in results.items()
+        for name, r in res["runs"].items()
+        if r["outcome"] in ("verified", "evaluated")
+        for other in r.get("other_runs", [])
+        if other["outcome"] not in ("verified", "evaluated")
+    ]
     lines += ["", "## What failed, and how", ""]
     if not failures:
         lines.append("Nothing failed.")
@@ -555,7 +583,8 @@ def report(
         msg = " ".join(r.get("message", "").split())
         if len(msg) > 400:
             msg = msg[:400] + " … (in full in RESULTS.json)"
-        lines.append(f"- **{sc}, {name}**: {r['outcome']} after {r['median_time']:.1f} s — {msg}")
+        seconds = r.get("median_time", r.get("time", 0.0))
+        lines.append(f"- **{sc}, {name}**: {r['outcome']} after {seconds:.1f} s — {msg}")
     planned = [
         (sc, name, r)
         for sc, res in results.items()
