@@ -100,6 +100,8 @@ class Budget:
     capped: bool = False
     #: fieldwatch's own time_limit, when not FIELDWATCH_LIMIT × seconds
     time_limit: float | None = None
+    #: the run's memory limit (GB), when not ``--memory-gb``
+    memory_gb: float | None = None
 
 
 #: budgets by scenario and method where ``--budget`` (120 s) is not right, with the times
@@ -111,8 +113,10 @@ BUDGETS: dict[str, dict[str, Budget]] = {
         "auto": Budget(
             420,
             "verifies in ≈ 280 s: the direct stage ≈ 140 s, the polish ≈ 120 s (the time "
-            "limit, which stops the polish inside solve_bvp, leaves it room)",
+            "limit, which stops the polish inside solve_bvp, leaves it room); 12 GB of memory: "
+            "the polish's sparse LU on 113k nodes does not fit in 4 GB",
             time_limit=330,
+            memory_gb=12,
         ),
         "direct": Budget(240, "verifies in ≈ 150 s, 38 s of it the evaluator's check"),
         "indirect": Budget(
@@ -151,7 +155,7 @@ BUDGETS: dict[str, dict[str, Budget]] = {
             "(45 s) stops it after that one",
             time_limit=45,
         ),
-        REF_A: Budget(30, "capped: out of its 4 GB at 52 s in the previous run", capped=True),
+        REF_A: Budget(30, "out of its 4 GB within 15–52 s in earlier runs"),
         REF_B: Budget(30, "capped: timed out at 55 s in the previous run", capped=True),
     },
     "grid-5x5": {
@@ -183,7 +187,11 @@ def _child(conn, memory_gb: float, job: tuple) -> None:
         if memory_gb > 0:
             limit = int(memory_gb * 2**30)
             resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-        conn.send(_execute(*job))
+        out = _execute(*job)
+        # the child's peak resident memory (KiB on Linux)
+        out["max_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+        out["memory_gb"] = memory_gb
+        conn.send(out)
     except MemoryError:
         conn.send({"outcome": "out of memory", "message": f"over the {memory_gb:g} GB limit"})
     except BaseException as exc:  # report anything, never hang the parent
@@ -312,6 +320,8 @@ def measure(
     runs = []
     budget = job[3]
     planned_seconds = planned.seconds if planned is not None else budget
+    if planned is not None and planned.memory_gb is not None:
+        memory_gb = planned.memory_gb
     for _ in range(max(repeats, 1)):
         allowed = min(budget, deadline.left - reserve)
         if allowed < 5:
@@ -342,6 +352,7 @@ def measure(
     summary["repeats"] = len(runs)
     summary["budget"] = budget
     summary["planned_budget"] = planned_seconds
+    summary["memory_gb"] = memory_gb
     if planned is not None and planned.why:
         summary["budget_why"] = planned.why
         summary["capped"] = planned.capped
@@ -408,6 +419,13 @@ def _budget(r: dict) -> str:
     return text
 
 
+def _memory(r: dict) -> str:
+    if r.get("max_rss_gb") is None:
+        return "—"
+    limit = r.get("memory_gb")
+    return f"{r['max_rss_gb']:.1f}" + (f" of {limit:g}" if limit else "")
+
+
 def _outcome(r: dict) -> str:
     text = r["outcome"]
     if "outcomes" in r:
@@ -434,7 +452,8 @@ def report(
         'another (listed under "Budgets" below; "capped" marks a budget set shorter than '
         "the run would need), or less when what is left of the "
         f"{settings['deadline']:g} s deadline is less (the budget column); "
-        f"{settings['memory_gb']:g} GB of memory per run. Baselines' J re-costed at evaluator "
+        f"{settings['memory_gb']:g} GB of memory per run unless the budgets table sets more. "
+        "Baselines' J re-costed at evaluator "
         f"rtol {settings['baseline_rtol']}.",
         "",
     ]
@@ -467,8 +486,9 @@ def report(
         "ΔJ is J minus the best verified fieldwatch J on the scenario. The speed ratio is the "
         "reference's time over the fieldwatch method's (above 1: fieldwatch is faster).",
         "",
-        "| scenario | n | method | outcome | J | ΔJ | time (s) | runs | budget (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| scenario | n | method | outcome | J | ΔJ | time (s) | runs | budget (s) "
+        "| peak memory (GB) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for sc, res in results.items():
         best = res.get("fieldwatch_best")
@@ -480,7 +500,7 @@ def report(
             )
             lines.append(
                 f"| {sc} | {res['n']} | {name} | {_outcome(r)} | {_fmt_j(r)} | {dj} | "
-                f"{r['median_time']:.1f} | {r['repeats']} | {_budget(r)} |"
+                f"{r['median_time']:.1f} | {r['repeats']} | {_budget(r)} | {_memory(r)} |"
             )
     lines += [
         "",
