@@ -100,7 +100,7 @@ class Budget:
     capped: bool = False
     #: fieldwatch's own time_limit, when not FIELDWATCH_LIMIT × seconds
     time_limit: float | None = None
-    #: the run's memory limit (GB), when not ``--memory-gb``
+    #: the run's memory limit (GB; 0: none), when not ``--memory-gb``
     memory_gb: float | None = None
 
 
@@ -113,10 +113,11 @@ BUDGETS: dict[str, dict[str, Budget]] = {
         "auto": Budget(
             420,
             "verifies in ≈ 280 s: the direct stage ≈ 140 s, the polish ≈ 120 s (the time "
-            "limit, which stops the polish inside solve_bvp, leaves it room); 12 GB of memory: "
-            "the polish's sparse LU on 113k nodes does not fit in 4 GB",
+            "limit, which stops the polish inside solve_bvp, leaves it room); no memory limit: "
+            "under 4 GB and 12 GB address-space limits the polish's sparse LU (SuperLU, 113k "
+            "nodes) failed to allocate",
             time_limit=330,
-            memory_gb=12,
+            memory_gb=0,
         ),
         "direct": Budget(240, "verifies in ≈ 150 s, 38 s of it the evaluator's check"),
         "indirect": Budget(
@@ -423,7 +424,7 @@ def _memory(r: dict) -> str:
     if r.get("max_rss_gb") is None:
         return "—"
     limit = r.get("memory_gb")
-    return f"{r['max_rss_gb']:.1f}" + (f" of {limit:g}" if limit else "")
+    return f"{r['max_rss_gb']:.1f}" + (f" of {limit:g}" if limit else " (no limit)")
 
 
 def _outcome(r: dict) -> str:
