@@ -453,7 +453,7 @@ def report(
         'another (listed under "Budgets" below; "capped" marks a budget set shorter than '
         "the run would need), or less when what is left of the "
         f"{settings['deadline']:g} s deadline is less (the budget column); "
-        f"{settings['memory_gb']:g} GB of memory per run unless the budgets table sets more. "
+        f"{settings['memory_gb']:g} GB of memory per run unless the budgets table sets another. "
         "Baselines' J re-costed at evaluator "
         f"rtol {settings['baseline_rtol']}.",
         "",
