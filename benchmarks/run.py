@@ -98,7 +98,7 @@ class Budget:
     why: str
     #: shorter than the run would need: it is not expected to verify, and is reported as capped
     capped: bool = False
-    #: fieldwatch's own time_limit, when not FIELDWATCH_LIMIT × seconds
+    #: fieldwatch's own time_limit, when less than FIELDWATCH_LIMIT × seconds
     time_limit: float | None = None
     #: the run's memory limit (GB; 0: none), when not ``--memory-gb``
     memory_gb: float | None = None
@@ -116,7 +116,6 @@ BUDGETS: dict[str, dict[str, Budget]] = {
             "limit, which stops the polish inside solve_bvp, leaves it room); no memory limit: "
             "under 4 GB and 12 GB address-space limits the polish's sparse LU (SuperLU, 113k "
             "nodes) failed to allocate",
-            time_limit=330,
             memory_gb=0,
         ),
         "direct": Budget(240, "verifies in ≈ 150 s, 38 s of it the evaluator's check"),
