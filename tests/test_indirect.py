@@ -162,9 +162,10 @@ def test_time_limit_stops_starting_new_attempts():
 
 
 def test_time_limit_stops_a_running_solve_bvp():
-    """paper-b's first attempt takes seconds; a limit of 0.3 s stops it inside solve_bvp."""
-    problem = load_scenario("paper-b").problem
-    sol = solve_indirect(problem, time_limit=0.3)
+    """paper-c's first attempt never converges (it grows its mesh for seconds); a limit of
+    1 s stops it inside solve_bvp."""
+    problem = load_scenario("paper-c").problem
+    sol = solve_indirect(problem, time_limit=1.0)
     assert not sol.success
     attempts = sol.diagnostics["attempts"]
     assert attempts and attempts[0]["message"] == "stopped by the time limit"
