@@ -92,3 +92,12 @@ def test_paper_c_is_at_or_below_the_baselines(sol_c, paper_c):
     assert all(gap > 0 for gap in gaps.values()), gaps
     # measured: best-spot comes closest, 116,945 against 109,076
     assert min(costs.values()) < 1.1 * sol_c.cost
+
+
+def test_paper_c_is_below_the_random_loop_search(sol_c, paper_c):
+    """The last baseline, apart: its search re-costs its winner over 200 s (at the
+    benchmark's evaluator tolerance, 1e-9: about 40 s)."""
+    search = run_baseline(paper_c.problem, "random-loops", rtol=1e-9)
+    assert search.success, search.message
+    # measured: 114,256.8, the best baseline on paper-c, 4.7 % above 109,075.8
+    assert sol_c.cost < search.cost
