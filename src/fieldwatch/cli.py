@@ -11,7 +11,9 @@ import contextlib
 import json
 import math
 import re
+import shutil
 import sys
+import time
 from collections.abc import Sequence
 
 from . import __version__
@@ -141,13 +143,11 @@ class _ProgressPrinter:
     """
 
     def __init__(self, quiet: bool, stream=None, updating: bool = True):
-        import time
-
         self._clock = time.perf_counter
         self.start = self._clock()
         self.quiet = quiet
         self.stream = stream if stream is not None else sys.stderr
-        self.tty = updating and bool(getattr(self.stream, "isatty", lambda: False)())
+        self.updating = updating and bool(getattr(self.stream, "isatty", lambda: False)())
         self._open_line = False  # an iteration line is showing, without its newline
         self._last_iteration_line = -math.inf
 
@@ -157,9 +157,7 @@ class _ProgressPrinter:
         now = self._clock() - self.start
         line = f"[{now:7.1f} s] {message}"
         if _ITERATION.search(message):
-            if self.tty:
-                import shutil
-
+            if self.updating:
                 width = shutil.get_terminal_size().columns - 1
                 self.stream.write("\r" + line[:width] + "\x1b[K")
                 self._open_line = True

@@ -41,8 +41,9 @@ def solve_auto(
         For the indirect polish (solve_bvp).
     time_limit : float, optional
         Seconds for both stages together: the direct solver gets all of it,
-        the polish what is left (checked between its solve_bvp attempts). The
-        direct answer is returned, verified, when no time is left to polish.
+        the polish what is left (a running solve_bvp is stopped when it is
+        up). The direct answer is returned, verified, when no time is left to
+        polish.
     progress : callable, optional
     direct_options : dict, optional
         Keyword arguments for :func:`~fieldwatch.solvers.direct.solve_direct`.

@@ -690,12 +690,11 @@ def _solution(problem: Problem, best: _Final, diag: dict[str, Any], wall: float)
             ),
         )
     elif not res.converged:
-        advice = (
-            "raise the time limit (fieldwatch solve --time-limit)"
-            if res.status == "User_Requested_Stop"
-            else "try more iterations (max_iter), other starts, or a finer mesh"
-        )
-        why = " (stopped by the time limit)" if res.status == "User_Requested_Stop" else ""
+        if res.status == "User_Requested_Stop":
+            why = " (stopped by the time limit)"
+            advice = "raise the time limit (fieldwatch solve --time-limit)"
+        else:
+            why, advice = "", "try more iterations (max_iter), other starts, or a finer mesh"
         status, message = (
             STATUS_NOT_CONVERGED,
             (

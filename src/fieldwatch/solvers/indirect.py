@@ -316,13 +316,16 @@ def _extended(problem: Problem, sol, nc: NecessaryConditions, tf: float) -> Path
     )
 
 
-def _solve_candidate(
-    problem, cand, nodes, tol, max_nodes, attempts, progress, out_of_time, deadline=None
-):
+def _out_of_time(deadline: float | None) -> bool:
+    """Whether ``deadline`` (a ``time.perf_counter()`` value, or None: none) has passed."""
+    return deadline is not None and time.perf_counter() > deadline
+
+
+def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, deadline=None):
     """solve_bvp from one candidate: directly, else by continuation in tf, else in R.
 
-    ``out_of_time()`` is checked between attempts, and a running solve_bvp is
-    stopped at ``deadline`` (see :func:`_run_bvp`)."""
+    ``deadline`` is checked between attempts, and a running solve_bvp is
+    stopped at it (see :func:`_run_bvp`)."""
     if cand.mesh is not None:
         y = cand.y if cand.y is not None else sweep_guess(problem, cand.path, cand.mesh)
         return _run_bvp(
@@ -352,7 +355,7 @@ def _solve_candidate(
     if sol is not None:
         return sol
 
-    if out_of_time():
+    if _out_of_time(deadline):
         return None
     # continuation in the horizon: solve a short one, hold its end, extend
     fractions = (0.125, 0.25, 0.5, 1.0)
@@ -372,7 +375,7 @@ def _solve_candidate(
     if prev is not None:
         return prev
 
-    if out_of_time():
+    if _out_of_time(deadline):
         return None
     # continuation in the sensor: a weak sensor (large R) first, then the real one
     prev = None
@@ -489,16 +492,13 @@ def solve_indirect(
 
     deadline = None if time_limit is None else clock.start + time_limit
 
-    def out_of_time() -> bool:
-        return time_limit is not None and clock.elapsed > time_limit
-
     for k, cand in enumerate(cands, start=1):
-        if out_of_time() or (first_verified and best is not None):
-            why = (
-                "an earlier candidate verified"
-                if best is not None and first_verified
-                else f"time limit of {time_limit:g} s reached"
-            )
+        done = first_verified and best is not None
+        if done or _out_of_time(deadline):
+            if done:
+                why = "an earlier candidate verified"
+            else:
+                why = f"time limit of {time_limit:g} s reached"
             records.append(
                 {
                     "candidate": cand.label,
@@ -512,9 +512,7 @@ def solve_indirect(
             continue
         progress(f"candidate {k}/{len(cands)}: {cand.label}")
         c_clock = Stopwatch()
-        sol = _solve_candidate(
-            problem, cand, nodes, tol, max_nodes, attempts, progress, out_of_time, deadline
-        )
+        sol = _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, deadline)
         record: dict = {"candidate": cand.label, "converged": sol is not None}
         if sol is not None:
             ev, figures, failures, H = _verify(problem, sol, cand.label)
