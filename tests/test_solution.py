@@ -67,6 +67,7 @@ def test_save_load_round_trip(problem, paper_b, tmp_path, costates):
     run = sol.save(tmp_path / "runs" / "b", scenario_toml=toml)
     assert run == (tmp_path / "runs" / "b").resolve()
     assert sorted(f.name for f in run.iterdir()) == [
+        ".fieldwatch-run",
         "scenario.toml",
         "solution.json",
         "solution.npz",
@@ -139,6 +140,7 @@ def test_saving_over_an_existing_run_replaces_it(problem, tmp_path):
     second.save(parent / "b")
     assert _leftovers(parent) == ["b"]
     assert sorted(f.name for f in run.iterdir()) == [
+        ".fieldwatch-run",
         "solution.json",
         "solution.npz",
         "trajectory.csv",
@@ -157,7 +159,7 @@ def test_load_errors(problem, tmp_path):
         load_solution(run)
     run = _solution(problem).save(tmp_path / "r")
     (run / "solution.json").write_text("{not json", encoding="utf-8")
-    with pytest.raises(InputError, match=r"^run directory '.*r': unreadable: "):
+    with pytest.raises(InputError, match=r"^run directory '.*r': solution\.json is unreadable: "):
         load_solution(run)
     run = _solution(problem).save(tmp_path / "r")
     summary = json.loads((run / "solution.json").read_text(encoding="utf-8"))
@@ -166,5 +168,5 @@ def test_load_errors(problem, tmp_path):
     with pytest.raises(InputError, match=r"^run directory '.*r': solution\.json lacks 'cost'"):
         load_solution(run)
     (run / "solution.npz").write_bytes(b"not a zip file")
-    with pytest.raises(InputError, match=r"^run directory '.*r': unreadable: "):
+    with pytest.raises(InputError, match=r"^run directory '.*r': solution\.npz is unreadable"):
         load_solution(run)

@@ -37,6 +37,7 @@ from . import toml_io
 from .errors import InputError, ScenarioError, invalid
 from .field import Domain, RBFBasis
 from .problem import Problem, as_array, as_float, as_matrix, as_vector
+from .rundir import check_run_name
 
 BUILTIN_PACKAGE = "fieldwatch.scenarios"
 
@@ -273,7 +274,7 @@ def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
         estimation_weight=cost.get("estimation_weight", 1.0),
         u_max=constraints.get("u_max"),
         stay_in_domain=constraints.get("stay_in_domain", False),
-        name=doc.get("name", default_name),
+        name=check_run_name(doc.get("name", default_name)),  # it names runs/<name>
     )
     guess = _build_guess(doc["guess"], problem.n) if "guess" in doc else None
     plot_times: tuple[float, ...] = ()

@@ -10,17 +10,18 @@ A run directory holds
 - ``scenario.toml``: the scenario solved, so that the run can be re-checked,
   plotted or simulated on its own.
 
-:meth:`Solution.save` writes all of them into a fresh temporary directory
-beside the target and renames it into place: an interrupted or failed save
-leaves no half-written run directory.
+:meth:`Solution.save` writes all of them, and the marker ``.fieldwatch-run``,
+into a fresh temporary directory beside the target and renames it into place
+(:mod:`fieldwatch.rundir`): an interrupted or failed save leaves no
+half-written run directory, and only a run directory is ever replaced.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 from typing import Any
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .rundir import write_run_dir
 
 ARRAY_NAMES = ("t", "p", "u", "Sigma", "Lam", "lam", "trace_MSigma", "H")
 COST_KEYS = ("cost", "control_cost", "estimation_cost", "terminal_cost")
@@ -111,14 +113,18 @@ class Solution:
         return out
 
     def save(self, run_dir: str | os.PathLike, scenario_toml: str | None = None) -> FilePath:
-        """Write the run directory atomically; returns its path.
+        """Write the run directory atomically; returns its absolute path.
 
-        An existing run directory of the same name is replaced as a whole.
+        An existing run directory (or empty directory) of that name is
+        replaced as a whole (:func:`fieldwatch.rundir.write_run_dir`).
+
+        Raises
+        ------
+        InputError
+            ``run_dir`` is a file, or a directory holding other things than a run.
         """
-        target = FilePath(run_dir).resolve()
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = FilePath(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-        try:
+
+        def fill(tmp: FilePath) -> None:
             (tmp / "solution.json").write_text(
                 json.dumps(self.summary(), indent=2) + "\n", encoding="utf-8"
             )
@@ -127,17 +133,8 @@ class Solution:
             np.savez_compressed(tmp / "solution.npz", **arrays)
             if scenario_toml is not None:
                 (tmp / "scenario.toml").write_text(scenario_toml, encoding="utf-8")
-            if target.exists():
-                old = FilePath(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
-                os.replace(target, old / "run")
-                os.replace(tmp, target)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, target)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return target
+
+        return write_run_dir(run_dir, fill)
 
     def _write_csv(self, path: FilePath) -> None:
         data = np.column_stack([self.t, self.p, self.u, self.trace_MSigma])
@@ -152,38 +149,52 @@ def load_solution(run_dir: str | os.PathLike) -> Solution:
     Raises
     ------
     InputError
-        The directory or one of its files is missing or malformed.
+        The directory or one of its files is missing, truncated or malformed.
     """
     d = FilePath(run_dir)
+    where = f"run directory {str(d)!r}"
     try:
         summary = json.loads((d / "solution.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{where}: missing solution.json", param="run_dir") from None
+    except (OSError, ValueError, RecursionError) as exc:
+        raise InputError(f"{where}: solution.json is unreadable: {exc}", param="run_dir") from None
+    try:
         with np.load(d / "solution.npz") as npz:
             arrays = {k: npz[k] for k in npz.files}
-    except FileNotFoundError as exc:
+    except FileNotFoundError:
+        raise InputError(f"{where}: missing solution.npz", param="run_dir") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise InputError(
-            f"run directory {str(d)!r}: missing {FilePath(exc.filename).name}", param="run_dir"
+            f"{where}: solution.npz is unreadable (truncated or corrupt?): {exc}",
+            param="run_dir",
         ) from None
-    except (OSError, ValueError) as exc:
-        raise InputError(f"run directory {str(d)!r}: unreadable: {exc}", param="run_dir") from None
+    if not isinstance(summary, dict):
+        raise InputError(f"{where}: solution.json is not a JSON object", param="run_dir")
+    bad = [k for k in ARRAY_NAMES if k in arrays and arrays[k].dtype.kind not in "biuf"]
+    if bad:
+        raise InputError(f"{where}: solution.npz: {bad[0]} is not numeric", param="run_dir")
     try:
         return Solution(
-            scenario=summary["scenario"],
-            method=summary["method"],
+            scenario=str(summary["scenario"]),
+            method=str(summary["method"]),
             success=bool(summary["success"]),
             status=int(summary["status"]),
-            message=summary["message"],
+            message=str(summary["message"]),
             cost=float(summary["cost"]),
             control_cost=float(summary["control_cost"]),
             estimation_cost=float(summary["estimation_cost"]),
             terminal_cost=float(summary["terminal_cost"]),
-            verification=summary.get("verification", {}),
-            diagnostics=summary.get("diagnostics", {}),
+            verification=dict(summary.get("verification", {})),
+            diagnostics=dict(summary.get("diagnostics", {})),
             wall_time=float(summary.get("wall_time", 0.0)),
             **{k: arrays.get(k) for k in ARRAY_NAMES},
         )
-    except (KeyError, TypeError) as exc:
+    except KeyError as exc:
+        raise InputError(f"{where}: solution.json lacks {exc}", param="run_dir") from None
+    except (TypeError, ValueError) as exc:
         raise InputError(
-            f"run directory {str(d)!r}: solution.json lacks {exc}", param="run_dir"
+            f"{where}: solution.json has a bad value: {exc}", param="run_dir"
         ) from None
 
 
