@@ -10,15 +10,18 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import re
 import shutil
+import signal
 import sys
 import time
 from collections.abc import Sequence
 
-from . import __version__
+from . import __version__, interrupts
 from .errors import InputError
 from .riccati import evaluate
+from .rundir import check_output, remove_temporaries
 from .scenario import builtin_names, load_scenario, scenario_to_toml
 from .trajectory import path_from_samples, read_trajectory_csv
 
@@ -182,6 +185,10 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from .solvers import solve
 
     scenario = load_scenario(args.scenario)
+    # the output is checked before any work: only a run directory is ever replaced
+    out = args.out if args.out is not None else os.path.join("runs", scenario.name)
+    from_file = args.scenario not in builtin_names()
+    target = check_output(out, protect=[args.scenario] if from_file else [])
     progress = _ProgressPrinter(args.quiet, updating=not args.verbose)
     # IPOPT's own log (--verbose) goes with the progress, to stderr: stdout is the summary
     log_to_stderr = contextlib.redirect_stdout(sys.stderr) if args.verbose else None
@@ -201,8 +208,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     if not solution.success:
         print(f"fieldwatch: no verified solution: {solution.message}", file=sys.stderr)
         return EXIT_FAILED
-    out = args.out or f"runs/{scenario.name}"
-    run_dir = solution.save(out, scenario_to_toml(scenario))
+    run_dir = solution.save(target, scenario_to_toml(scenario))
     v = solution.verification
     print(f"{scenario.name}: {solution.message}")
     print(f"  J            = {solution.cost:.10g}")
@@ -396,22 +402,47 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except InputError as exc:
+    """Run the command line; returns the exit status.
+
+    SIGINT and SIGTERM end any command with 130 and 143 (``128 + signum``) and
+    one line, also from inside IPOPT (:mod:`fieldwatch.interrupts`); what an
+    interrupted save had written is removed.
+    """
+    with interrupts.handling():
+        try:
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            return args.func(args)
+        except BaseException as exc:
+            signum = interrupts.received()
+            if signum is None and not isinstance(exc, KeyboardInterrupt):
+                return _failure(exc)
+            interrupts.ending()
+            remove_temporaries()
+            signum = signal.SIGINT if signum is None else signum
+            print(f"fieldwatch: {interrupts.SIGNALS[signum]}", file=sys.stderr)
+            return 128 + signum
+
+
+def _failure(exc: BaseException) -> int:
+    """Exit status and one line for an exception that is not an interrupt."""
+    if isinstance(exc, SystemExit):
+        raise exc
+    if isinstance(exc, InputError):
         print(f"fieldwatch: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except RuntimeError as exc:  # a numerical failure (integrator, solver), not bad input
+    if isinstance(exc, (RuntimeError, OSError)):  # a numerical failure, or the disk
         print(f"fieldwatch: failed: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    except KeyboardInterrupt:
-        print("fieldwatch: interrupted", file=sys.stderr)
-        return 130
+    raise exc
 
 
 def entry() -> None:
-    """Console-script entry point."""
-    sys.exit(main())
+    """Console-script entry point (signals stay handled until the process exits)."""
+    interrupts.install()
+    try:
+        status = main()
+    except KeyboardInterrupt as exc:  # a signal just after main() returned
+        status = getattr(exc, "exit_status", 130)
+        print(f"fieldwatch: {exc or 'interrupted'}", file=sys.stderr)
+    sys.exit(status)

@@ -56,22 +56,35 @@ def _handler(signum: int, frame) -> None:
         raise Interrupted(signum)
 
 
-@contextlib.contextmanager
-def handling() -> Iterator[None]:
-    """Handle SIGINT and SIGTERM for the duration (main thread only); restore after."""
-    global _received, _pending
-    _received, _pending = None, False
+def install() -> dict:
+    """Handle SIGINT and SIGTERM from now on (main thread only); returns the old handlers."""
     previous = {}
     try:
         for sig in SIGNALS:
             previous[sig] = signal.signal(sig, _handler)
     except ValueError:  # not the main thread: leave the handlers alone
         pass
+    return previous
+
+
+@contextlib.contextmanager
+def handling() -> Iterator[None]:
+    """Handle SIGINT and SIGTERM for the duration, counting afresh; restore after."""
+    global _received, _pending, _defer_depth
+    _received, _pending, _defer_depth = None, False, 0
+    previous = install()
     try:
         yield
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+        _defer_depth = 0
+
+
+def ending() -> None:
+    """The command is ending on a signal: further ones are only recorded (no second raise)."""
+    global _defer_depth
+    _defer_depth += 1
 
 
 class deferred(contextlib.AbstractContextManager):  # noqa: N801  (used as a statement)

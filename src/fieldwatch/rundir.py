@@ -40,10 +40,10 @@ def check_run_name(name: str, param: str = "name") -> str:
         Empty, ``.`` or ``..``, a leading dot, a ``/`` or ``\\``, a NUL or other
         control character, or longer than ``MAX_NAME_BYTES``.
     """
-    problem = None
     if not isinstance(name, str) or not name:
-        problem = "must be a non-empty string"
-    elif name in (".", ".."):
+        raise invalid(param, f"must be a non-empty string; got {name!r}")
+    problem = None
+    if name in (".", ".."):
         problem = "must not be '.' or '..'"
     elif name.startswith("."):
         problem = "must not start with '.'"

@@ -55,6 +55,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..interrupts import guard
 from ..pmp import NecessaryConditions
 from ..problem import Problem
 from ..riccati import evaluate, riccati_rhs
@@ -537,7 +538,8 @@ def solve_nlp(
     tr.callback.reset(label, tr.obj_scale, tr.lbg, tr.ubg, deadline)
     args: dict[str, Any] = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
     clock = Stopwatch()
-    out = tr.solver(**args)
+    with guard():  # SIGINT/SIGTERM inside IPOPT end the solve (CasADi would swallow them)
+        out = tr.solver(**args)
     stats = tr.solver.stats()
     return NLPResult(
         w=np.asarray(out["x"]).ravel(),
