@@ -5,12 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.integrate import quad_vec
-from scipy.linalg import expm
+from scipy.linalg import expm, solve_continuous_lyapunov
 
-from fieldwatch.errors import InputError
+from fieldwatch.cli import main
+from fieldwatch.errors import InputError, NonFiniteError
 from fieldwatch.field import Domain, RBFBasis
 from fieldwatch.kalman import (
+    VAN_LOAN_REACH,
     Readings,
+    _van_loan,
     covariance_pass,
     discretize,
     estimate,
@@ -65,6 +68,97 @@ def test_discretize_zero_step_is_identity():
     F, Qh = discretize(-np.eye(2), np.eye(2), 0.0)
     np.testing.assert_array_equal(F, np.eye(2))
     np.testing.assert_array_equal(Qh, np.zeros((2, 2)))
+
+
+def _stable_system(n=3, seed=4):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n)) - 3.0 * np.eye(n)  # eigenvalues' real parts about -2 to -4.5
+    L = rng.normal(size=(n, n))
+    return A, L @ L.T + np.eye(n)
+
+
+def test_discretize_is_van_loan_on_short_steps():
+    """Steps that need doubling agree with one Van Loan exponential where that is accurate."""
+    A, Q = _stable_system()
+    norm = np.max(np.sum(np.abs(A), axis=0))
+    for reach in (0.1, 0.9, 1.5, 3.0, 6.0):  # in units of VAN_LOAN_REACH / ‖A‖₁
+        h = reach * VAN_LOAN_REACH / norm
+        F, Qh = discretize(A, Q, h)
+        F0, Q0 = _van_loan(A, Q, h)
+        np.testing.assert_allclose(F, F0, rtol=1e-12, atol=1e-12 * np.max(np.abs(F0)))
+        np.testing.assert_allclose(Qh, Q0, rtol=1e-12, atol=1e-12 * np.max(np.abs(Q0)))
+
+
+@pytest.mark.parametrize("h", [50.0, 700.0, 1e5, 1e300])
+def test_discretize_long_gaps_tend_to_the_stationary_covariance(h):
+    """Issue 11: a ~700 s gap overflowed Van Loan's exponential. P∞ solves A P + P Aᵀ + Q = 0."""
+    A, Q = _stable_system()
+    P_inf = solve_continuous_lyapunov(A, -Q)
+    F, Qh = discretize(A, Q, h)
+    assert np.all(np.isfinite(F)) and np.all(np.isfinite(Qh))
+    np.testing.assert_allclose(Qh, P_inf, rtol=1e-12, atol=1e-12 * np.max(np.abs(P_inf)))
+    assert np.max(np.abs(F)) < 1e-40
+    with pytest.raises(FloatingPointError):  # what the old single exponential did at 700 s
+        with np.errstate(over="raise", invalid="raise"):
+            assert np.all(np.isfinite(_van_loan(A, Q, 700.0)[1]))
+
+
+@pytest.mark.parametrize("h", [3.0, 30.0, 700.0, 720.0, 1e4])
+def test_discretize_scalar_closed_form_over_long_gaps(h):
+    a, q = -0.99, 5.0
+    F, Qh = discretize(np.array([[a]]), np.array([[q]]), h)
+    assert F[0, 0] == pytest.approx(np.exp(a * h), rel=1e-12, abs=1e-300)
+    assert Qh[0, 0] == pytest.approx(q * np.expm1(2 * a * h) / (2 * a), rel=1e-13)
+
+
+def test_discretize_unstable_or_neutral_over_long_gaps():
+    a, q = 0.5, 2.0
+    F, Qh = discretize(np.array([[a]]), np.array([[q]]), 100.0)  # e^50: finite, exact
+    assert F[0, 0] == pytest.approx(np.exp(a * 100.0), rel=1e-12)
+    assert Qh[0, 0] == pytest.approx(q * np.expm1(2 * a * 100.0) / (2 * a), rel=1e-12)
+    with pytest.raises(NonFiniteError, match=r"gap of 2000 s overflows.*real part .* 0\.5"):
+        discretize(np.array([[a]]), np.array([[q]]), 2000.0)
+    F, Qh = discretize(np.zeros((2, 2)), np.eye(2), 1e300)  # A = 0: Q_h = Q h
+    np.testing.assert_allclose(F, np.eye(2), rtol=1e-14, atol=0)
+    np.testing.assert_allclose(Qh, 1e300 * np.eye(2), rtol=1e-14)
+    with pytest.raises(InputError, match="h must be a finite step >= 0"):
+        discretize(np.eye(1), np.eye(1), np.inf)
+
+
+def test_estimate_over_a_long_gap_is_finite_and_stationary(paper_b, tmp_path, capsys):
+    """Issue 11: readings 700 s apart gave NaN; the prediction over the gap is P∞."""
+    pr = paper_b.problem
+    readings = Readings(t=[1.0, 751.0], p=[pr.p0, pr.p0], y=[0.5, 0.3])
+    est = estimate(pr, readings)
+    assert np.all(np.isfinite(est.P)) and np.all(np.isfinite(est.xhat))
+    P_inf = solve_continuous_lyapunov(pr.A, -pr.Q)
+    _, P_before = est.at([750.999])
+    np.testing.assert_allclose(P_before[0], P_inf, rtol=1e-9)
+    # the command writes finite numbers only
+    f = tmp_path / "gap.csv"
+    write_readings_csv(f, readings)
+    out = tmp_path / "est"
+    assert main(["estimate", "paper-b", "--readings", str(f), "--out", str(out)]) == 0
+    assert "nan" not in capsys.readouterr().out.lower()
+    table = np.loadtxt(out / "estimate.csv", delimiter=",", skiprows=1)
+    assert np.all(np.isfinite(table))
+
+
+def test_estimate_of_a_reading_at_1e300(paper_b):
+    pr = paper_b.problem
+    est = estimate(pr, Readings(t=[1e300], p=[pr.p0], y=[0.5]))
+    assert np.all(np.isfinite(est.P)) and np.all(np.isfinite(est.xhat))
+    xh, P = est.at([1e300, 2e300])
+    assert np.all(np.isfinite(P)) and np.all(np.isfinite(xh))
+    with pytest.raises(InputError, match="averaging interval of the last reading .* overflows"):
+        estimate(pr, Readings(t=[1.7e308], p=[pr.p0], y=[0.5]))
+
+
+def test_estimate_refuses_to_return_an_overflowed_estimate(paper_b):
+    pr = paper_b.problem
+    readings = Readings(t=[1.0, 2.0], p=[pr.p0, pr.p0], y=[1e308, -1e308])
+    with pytest.raises(NonFiniteError, match="estimate x̂ overflowed"):
+        estimate(pr, readings, gain_scale=1e300)
 
 
 # ------------------------------------------------------------------ the filter
@@ -196,7 +290,7 @@ def test_readings_csv_ignores_extra_columns_and_order(tmp_path):
         ("t,x,y,reading\n", "no readings"),
         ("t,x,y,reading\n0.1,0,0,abc\n", "line 2, column reading: 'abc' is not a number"),
         ("t,x,y,reading\n0.1,0,0\n", "line 2 has 3 values"),
-        ("t,x,y,reading\n0.1,0,0,1\n0.2,0,inf,1\n", "line 3 holds a non-finite value"),
+        ("t,x,y,reading\n0.1,0,0,1\n0.2,0,inf,1\n", "line 3, column y: 'inf' is not finite"),
         ("t,x,y,reading\n0.1,0,0,1\n0.1,0,0,1\n", "strictly increasing; line 3 has t = 0.1"),
     ],
 )
@@ -246,3 +340,12 @@ def test_bad_estimate_input():
         estimate(pr, {"t": [1.5]})
     with pytest.raises(InputError, match="times must be >= t0 = 1.0"):
         estimate(pr, ok).at([0.0])
+
+
+def test_readings_csv_with_a_byte_order_mark_or_a_duplicate_column(tmp_path):
+    f = tmp_path / "r.csv"
+    f.write_text("t,x,y,reading\n0.1,0,0,1.5\n", encoding="utf-8-sig")
+    np.testing.assert_array_equal(read_readings_csv(f).y, [1.5])
+    f.write_text("t,x,y,reading,y\n0.1,0,0,1.5,0\n", encoding="utf-8")
+    with pytest.raises(InputError, match="column 'y' appears twice"):
+        read_readings_csv(f)

@@ -169,9 +169,10 @@ def test_read_csv_with_u_and_extra_columns_in_any_order(tmp_path):
     np.testing.assert_array_equal(t, [0.0, 1.0])
     np.testing.assert_array_equal(p, [[1, 2], [5, 6]])
     np.testing.assert_array_equal(u, [[3, 4], [7, 8]])
-    # only one of ux, uy: u is not read
+    # only one of ux, uy is refused, not silently ignored (issue 11)
     f = _write(tmp_path, "t,x,y,ux\n0,1,2,3\n1,5,6,7\n")
-    assert read_trajectory_csv(f)[2] is None
+    with pytest.raises(InputError, match="columns ux,uy go together; the header has ux without uy"):
+        read_trajectory_csv(f)
 
 
 def test_read_csv_round_trips_what_savetxt_writes(tmp_path):
@@ -205,7 +206,7 @@ def test_read_csv_round_trips_what_savetxt_writes(tmp_path):
         ),
         (
             "t,x,y\n0,1,2\n1,nan,3\n",
-            r"^trajectory '.*bad\.csv' line 3 holds a value that is not finite",
+            r"^trajectory '.*bad\.csv' line 3, column x: 'nan' is not finite",
         ),
         ("t,x,y\n0,1,2\n", r"^trajectory '.*bad\.csv' needs at least 2 rows; it has 1"),
         ("t,x,y\n", r"needs at least 2 rows; it has 0"),
@@ -235,3 +236,33 @@ def test_read_csv_missing_or_unreadable(tmp_path):
     f.write_bytes(b"t,x,y\n0,1,\xe9\n")
     with pytest.raises(InputError, match=r"^trajectory cannot read '.*latin1\.csv': .*utf-8"):
         read_trajectory_csv(f)
+
+
+# ------------------------------------------------------------------ issue 11: odd CSV files
+
+
+def test_read_csv_accepts_a_byte_order_mark(tmp_path):
+    f = tmp_path / "bom.csv"
+    f.write_text("t,x,y\n0,1,2\n1,2,3\n", encoding="utf-8-sig")
+    assert f.read_bytes().startswith(b"\xef\xbb\xbf")
+    t, p, u = read_trajectory_csv(f)
+    np.testing.assert_array_equal(t, [0.0, 1.0])
+    np.testing.assert_array_equal(p, [[1, 2], [2, 3]])
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("t,x,y,t\n0,1,2,0\n1,2,3,1\n", r"column 't' appears twice in the header"),
+        ("t,x,y,note,note\n0,1,2,a,b\n1,2,3,c,d\n", r"column 'note' appears twice"),
+        ("t,x,y,uy\n0,1,2,3\n1,2,3,4\n", r"columns ux,uy go together; the header has uy without"),
+        ("t,x,y\n0,1," + "1" * 140_000 + "\n", r"line 2: not CSV: field larger than field limit"),
+        ("t,x,y\n0,1,\x002\n1,2,3\n", r"line 2, column y: '\\x002' is not a number"),
+        ("t,x,y\n0,1,2\n1,2," + "9" * 400 + "\n", r"line 3, column y: '9{40}'\.\.\. \(400 ch"),
+    ],
+)
+def test_read_csv_refuses_duplicate_or_partial_columns_and_huge_fields(tmp_path, text, match):
+    f = _write(tmp_path, text, "odd.csv")
+    with pytest.raises(InputError, match=match) as info:
+        read_trajectory_csv(f)
+    assert "\n" not in str(info.value) and len(str(info.value)) < 400

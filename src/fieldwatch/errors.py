@@ -36,5 +36,13 @@ class ScenarioError(InputError):
     """A scenario file is malformed: bad TOML, unknown or missing keys, bad values."""
 
 
+class NonFiniteError(RuntimeError):
+    """A computed number overflowed (is infinite or NaN); the message says which.
+
+    A failure of the computation, not bad input: the command line exits with
+    status 1. Raised rather than printing or writing a number that is not finite.
+    """
+
+
 class SolverError(RuntimeError):
     """A solver did not reach a verified solution and was asked to raise."""

@@ -141,7 +141,8 @@ class RBFBasis:
     def C(self, q: np.ndarray) -> np.ndarray:
         """Basis row ``C(q)``: shape (..., 2) -> (..., n)."""
         q = np.asarray(q, dtype=float)
-        d2 = np.sum((q[..., None, :] - self.centres) ** 2, axis=-1)
+        with np.errstate(over="ignore"):  # a point ~1e154 away: d² = inf, c = 0 exactly
+            d2 = np.sum((q[..., None, :] - self.centres) ** 2, axis=-1)
         return self.K * np.exp(-d2 / (2.0 * self.sigma**2))
 
     def dC_dp(self, p: np.ndarray) -> np.ndarray:
@@ -163,8 +164,11 @@ class RBFBasis:
         c = self.C(p)
         d = np.swapaxes(self.centres - p[..., None, :], -1, -2)  # (..., 2, n)
         s2 = self.sigma**2
-        outer = d[..., :, None, :] * d[..., None, :, :] / s2**2  # (..., 2, 2, n)
-        return c[..., None, None, :] * (outer - np.eye(2)[:, :, None] / s2)
+        with np.errstate(over="ignore", invalid="ignore"):
+            outer = d[..., :, None, :] * d[..., None, :, :] / s2**2  # (..., 2, 2, n)
+            out = c[..., None, None, :] * (outer - np.eye(2)[:, :, None] / s2)
+        # far from a centre c_i = 0 while the bracket may overflow: the product is 0
+        return np.where(c[..., None, None, :] == 0.0, 0.0, out)
 
     def gram(self, domain: Domain) -> np.ndarray:
         """Closed form of ``M = ∫_Q C(q)ᵀ C(q) dq`` over the rectangle, shape (n, n).

@@ -12,7 +12,8 @@ readings (:meth:`Readings.intervals`).
 The filter (Theorem 2, Remark 1, on these readings):
 
 - predict over a gap ``h`` with the exact discretisation ``(e^{Ah}, Q_h)``,
-  ``Q_h = ∫_0^h e^{As} Q e^{Aᵀs} ds`` (:func:`discretize`, Van Loan);
+  ``Q_h = ∫_0^h e^{As} Q e^{Aᵀs} ds`` (:func:`discretize`, Van Loan with
+  doubling: exact for gaps of any length);
 - update with ``K = P⁻cᵀ/(c P⁻ cᵀ + R/Δ)``, ``c = C(p_k)``.
 
 The prediction is the exact flow of ``Σ̇ = AΣ + ΣAᵀ + Q``; the update is the
@@ -28,13 +29,15 @@ and ``>= t0``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
 
-from .errors import invalid
+from .csv_io import read_columns
+from .errors import NonFiniteError, invalid
 from .problem import Problem, as_array, as_float, as_vector
 
 READINGS_COLUMNS = ("t", "x", "y", "reading")
@@ -43,27 +46,79 @@ READINGS_COLUMNS = ("t", "x", "y", "reading")
 # --------------------------------------------------------------------------- discretisation
 
 
+#: Van Loan's exponential is taken over steps with ``‖A‖₁ h`` at most this; longer ones are doubled
+VAN_LOAN_REACH = 1.0
+
+
 def discretize(A: np.ndarray, Q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretisation of ``ẋ = A x + w`` over a step ``h`` (Van Loan, 1978).
+    """Exact discretisation of ``ẋ = A x + w`` over a step ``h`` (Van Loan, 1978), any ``h``.
 
     .. math::
         F = e^{Ah},\\qquad Q_h = \\int_0^h e^{As} Q e^{A^T s}\\,ds,
 
-    from one matrix exponential: with
-    ``E = exp([[−A, Q], [0, Aᵀ]] h)``, ``F = E₂₂ᵀ`` and ``Q_h = F E₁₂``.
+    from one matrix exponential over ``h₀ = h / 2^k`` (``k >= 0`` the least
+    with ``‖A‖₁ h₀ <= VAN_LOAN_REACH``): with
+    ``E = exp([[−A, Q], [0, Aᵀ]] h₀)``, ``F = E₂₂ᵀ`` and ``Q_h = F E₁₂``;
+    then ``k`` doublings
+
+    .. math::
+        F_{2h} = F_h^2,\\qquad Q_{2h} = F_h Q_h F_h^T + Q_h,
+
+    exact identities of the flow, whose sum of positive semidefinite terms
+    loses no accuracy. Van Loan's block ``e^{−Ah}`` alone overflows for a
+    stable ``A`` over long steps (``h ≈ 700`` at ``A = −0.99``); the doubling
+    instead tends to the stationary covariance ``P∞`` (``A P∞ + P∞ Aᵀ + Q = 0``)
+    while ``F → 0``. Short steps (``k = 0``) are the plain Van Loan formula.
 
     Parameters
     ----------
     A, Q : ndarray, shape (n, n)
     h : float
-        Step, ``>= 0``.
+        Step, finite and ``>= 0``.
 
     Returns
     -------
     F : ndarray, shape (n, n)
     Qh : ndarray, shape (n, n)
         Symmetric positive semidefinite (definite for ``h > 0`` and SPD ``Q``).
+
+    Raises
+    ------
+    InputError
+        ``h`` is negative or not finite.
+    NonFiniteError
+        ``e^{Ah}`` or ``Q_h`` is beyond float range (``A`` unstable over a long step).
     """
+    A = np.asarray(A, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    h = float(h)
+    if not (np.isfinite(h) and h >= 0):
+        raise invalid("h", f"must be a finite step >= 0; got {h!r}")
+    norm = float(np.max(np.sum(np.abs(A), axis=0))) if A.size else 0.0
+    k = 0
+    if norm > 0 and h > 0:
+        # log form: ‖A‖ h itself may overflow
+        k = max(0, math.ceil(math.log2(norm) + math.log2(h) - math.log2(VAN_LOAN_REACH)))
+    F, Qh = _van_loan(A, Q, math.ldexp(h, -k))  # h / 2^k, exactly
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below
+        for _ in range(k):
+            Qh = F @ Qh @ F.T + Qh  # Q_2h = F_h Q_h F_hᵀ + Q_h
+            F = F @ F  # F_2h = F_h²
+            Qh = 0.5 * Qh + 0.5 * Qh.T
+            if not (np.all(np.isfinite(F)) and np.all(np.isfinite(Qh))):
+                break
+    if not (np.all(np.isfinite(F)) and np.all(np.isfinite(Qh))):
+        growth = float(np.max(np.linalg.eigvals(A).real)) if A.size else 0.0
+        raise NonFiniteError(
+            f"the prediction over a gap of {h:.6g} s overflows: e^(A h) and the noise it "
+            f"accumulates exceed float range (the largest real part of A's eigenvalues is "
+            f"{growth:.6g}); shorten the gap between readings or the horizon"
+        )
+    return F, Qh
+
+
+def _van_loan(A: np.ndarray, Q: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Van Loan's ``(e^{Ah}, Q_h)`` from ``exp([[−A, Q], [0, Aᵀ]] h)``; for ``‖A‖ h`` of order 1."""
     n = A.shape[0]
     H = np.zeros((2 * n, 2 * n))
     H[:n, :n] = -A
@@ -217,8 +272,9 @@ class Readings:
         edges = np.empty(t.size + 1)
         edges[0] = t0 if t.size == 1 else max(t0, 1.5 * t[0] - 0.5 * t[1])
         edges[1:-1] = 0.5 * (t[1:] + t[:-1])
-        edges[-1] = 2.0 * t[-1] - edges[-2]
-        return np.diff(edges)
+        with np.errstate(over="ignore", invalid="ignore"):  # t near float's limit: inf
+            edges[-1] = 2.0 * t[-1] - edges[-2]
+            return np.diff(edges)
 
 
 def read_readings_csv(path) -> Readings:
@@ -230,49 +286,15 @@ def read_readings_csv(path) -> Readings:
     Raises
     ------
     InputError
-        The file is missing or unreadable, lacks a column, holds a value that
-        is not a finite number, or its times are not strictly increasing.
+        The file is missing or unreadable, lacks a column or names one twice,
+        holds a value that is not a finite number, or its times are not
+        strictly increasing (see :func:`fieldwatch.csv_io.read_columns`).
     """
-    import csv
-
     name = str(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = [r for r in csv.reader(fh) if any(cell.strip() for cell in r)]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise invalid("readings", f"cannot read {name!r}: {exc}") from None
-    if not rows:
-        raise invalid("readings", f"{name!r} is empty; expected a header t,x,y,reading")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in READINGS_COLUMNS if c not in header]
-    if missing:
-        raise invalid(
-            "readings",
-            f"{name!r} must have columns t,x,y,reading; missing {','.join(missing)} "
-            f"in header {header}",
-        )
-    idx = [header.index(c) for c in READINGS_COLUMNS]
-    data = np.empty((len(rows) - 1, len(idx)))
-    for r, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            raise invalid(
-                "readings", f"{name!r} line {r} has {len(row)} values; the header has {len(header)}"
-            )
-        for c, k in enumerate(idx):
-            try:
-                data[r - 2, c] = float(row[k])
-            except ValueError:
-                raise invalid(
-                    "readings",
-                    f"{name!r} line {r}, column {READINGS_COLUMNS[c]}: {row[k]!r} is not a number",
-                ) from None
+    cols = read_columns(path, "readings", READINGS_COLUMNS)
+    data = np.column_stack([cols[c] for c in READINGS_COLUMNS])
     if data.shape[0] < 1:
         raise invalid("readings", f"{name!r} has a header but no readings")
-    finite = np.all(np.isfinite(data), axis=1)
-    if not np.all(finite):
-        raise invalid(
-            "readings", f"{name!r} line {int(np.argmin(finite)) + 2} holds a non-finite value"
-        )
     bad = np.flatnonzero(np.diff(data[:, 0]) <= 0)
     if bad.size:
         k = int(bad[0])
@@ -282,6 +304,18 @@ def read_readings_csv(path) -> Readings:
             f"{data[k + 1, 0]} after t = {data[k, 0]}",
         )
     return Readings(t=data[:, 0], p=data[:, 1:3], y=data[:, 3])
+
+
+def _require_finite(**where: tuple[np.ndarray, np.ndarray]) -> None:
+    """Raise NonFiniteError unless the estimates and covariances are finite."""
+    for what, (xhat, P) in where.items():
+        for name, a in (("estimate x̂", xhat), ("covariance P", P)):
+            if not np.all(np.isfinite(a)):
+                k = int(np.argmin(np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)))
+                raise NonFiniteError(
+                    f"the filter's {name} overflowed at the {what} (entry {k}): the readings "
+                    f"or the times are too large for float arithmetic"
+                )
 
 
 def write_readings_csv(path, readings: Readings) -> None:
@@ -351,17 +385,21 @@ class Estimate:
         x_base = np.where((k >= 0)[:, None], self.xhat[np.maximum(k, 0)], self.x0_mean)
         P_base = np.where((k >= 0)[:, None, None], self.P[np.maximum(k, 0)], pr.Sigma0)
         h = tau - base_t
-        scale = max(pr.duration, 1.0) * 1e-12
-        keys = np.round(h / scale).astype(np.int64)
-        cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        # gaps equal to 12 digits share one discretisation (float keys: h may be ~1e300)
+        with np.errstate(over="ignore"):
+            keys = np.round(h / (max(pr.duration, 1.0) * 1e-12))
+        keys = np.where(np.isfinite(keys), keys, h)
+        cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         xo = np.empty((tau.size, pr.n))
         Po = np.empty((tau.size, pr.n, pr.n))
         for i, key in enumerate(keys):
             if key not in cache:
                 cache[key] = discretize(pr.A, pr.Q, float(h[i]))
             F, Qh = cache[key]
-            xo[i] = F @ x_base[i]
-            Po[i] = F @ P_base[i] @ F.T + Qh
+            with np.errstate(over="ignore", invalid="ignore"):  # reported below
+                xo[i] = F @ x_base[i]
+                Po[i] = F @ P_base[i] @ F.T + Qh
+        _require_finite(times=(xo, Po))
         return xo, Po
 
     def field(self, times: Any, nx: int = 50, ny: int | None = None):
@@ -428,6 +466,12 @@ def estimate(
             "readings", f"must start at or after t0 = {problem.t0}; the first is at t = {t[0]}"
         )
     delta = readings.intervals(problem.t0)
+    if not np.all(np.isfinite(delta)):
+        raise invalid(
+            "readings",
+            f"times must stay well inside float range: the averaging interval of the last "
+            f"reading (t = {t[-1]:.6g}) overflows",
+        )
     if not delta[0] > 0:
         raise invalid(
             "readings",
@@ -442,13 +486,15 @@ def estimate(
             cache[h] = discretize(problem.A, problem.Q, float(h))
         F[k], Qd[k] = cache[h]
     c = problem.C(readings.p)
-    K, P = covariance_pass(problem.Sigma0, F, Qd, c, problem.R / delta, gain_scale)
-    xhat = np.empty((t.size, n))
-    xh = mean
-    for k in range(t.size):
-        xh = F[k] @ xh
-        xh = xh + K[k] * (readings.y[k] - c[k] @ xh)
-        xhat[k] = xh
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below
+        K, P = covariance_pass(problem.Sigma0, F, Qd, c, problem.R / delta, gain_scale)
+        xhat = np.empty((t.size, n))
+        xh = mean
+        for k in range(t.size):
+            xh = F[k] @ xh
+            xh = xh + K[k] * (readings.y[k] - c[k] @ xh)
+            xhat[k] = xh
+    _require_finite(readings=(xhat, P))
     return Estimate(
         problem=problem, t=t, p=readings.p, xhat=xhat, P=P, K=K, intervals=delta, x0_mean=mean
     )

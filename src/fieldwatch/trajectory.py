@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 
-from .errors import InputError, invalid
+from .csv_io import read_columns
+from .errors import InputError, NonFiniteError, invalid
 from .problem import as_array
 
 
@@ -59,8 +60,21 @@ class Path:
         return self._u(np.asarray(t, dtype=float))
 
     def control_energy(self) -> float:
-        """``∫_{t0}^{tf} ½‖u‖² dt`` (unweighted)."""
-        return self._energy()
+        """``∫_{t0}^{tf} ½‖u‖² dt`` (unweighted).
+
+        Raises
+        ------
+        NonFiniteError
+            The integral overflows (speeds beyond float range).
+        """
+        with np.errstate(over="ignore", invalid="ignore"):  # reported below
+            energy = self._energy()
+        if not np.isfinite(energy):
+            raise NonFiniteError(
+                f"the control energy ∫ ½‖u‖² dt of the trajectory overflows ({energy}): its "
+                f"positions or speeds are too large for float arithmetic"
+            )
+        return energy
 
 
 def _check_times(t: np.ndarray, param: str = "t") -> None:
@@ -182,54 +196,20 @@ def read_trajectory_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None
     Raises
     ------
     InputError
-        The file is missing or unreadable, lacks a column, or holds a value
-        that is not a finite number.
+        The file is missing or unreadable, lacks a column or names one twice,
+        has ``ux`` without ``uy`` (or the reverse), holds a value that is not a
+        finite number, or its times are not strictly increasing (see
+        :func:`fieldwatch.csv_io.read_columns`).
     """
-    import csv
-
     name = str(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise invalid("trajectory", f"cannot read {name!r}: {exc}") from None
-    rows = [r for r in rows if any(cell.strip() for cell in r)]
-    if not rows:
-        raise invalid("trajectory", f"{name!r} is empty; expected a header t,x,y")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in ("t", "x", "y") if c not in header]
-    if missing:
-        raise invalid(
-            "trajectory",
-            f"{name!r} must have columns t,x,y; missing {','.join(missing)} in header {header}",
-        )
-    cols = ["t", "x", "y"]
-    has_u = "ux" in header and "uy" in header
-    if has_u:
-        cols += ["ux", "uy"]
-    idx = [header.index(c) for c in cols]
-    data = np.empty((len(rows) - 1, len(cols)))
-    for r, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            raise invalid(
-                "trajectory",
-                f"{name!r} line {r} has {len(row)} values; the header has {len(header)}",
-            )
-        for c, k in enumerate(idx):
-            try:
-                data[r - 2, c] = float(row[k])
-            except ValueError:
-                raise invalid(
-                    "trajectory", f"{name!r} line {r}, column {cols[c]}: {row[k]!r} is not a number"
-                ) from None
-    if not np.all(np.isfinite(data)):
-        r = int(np.argmax(~np.all(np.isfinite(data), axis=1))) + 2
-        raise invalid("trajectory", f"{name!r} line {r} holds a value that is not finite")
-    if data.shape[0] < 2:
-        raise invalid("trajectory", f"{name!r} needs at least 2 rows; it has {data.shape[0]}")
-    t = data[:, 0]
+    cols = read_columns(path, "trajectory", ("t", "x", "y"), together=("ux", "uy"))
+    t = cols["t"]
+    if t.size < 2:
+        raise invalid("trajectory", f"{name!r} needs at least 2 rows; it has {t.size}")
     try:
         _check_times(t)
     except InputError as exc:
         raise invalid("trajectory", f"{name!r}: column t {exc.detail}") from None
-    return t, data[:, 1:3], (data[:, 3:5] if has_u else None)
+    p = np.column_stack([cols["x"], cols["y"]])
+    u = np.column_stack([cols["ux"], cols["uy"]]) if "ux" in cols else None
+    return t, p, u
