@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov
 
-from fieldwatch.errors import InputError
+from fieldwatch.errors import InputError, NonFiniteError
 from fieldwatch.field import Domain, RBFBasis
 from fieldwatch.problem import Problem
 from fieldwatch.riccati import evaluate, riccati_jacobian, riccati_rhs
@@ -332,3 +332,53 @@ def test_bad_trajectories(paper_a):
         evaluate(pr, _still(pr), p=[[0, 0], [0, 0]])
     # within start_tol of p0 is accepted
     evaluate(pr, path_from_samples([0.0, 10.0], [[1e-6, 0.0], [1.0, 1.0]]), t_eval=[0.0])
+
+
+# ------------------------------------------------------------------ issue 11: bad options, overflow
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(rtol=float("nan")), r"^rtol must be finite; got nan"),
+        (dict(rtol=0.0), r"^rtol must be > 0"),
+        (dict(rtol="1e-6"), r"^rtol must be a number"),
+        (dict(atol=-1.0), r"^atol must be > 0"),
+        (dict(start_tol=float("inf")), r"^start_tol must be finite"),
+        (dict(t_eval=[0.0, 2.0, 1.0]), r"^t_eval must be strictly increasing; t_eval\[1\] = 2\.0"),
+        (dict(t_eval=[0.0, 1.0, 1.0]), r"^t_eval must be strictly increasing"),
+        (dict(t_eval=[[0.0, 1.0]]), None),  # any shape flattens
+        (dict(t_eval=[0.0, 11.0]), r"^t_eval must lie in the horizon \[t0, tf\] = \[0\.0, 10\.0\]"),
+        (dict(t_eval=[0.0, float("nan")]), r"^t_eval must be finite"),
+    ],
+)
+def test_bad_options_are_input_errors_naming_the_parameter(paper_a, kwargs, match):
+    """Issue 11: NaN rtol and an unsorted t_eval gave raw SciPy errors."""
+    pr = paper_a.problem
+    if match is None:
+        assert evaluate(pr, _still(pr), **kwargs).t.tolist() == [0.0, 1.0]
+        return
+    with pytest.raises(InputError, match=match):
+        evaluate(pr, _still(pr), **kwargs)
+
+
+def test_knots_just_outside_the_horizon_are_clipped_and_merged(paper_b):
+    """Issue 11: two knots within 1e-6 outside [t0, tf] clipped to duplicates, then SciPy failed."""
+    pr = paper_b.problem
+    inner = np.linspace(0.1, pr.tf - 0.1, 19)
+    t = np.concatenate([[-2e-6, -1e-6], inner, [pr.tf + 1e-6, pr.tf + 2e-6]])
+    ev = evaluate(pr, t, np.tile(pr.p0, (t.size, 1)))
+    ref = evaluate(pr, _still(pr), t_eval=np.concatenate([[0.0], inner, [pr.tf]]))
+    np.testing.assert_array_equal(ev.t, ref.t)
+    assert ev.cost == pytest.approx(ref.cost, rel=1e-9)
+
+
+def test_an_overflowing_cost_is_a_non_finite_error(paper_b):
+    """Issue 11: a trajectory reaching x = 1e200 gave J = inf."""
+    pr = paper_b.problem
+    t = np.linspace(pr.t0, pr.tf, 21)
+    p = np.tile(pr.p0, (21, 1))
+    p[10, 0] = 1e200
+    with pytest.raises(NonFiniteError, match="control energy .* overflows"):
+        evaluate(pr, t, p)
+    assert issubclass(NonFiniteError, RuntimeError)  # the CLI's exit 1

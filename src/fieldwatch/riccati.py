@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .errors import invalid
-from .problem import Problem, as_array
+from .errors import NonFiniteError, invalid
+from .problem import Problem, as_array, as_float
 from .symmetric import duplication, pack, packed_size, selection, trace_weights, unpack
 from .trajectory import Path, path_from_samples
 
@@ -150,10 +150,20 @@ def evaluate(
     Raises
     ------
     InputError
-        The trajectory does not span ``[t0, tf]`` or does not start at ``p0``.
+        The trajectory does not span ``[t0, tf]`` or does not start at ``p0``;
+        ``rtol``, ``atol`` or ``start_tol`` is not a finite number > 0 (>= 0);
+        ``t_eval`` is not strictly increasing within ``[t0, tf]`` (give or
+        take ``start_tol``: times just outside are clipped to the ends).
     RuntimeError
         The integrator failed, or Σ lost positive definiteness.
+    NonFiniteError
+        Σ or the cost overflowed (a ``RuntimeError``).
     """
+    rtol = as_float(rtol, "rtol", positive=True)
+    atol = None if atol is None else as_float(atol, "atol", positive=True)
+    start_tol = as_float(start_tol, "start_tol", nonneg=True)
+    if t_eval is not None:
+        t_eval = _check_t_eval(problem, t_eval, start_tol)
     if not isinstance(path, Path):
         path = path_from_samples(path, p, u)
     elif p is not None or u is not None:
@@ -181,7 +191,7 @@ def evaluate(
         return J
 
     t_out = path.knots if t_eval is None else as_array(t_eval, "t_eval").reshape(-1)
-    t_out = np.clip(t_out, problem.t0, problem.tf)
+    t_out = np.unique(np.clip(t_out, problem.t0, problem.tf))  # ends just outside: merged
     ends_at_tf = t_out.size > 0 and t_out[-1] == problem.tf
     t_int = t_out if ends_at_tf else np.append(t_out, problem.tf)
     scale = max(
@@ -204,6 +214,10 @@ def evaluate(
     )
     if sol.status != 0:
         raise RuntimeError(f"Riccati integration failed: {sol.message}")
+    if not np.all(np.isfinite(sol.y)):
+        raise NonFiniteError(
+            "Riccati integration overflowed: Sigma or ∫ tr(M Sigma) dt is not finite"
+        )
 
     integral = float(sol.y[m, -1])
     trace_tf = float(w @ sol.y[:m, -1])
@@ -218,6 +232,11 @@ def evaluate(
     control = problem.control_weight * path.control_energy()
     estimation = integral if running else 0.0
     terminal = 0.0 if running else trace_tf
+    if not np.isfinite(control + estimation + terminal):
+        raise NonFiniteError(
+            f"the cost overflowed: control {control:.6g} + estimation {estimation:.6g} "
+            f"+ terminal {terminal:.6g} is not finite"
+        )
     return Evaluation(
         cost=control + estimation + terminal,
         control_cost=control,
@@ -231,6 +250,25 @@ def evaluate(
         min_eig_Sigma=eig_min,
         nfev=int(sol.nfev),
     )
+
+
+def _check_t_eval(problem: Problem, t_eval: Any, start_tol: float) -> np.ndarray:
+    """Output times: 1-D, strictly increasing, in ``[t0, tf]`` give or take ``start_tol``."""
+    t = as_array(t_eval, "t_eval").reshape(-1)
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        k = int(bad[0])
+        raise invalid(
+            "t_eval", f"must be strictly increasing; t_eval[{k}] = {t[k]} is followed by {t[k + 1]}"
+        )
+    tol = start_tol * max(problem.duration, 1.0)
+    if t.size and (t[0] < problem.t0 - tol or t[-1] > problem.tf + tol):
+        raise invalid(
+            "t_eval",
+            f"must lie in the horizon [t0, tf] = [{problem.t0}, {problem.tf}]; "
+            f"it spans [{t[0]}, {t[-1]}]",
+        )
+    return t
 
 
 def _check_span(problem: Problem, path: Path, start_tol: float) -> None:
