@@ -10,7 +10,7 @@ import pytest
 from scipy.special import ndtri
 
 from fieldwatch.cli import main
-from fieldwatch.errors import InputError
+from fieldwatch.errors import InputError, NonFiniteError
 from fieldwatch.kalman import estimate, read_readings_csv, write_readings_csv
 from fieldwatch.riccati import evaluate
 from fieldwatch.scenario import scenario_to_toml
@@ -18,9 +18,11 @@ from fieldwatch.simulate import (
     _Progress,
     default_dt,
     filter_covariance,
+    memory_estimate,
     simulate,
     summary,
     time_grid,
+    write_outputs,
 )
 from fieldwatch.solution import Solution
 from fieldwatch.trajectory import path_from_samples
@@ -333,7 +335,10 @@ def test_cli_estimate(tmp_path, capsys, paper_b):
     ("argv", "match"),
     [
         (["simulate", "no-such-scenario"], "no built-in scenario or file"),
-        (["simulate", "paper-a", "--runs", "0"], "runs must be >= 1"),
+        (["simulate", "paper-a", "--runs", "0"], "runs must be >= 2"),
+        (["simulate", "paper-a", "--runs", "1"], r"--runs must be >= 2 .*; got 1"),  # issue 11
+        (["simulate", "paper-b", "--dt", "1e-7"], r"dt = 1e-07 makes 1e\+08 steps .* GiB"),
+        (["simulate", "paper-b", "--dt", "1e-320"], r"makes inf steps"),
         (["simulate", "paper-a", "--dt", "-1"], "dt must be > 0"),
         (["simulate", "paper-a", "--times", "11"], r"--times must lie in \[0.0, 10\]"),
         (["simulate", "paper-a", "--trajectory", "missing.csv"], "cannot read 'missing.csv'"),
@@ -364,3 +369,58 @@ def scenario_to_toml_builtin(name: str) -> str:
     from fieldwatch.scenario import load_scenario
 
     return scenario_to_toml(load_scenario(name))
+
+
+# ------------------------------------------------------------------ issue 11: bounds, finiteness
+
+
+def test_a_grid_too_fine_for_memory_is_refused_before_allocating(paper_b, monkeypatch):
+    import time
+
+    import fieldwatch.simulate as simulate_module
+
+    pr = paper_b.problem
+    monkeypatch.setattr(simulate_module, "machine_memory", lambda: 1e9)  # 0.5 GB allowed
+    steps = pr.duration / 1e-6
+    assert memory_estimate(pr, steps) > 0.5e9  # 1e7 steps: ~3.7 GB
+    start = time.perf_counter()
+    with pytest.raises(InputError, match=r"^dt = 1e-06 makes 1e\+07 steps .* about 3\.\d+ GiB"):
+        simulate(pr, runs=2, dt=1e-6)
+    assert time.perf_counter() - start < 1.0
+    with pytest.raises(InputError, match=r"limit is 0\.466 GiB.*use dt >= ") as info:
+        filter_covariance(pr, dt=1e-6)
+    smallest = float(str(info.value).rsplit(">= ", 1)[1])
+    assert time_grid(pr, 1.05 * smallest, keep=0).size > 1e6  # the advice holds
+    with pytest.raises(InputError, match="GiB"):
+        time_grid(pr, 0.95 * smallest, keep=0)
+    assert time_grid(pr, 1e-4).size == 100_001  # ~0.04 GB: fine
+
+
+def test_memory_estimate_bounds_the_measured_peak(paper_c):
+    """The estimate is at least the peak RSS growth of a real run (a generous 20 % margin)."""
+    import resource
+
+    pr = paper_c.problem
+    steps = 100_000
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    simulate(pr, runs=2, dt=pr.duration / steps)
+    grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - before
+    assert grown <= 1.2 * memory_estimate(pr, steps)
+
+
+def test_summary_needs_two_runs_and_outputs_are_finite(paper_a, tmp_path):
+    pr = paper_a.problem
+    one = simulate(pr, runs=1, dt=0.1)
+    with pytest.raises(InputError, match=r"^runs must be >= 2 for a summary"):
+        summary(one)
+    sim = simulate(pr, runs=3, dt=0.1, predict=False)
+    files = write_outputs(tmp_path / "out", paper_a, sim, [5.0], summary(sim))
+    assert tmp_path / "out" / "simulation.csv" in files
+    lines = (tmp_path / "out" / "simulation.csv").read_text().splitlines()
+    assert lines[0] == "t,filter,measured_mean,band_low,band_high,standard_error"  # no NaN column
+    assert "nan" not in "".join(lines).lower()
+    report = summary(sim)
+    report["final"]["measured"] = float("inf")
+    with pytest.raises(NonFiniteError, match="summary is not finite: final.measured"):
+        write_outputs(tmp_path / "bad", paper_a, sim, [5.0], report)
+    assert not (tmp_path / "bad").exists()  # refused before writing anything

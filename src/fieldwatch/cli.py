@@ -19,7 +19,7 @@ import time
 from collections.abc import Sequence
 
 from . import __version__, interrupts
-from .errors import InputError
+from .errors import InputError, NonFiniteError
 from .riccati import evaluate
 from .rundir import check_output, remove_temporaries
 from .scenario import builtin_names, load_scenario, scenario_to_toml
@@ -33,6 +33,14 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _json(doc) -> str:
+    """``json.dumps`` of finite numbers only (``Infinity`` and ``NaN`` are not JSON)."""
+    try:
+        return json.dumps(doc, allow_nan=False)
+    except ValueError as exc:
+        raise NonFiniteError(f"a result is not finite, so not written as JSON: {exc}") from None
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
@@ -55,7 +63,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         out = {"scenario": scenario.name, "trajectory": str(args.trajectory), "samples": len(t)}
         out.update(ev.parts())
         out["min_eig_Sigma"] = ev.min_eig_Sigma
-        print(json.dumps(out))
+        print(_json(out))
     else:
         print(f"scenario {scenario.name}, trajectory {args.trajectory} ({len(t)} samples)")
         print(f"  J            = {ev.cost:.10g}")
@@ -75,6 +83,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         write_outputs,
     )
 
+    if args.runs < 2:
+        raise InputError(f"--runs must be >= 2 (for the band's standard error); got {args.runs}")
     scenario, path, label = resolve_target(args.target, args.trajectory)
     times = plot_times(scenario, args.times)
     pr = scenario.problem
@@ -249,7 +259,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     if args.json:
-        print(json.dumps(as_json(scenario.name, rows)))
+        print(_json(as_json(scenario.name, rows)))
     else:
         print(format_table(scenario.name, rows))
     if args.plot is not None:

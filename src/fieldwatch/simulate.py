@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtri
 
-from .errors import invalid
+from .errors import NonFiniteError, invalid
 from .kalman import (
     Estimate,
     Readings,
@@ -69,12 +69,60 @@ def default_dt(problem: Problem) -> float:
     return float(min(problem.duration / 1000.0, 0.25 / rate))
 
 
-def time_grid(problem: Problem, dt: float | None) -> np.ndarray:
-    """Uniform grid ``t0, t0 + h, …, tf`` with ``h <= dt`` the largest that divides the horizon."""
+#: fraction of the machine's memory a simulation may plan to hold
+MEMORY_FRACTION = 0.5
+
+
+def memory_estimate(problem: Problem, steps: float, keep: int = 1) -> float:
+    """Bytes :func:`simulate` holds at its peak over ``steps`` grid steps.
+
+    ``steps × (160 + 34 n² + 8 keep (3n + 2))``: the per-step arrays (``F``,
+    ``Q_h``, ``P``, ``Σ``: ``(N, n, n)`` each), the integrator's output and
+    the kept runs; fitted to measured peaks (194 B/step at n = 1, 462 at n = 3).
+    """
+    n = problem.n
+    return float(steps) * (160 + 34 * n * n + 8 * keep * (3 * n + 2))
+
+
+def machine_memory() -> float:
+    """Physical memory in bytes, or the cgroup's limit if that is lower."""
+    import os
+
+    total = float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    try:
+        with open("/sys/fs/cgroup/memory.max", encoding="ascii") as fh:
+            total = min(total, float(fh.read().strip()))
+    except (OSError, ValueError):  # no cgroup v2, or "max"
+        pass
+    return total
+
+
+def time_grid(problem: Problem, dt: float | None, *, keep: int = 1) -> np.ndarray:
+    """Uniform grid ``t0, t0 + h, …, tf`` with ``h <= dt`` the largest that divides the horizon.
+
+    Raises
+    ------
+    InputError
+        ``dt`` is not a number in ``(0, tf − t0]``, or the grid is so fine that
+        :func:`memory_estimate` exceeds ``MEMORY_FRACTION`` of :func:`machine_memory`
+        (checked before anything is allocated).
+    """
     dt = default_dt(problem) if dt is None else as_float(dt, "dt", positive=True)
     if dt > problem.duration:
         raise invalid("dt", f"must be <= the horizon tf - t0 = {problem.duration}; got {dt}")
-    steps = int(np.ceil(problem.duration / dt - 1e-9))
+    with np.errstate(over="ignore"):
+        ratio = problem.duration / dt  # inf for a subnormal dt
+    need = memory_estimate(problem, ratio, keep)
+    limit = MEMORY_FRACTION * machine_memory()
+    if not need <= limit:
+        raise invalid(
+            "dt",
+            f"= {dt:g} makes {ratio:.3g} steps over the horizon, needing about "
+            f"{need / 2**30:.3g} GiB (the limit is {limit / 2**30:.3g} GiB, "
+            f"{MEMORY_FRACTION:g} of this machine's memory); use dt >= "
+            f"{problem.duration * memory_estimate(problem, 1, keep) / limit:.2g}",
+        )
+    steps = int(np.ceil(ratio - 1e-9))
     return problem.t0 + problem.duration * np.arange(steps + 1) / steps
 
 
@@ -179,9 +227,26 @@ def _trapezoid(f: np.ndarray, h: float) -> np.ndarray:
 
 
 def filter_covariance(
-    problem: Problem, path: Path | None = None, dt: float | None = None, *, gain_scale: float = 1.0
+    problem: Problem,
+    path: Path | None = None,
+    dt: float | None = None,
+    *,
+    gain_scale: float = 1.0,
+    keep: int = 0,
 ):
     """The filter's gains and covariance on the grid (deterministic part of :func:`simulate`).
+
+    Parameters
+    ----------
+    problem : Problem
+    path : Path, optional
+        Default the robot held at ``p0``.
+    dt : float, optional
+        Largest step; default :func:`default_dt`.
+    gain_scale : float
+        Multiplies the Kalman gain.
+    keep : int
+        Runs kept in full by the caller (for :func:`time_grid`'s memory check).
 
     Returns
     -------
@@ -193,7 +258,7 @@ def filter_covariance(
     """
     path = _held_path(problem) if path is None else path
     _check_path(problem, path)
-    t = time_grid(problem, dt)
+    t = time_grid(problem, dt, keep=keep)
     h = float(t[1] - t[0])
     s = 0.5 * (t[1:] + t[:-1])
     N, n = s.size, problem.n
@@ -300,7 +365,7 @@ def simulate(
     mean = np.zeros(n) if x0_mean is None else as_vector(x0_mean, n, "x0_mean")
     start = time.perf_counter()
 
-    t, P, K = filter_covariance(problem, path, dt, gain_scale=gain_scale)
+    t, P, K = filter_covariance(problem, path, dt, gain_scale=gain_scale, keep=keep)
     N = t.size - 1
     h = float(t[1] - t[0])
     s = 0.5 * (t[1:] + t[:-1])
@@ -453,6 +518,11 @@ def summary(sim: Simulation, level: float = 0.95) -> dict[str, Any]:
     ``z`` values are (measured − predicted) / standard error; ``coverage`` is
     the fraction of grid times whose ``level`` band holds the prediction.
     """
+    if sim.runs < 2:
+        raise invalid(
+            "runs",
+            f"must be >= 2 for a summary (its band needs a standard deviation); got {sim.runs}",
+        )
     out: dict[str, Any] = {
         "runs": sim.runs,
         "seed": sim.seed,
@@ -578,6 +648,15 @@ def write_outputs(out_dir, scenario: Scenario, sim: Simulation, times: Any, repo
 
     from .plot.simulation import plot_error, plot_fields
 
+    # every number checked before any file is written
+    try:
+        text = json.dumps({"scenario": scenario.name, **report}, indent=2, allow_nan=False)
+    except ValueError:
+        bad = [k for k, v in _flatten(report) if not np.isfinite(v)]
+        raise NonFiniteError(f"the simulation's summary is not finite: {', '.join(bad)}") from None
+    for name, a in (("P", sim.P), ("the measured error", sim.mean_error), ("x", sim.x)):
+        if not np.all(np.isfinite(a)):
+            raise NonFiniteError(f"the simulation overflowed: {name} is not finite")
     out = FilePath(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -593,21 +672,31 @@ def write_outputs(out_dir, scenario: Scenario, sim: Simulation, times: Any, repo
         write_readings_csv(out / "readings.csv", sim.sample(0))
         files.append(out / "readings.csv")
     lo, hi = sim.band(report["level"])
-    pred = sim.predicted if sim.predicted is not None else np.full(sim.t.size, np.nan)
-    cols = [sim.t, pred, sim.filter_error, sim.mean_error, lo, hi, sim.standard_error]
+    names = ["t", "predicted", "filter", "measured_mean", "band_low", "band_high", "standard_error"]
+    cols = [sim.t, sim.predicted, sim.filter_error, sim.mean_error, lo, hi, sim.standard_error]
+    if sim.predicted is None:  # no column rather than a column of NaN
+        del names[1], cols[1]
     np.savetxt(
         out / "simulation.csv",
         np.column_stack(cols),
         delimiter=",",
-        header="t,predicted,filter,measured_mean,band_low,band_high,standard_error",
+        header=",".join(names),
         comments="",
         fmt="%.10g",
     )
     files.append(out / "simulation.csv")
-    doc = {"scenario": scenario.name, **report}
-    (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    (out / "summary.json").write_text(text + "\n", encoding="utf-8")
     files.append(out / "summary.json")
     return files
+
+
+def _flatten(doc: dict, prefix: str = ""):
+    """``(dotted key, value)`` of the numbers in a nested dict."""
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f"{prefix}{k}.")
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            yield f"{prefix}{k}", float(v)
 
 
 def write_estimate_outputs(out_dir, scenario: Scenario, est: Estimate, times: Any) -> list:
