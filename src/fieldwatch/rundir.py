@@ -27,6 +27,9 @@ RUN_FILES = frozenset({"solution.json", "trajectory.csv", "solution.npz", "scena
 FIGURE_FILES = frozenset({"maps.png", "field.png", "diagnostics.png"})
 LEGACY_REQUIRED = frozenset({"solution.json", "solution.npz"})
 
+#: characters a save's temporary names add to the run directory's name
+TEMP_AFFIX = 16
+
 #: longest scenario name, in UTF-8 bytes (file names are at most 255; a save adds ~20)
 MAX_NAME_BYTES = 200
 
@@ -122,7 +125,7 @@ def check_output(out: str | os.PathLike, protect: Iterable[str | os.PathLike] = 
     """
     shown = str(out)
     try:
-        target = FilePath(out).expanduser().resolve()
+        target = FilePath(out).resolve()
         cwd = FilePath.cwd().resolve()
     except (OSError, ValueError, RuntimeError) as exc:
         raise _refuse(shown, f"is not a usable path: {exc}") from None
@@ -146,6 +149,16 @@ def _check_writable(target: FilePath, shown: str) -> None:
         base = base.parent
     if not base.is_dir():
         raise _refuse(shown, f"cannot be created: {str(base)!r} is not a directory")
+    try:
+        name_max = os.pathconf(base, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    new_parts = target.relative_to(base).parts
+    # the save's temporary names add ".", ".old." and 8 characters to the last
+    if any(len(os.fsencode(p)) > name_max for p in new_parts) or (
+        len(os.fsencode(target.name)) + TEMP_AFFIX > name_max
+    ):
+        raise _refuse(shown, f"cannot be written: a name is longer than {name_max - TEMP_AFFIX}")
     if os.path.exists(target) and not os.access(target, os.W_OK | os.X_OK):
         raise _refuse(shown, "is a run directory without write permission")
     try:
