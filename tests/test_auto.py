@@ -38,8 +38,10 @@ def test_polish_gets_the_time_that_is_left(monkeypatch, paper_a, direct_a):
 
     monkeypatch.setattr(indirect, "polish", fake_polish)
     sol = solve_auto(paper_a.problem, time_limit=10.0, direct_options={"verbose": True})
-    assert seen["direct"]["time_limit"] == 10.0 and seen["direct"]["verbose"] is True
-    assert 9.0 < seen["polish"]["time_limit"] <= 10.0 - 0.2
+    budget = seen["direct"]["time_limit"]  # one budget, shared by both stages
+    assert budget.limit == 10.0 and seen["direct"]["verbose"] is True
+    assert seen["polish"]["time_limit"] is budget
+    assert 9.0 < budget.left() <= 10.0 - 0.2  # what the polish had left
     assert sol.diagnostics["path"] == "direct -> indirect polish"
 
 

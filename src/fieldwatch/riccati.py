@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .budget import OutOfTimeError, check_memory, until
 from .errors import NonFiniteError, invalid
 from .problem import Problem, as_array, as_float
 from .symmetric import duplication, pack, packed_size, selection, trace_weights, unpack
@@ -122,6 +123,7 @@ def evaluate(
     rtol: float = 1e-11,
     atol: float | None = None,
     start_tol: float = 1e-6,
+    deadline: float | None = None,
 ) -> Evaluation:
     """Cost (4) or (5) of a trajectory, with Σ(t) from the Riccati equation (6).
 
@@ -142,6 +144,11 @@ def evaluate(
     start_tol : float
         Allowed distance (relative to the domain's diagonal) between the
         path's start and ``p0``, and between its ends and ``t0``, ``tf``.
+    deadline : float, optional
+        A ``time.perf_counter()`` value (e.g. a
+        :class:`~fieldwatch.budget.Budget`'s ``final``) past which the
+        integration is stopped, within one evaluation of its right-hand side
+        or Jacobian.
 
     Returns
     -------
@@ -158,6 +165,11 @@ def evaluate(
         The integrator failed, or Σ lost positive definiteness.
     NonFiniteError
         Σ or the cost overflowed (a ``RuntimeError``).
+    OutOfTimeError
+        ``deadline`` passed (a ``RuntimeError``).
+    TooLargeError
+        The integration would need more memory than the machine has
+        (:func:`memory_estimate`); raised before allocating (a ``RuntimeError``).
     """
     rtol = as_float(rtol, "rtol", positive=True)
     atol = None if atol is None else as_float(atol, "atol", positive=True)
@@ -172,11 +184,20 @@ def evaluate(
 
     n = problem.n
     m = packed_size(n)
+    outputs = (path.knots if t_eval is None else t_eval).size + 1
+    check_memory(
+        memory_estimate(n, outputs),
+        f"the evaluator's Riccati integration (n = {n}: {m + 1:,} states, a dense "
+        f"{m + 1:,}² Jacobian, {outputs:,} output times)",
+        "the evaluator integrates the full covariance; use fewer basis functions",
+    )
     A, Q, R, M = problem.A, problem.Q, problem.R, problem.M
     w = trace_weights(M)
     running = problem.cost == "running"
+    reached = [problem.t0]  # the latest time integrated, for a time-limit message
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        reached[0] = max(reached[0], t)
         Sigma = unpack(y[:m], n)
         C = problem.C(path.p(t))
         dy = np.empty(m + 1)
@@ -201,17 +222,23 @@ def evaluate(
     atol = rtol * scale if atol is None else atol
     max_step = float(min(problem.duration / 20, 4.0 * np.median(np.diff(path.knots))))
     y0 = np.concatenate([pack(problem.Sigma0), [0.0]])
-    sol = solve_ivp(
-        rhs,
-        (problem.t0, problem.tf),
-        y0,
-        method="Radau",
-        t_eval=t_int,
-        jac=jac,
-        rtol=rtol,
-        atol=np.concatenate([np.full(m, atol), [atol * max(problem.duration, 1.0)]]),
-        max_step=max_step,
-    )
+    try:
+        sol = solve_ivp(
+            until(rhs, deadline),
+            (problem.t0, problem.tf),
+            y0,
+            method="Radau",
+            t_eval=t_int,
+            jac=until(jac, deadline),
+            rtol=rtol,
+            atol=np.concatenate([np.full(m, atol), [atol * max(problem.duration, 1.0)]]),
+            max_step=max_step,
+        )
+    except OutOfTimeError:
+        raise OutOfTimeError(
+            f"the evaluator's Riccati integration stopped by the time limit at "
+            f"t = {reached[0]:.6g} of [{problem.t0:g}, {problem.tf:g}]"
+        ) from None
     if sol.status != 0:
         raise RuntimeError(f"Riccati integration failed: {sol.message}")
     if not np.all(np.isfinite(sol.y)):
@@ -250,6 +277,18 @@ def evaluate(
         min_eig_Sigma=eig_min,
         nfev=int(sol.nfev),
     )
+
+
+def memory_estimate(n: int, outputs: int) -> float:
+    """Bytes :func:`evaluate` needs for ``n`` basis functions and ``outputs`` output times.
+
+    The Jacobian is built from Kronecker products (``3 n⁴`` doubles) and the
+    duplication and selection matrices (``2 n² m``); Radau keeps it and a
+    real and a complex LU factor of ``I/h − J`` (``≈ 6 (m + 1)²`` doubles);
+    the output holds ``m + 1`` values and Σ (``n²``) per time.
+    """
+    m = packed_size(n)
+    return 8.0 * (3 * n**4 + 2 * n**2 * m + 6 * (m + 1) ** 2 + outputs * (m + 1 + 2 * n**2))
 
 
 def _check_t_eval(problem: Problem, t_eval: Any, start_tol: float) -> np.ndarray:

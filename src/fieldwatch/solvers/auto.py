@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from ..budget import Budget
 from ..problem import Problem
 from ..solution import Solution
 from .common import COST_RTOL, Progress, Stopwatch, no_progress
@@ -28,7 +29,7 @@ def solve_auto(
     *,
     tol: float = 1e-6,
     max_nodes: int | None = None,
-    time_limit: float | None = None,
+    time_limit: float | Budget | None = None,
     progress: Progress | None = None,
     direct_options: dict | None = None,
 ) -> Solution:
@@ -39,11 +40,11 @@ def solve_auto(
     problem : Problem
     tol, max_nodes
         For the indirect polish (solve_bvp).
-    time_limit : float, optional
-        Seconds for both stages together: the direct solver gets all of it,
-        the polish what is left (a running solve_bvp is stopped when it is
-        up). The direct answer is returned, verified, when no time is left to
-        polish.
+    time_limit : float or Budget, optional
+        Seconds for both stages together (one :class:`~fieldwatch.budget.Budget`,
+        shared): the direct solver gets all of it, the polish what is left (a
+        running solve_bvp is stopped when it is up). The direct answer is
+        returned, verified, when no time is left to polish.
     progress : callable, optional
     direct_options : dict, optional
         Keyword arguments for :func:`~fieldwatch.solvers.direct.solve_direct`.
@@ -60,9 +61,10 @@ def solve_auto(
 
     progress = progress or no_progress
     clock = Stopwatch()
+    budget = Budget.of(time_limit)
     progress("auto: direct collocation (IPOPT) for the basin")
     options = dict(direct_options or {})
-    options.setdefault("time_limit", time_limit)
+    options.setdefault("time_limit", budget)
     direct = solve_direct(problem, progress=progress, **options)
     diagnostics: dict = {"direct": _stage_record(direct)}
 
@@ -89,17 +91,16 @@ def solve_auto(
             "direct (constraints: no PMP polish)",
             f"{direct.message}; not polished: eq. (16) is for the unconstrained problem",
         )
-    left = None if time_limit is None else time_limit - clock.elapsed
-    if left is not None and left <= 0:
+    if budget.expired():
         diagnostics["polish"] = None
         return finish(
             direct,
             "direct (time limit: no polish)",
-            f"{direct.message}; not polished: the time limit of {time_limit:g} s was used up",
+            f"{direct.message}; not polished: the time limit of {budget.limit:g} s was used up",
         )
     progress("auto: polishing the direct answer with the indirect method (solve_bvp)")
     polished = polish(
-        problem, direct, tol=tol, max_nodes=max_nodes, time_limit=left, progress=progress
+        problem, direct, tol=tol, max_nodes=max_nodes, time_limit=budget, progress=progress
     )
     diagnostics["polish"] = _stage_record(polished)
     if polished.success and polished.cost <= direct.cost * (1 + COST_RTOL):

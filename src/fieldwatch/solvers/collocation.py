@@ -55,6 +55,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..budget import (
+    Budget,
+    OutOfTimeError,
+    check_memory,
+    is_out_of_memory,
+    one_line_out_of_memory,
+    out_of_memory,
+)
 from ..interrupts import guard
 from ..pmp import NecessaryConditions
 from ..problem import Problem
@@ -71,6 +79,13 @@ SIGMA_FLOOR = 1e-8
 
 #: NLP state for the covariance: Σ itself, or the information matrix P = Σ⁻¹
 FORMS = ("covariance", "information")
+
+#: memory per nonzero of the constraint Jacobian and the Lagrangian's Hessian: CasADi's
+#: functions and IPOPT/MUMPS's matrices (measured 600–650 bytes, build and first IPOPT
+#: iterations, on paper-a with 64,000 intervals and paper-c with 8,000)
+BYTES_PER_NONZERO = 700.0
+#: seconds per nonzero to build the NLP (``ca.nlpsol``; measured 0.6–1.2e-5 on 2 cores)
+BUILD_SECONDS_PER_NONZERO = 1.2e-5
 
 
 # --------------------------------------------------------------------------- the scheme
@@ -223,6 +238,93 @@ def costate_to_state(Lam: np.ndarray, Sigma: np.ndarray, form: str) -> np.ndarra
     return Lam if form == "covariance" else -Sigma @ Lam @ Sigma
 
 
+@dataclass(frozen=True)
+class NLPSize:
+    """Size of the collocation NLP, estimated before it is built (:func:`nlp_size`).
+
+    Attributes
+    ----------
+    intervals, variables, constraints : int
+    jacobian_nonzeros, hessian_nonzeros : int
+        Of the constraint Jacobian and of the Lagrangian's Hessian (lower triangle).
+    memory : float
+        Bytes, ``BYTES_PER_NONZERO`` per nonzero.
+    build_seconds : float
+        ``BUILD_SECONDS_PER_NONZERO`` per nonzero.
+    """
+
+    intervals: int
+    variables: int
+    constraints: int
+    jacobian_nonzeros: int
+    hessian_nonzeros: int
+    memory: float
+    build_seconds: float
+
+    def __str__(self) -> str:
+        return (
+            f"{self.intervals:,} intervals, {self.variables:,} variables, "
+            f"{self.jacobian_nonzeros + self.hessian_nonzeros:,} Jacobian and Hessian nonzeros"
+        )
+
+
+def nlp_size(problem: Problem, intervals: int, degree: int) -> NLPSize:
+    """Estimate the NLP of :func:`transcribe` without building it.
+
+    Per interval and Radau point: the defect of p (2 rows, ``d + 2`` nonzeros
+    each) and of each entry ``(a, b)`` of Σ, which depends on its own value
+    at the ``d + 1`` nodes and, through ``ΣCᵀR⁻¹CΣ``, on rows a and b of Σ
+    and on p (at most ``d + 2n + 1``); the C¹ condition (2 rows of ``d + 2``).
+    The Hessian couples every pair of Σ's entries at a node (``m(m + 1)/2``),
+    Σ with p (``2m``), p and u (5). Exact for one basis function, an
+    overestimate by < 10 % for three (paper-c).
+    """
+    n, N, d = problem.n, int(intervals), int(degree)
+    m = packed_size(n)
+    nx = 2 + m
+    jac = N * (d * (2 * (d + 2) + m * (d + 2 * n + 1)) + 2 * (d + 2))
+    hess = N * (d * (m * (m + 1) // 2 + 2 * m + 5) + 12)
+    nnz = jac + hess
+    return NLPSize(
+        intervals=N,
+        variables=nx * (N + 1) + nx * N * (d - 1) + 2 * N * d,
+        constraints=nx * d * N + 2 * (N - 1),
+        jacobian_nonzeros=jac,
+        hessian_nonzeros=hess,
+        memory=BYTES_PER_NONZERO * nnz,
+        build_seconds=BUILD_SECONDS_PER_NONZERO * nnz,
+    )
+
+
+def check_nlp(problem: Problem, intervals: int, degree: int, budget: Budget | None) -> NLPSize:
+    """Refuse an NLP that would not fit in memory, or not be built in the time left.
+
+    Raises
+    ------
+    TooLargeError
+        :func:`nlp_size`'s memory exceeds :func:`fieldwatch.budget.memory_limit`.
+    OutOfTimeError
+        Building it, and as long again for IPOPT's first iterations, would
+        take more than what is left of ``budget``.
+    """
+    size = nlp_size(problem, intervals, degree)
+    what = f"the collocation NLP ({size})"
+    check_memory(
+        size.memory,
+        what,
+        "a shorter horizon, a weaker or smoother sensor (a coarser mesh), or fewer basis "
+        "functions",
+    )
+    if budget is not None and 2 * size.build_seconds > budget.left():
+        left = max(budget.left(), 0.0)
+        raise OutOfTimeError(
+            f"{what} would take about {size.build_seconds:.3g} s to build and as long to "
+            f"start solving, more than the {left:.3g} s left of the time limit of "
+            f"{budget.limit:g} s; not built"
+        )
+    return size
+
+
 @dataclass(eq=False)
 class Transcription:
     """The NLP of one problem on one mesh, with its IPOPT solver.
@@ -275,12 +377,14 @@ class Transcription:
         Xb = np.concatenate([X[:, 0], X[-1:, -1]], axis=0)
         return np.concatenate([Xb.ravel(), X[:, 1:-1].ravel(), U.ravel()])
 
-    def guess(self, path: Path) -> np.ndarray:
-        """Decision vector along ``path``, with Σ integrated along it (eq. (6))."""
+    def guess(self, path: Path, deadline: float | None = None) -> np.ndarray:
+        """Decision vector along ``path``, with Σ integrated along it (eq. (6)).
+
+        ``deadline`` (perf_counter) stops the integration (OutOfTimeError)."""
         T = self.node_times()
         d = self.scheme.degree
         flat = np.concatenate([T[:, :-1].ravel(), [T[-1, -1]]])
-        ev = evaluate(self.problem, path, t_eval=flat, rtol=1e-8)
+        ev = evaluate(self.problem, path, t_eval=flat, rtol=1e-8, deadline=deadline)
         Sig = to_state(ev.Sigma, self.form)
         S_nodes = np.concatenate([Sig[:-1].reshape(self.N, d, -1), Sig[(d)::d][:, None]], axis=1)
         X = np.concatenate([path.p(T.ravel()).reshape(T.shape + (2,)), S_nodes], axis=-1)
@@ -297,8 +401,13 @@ def transcribe(
     ipopt: dict[str, Any],
     form: str = "covariance",
     progress: Progress | None = None,
+    budget: Budget | None = None,
 ) -> Transcription:
     """Build the collocation NLP and its IPOPT solver.
+
+    Its size is checked first (:func:`check_nlp`): an NLP that would not fit
+    in memory, or not be built within ``budget``, is refused before anything
+    is allocated.
 
     Parameters
     ----------
@@ -314,7 +423,26 @@ def transcribe(
         NLP state for the covariance: ``pack(Σ)`` or ``pack(Σ⁻¹)``.
     progress : callable, optional
         Receives one line per IPOPT iteration.
+    budget : Budget, optional
+
+    Raises
+    ------
+    TooLargeError
+        Too large for memory (estimated, or a failed allocation while building).
+    OutOfTimeError
+        Not built: the budget would not allow it.
     """
+    size = check_nlp(problem, mesh.size - 1, scheme.degree, budget)
+    try:
+        return _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress)
+    except (MemoryError, RuntimeError) as exc:
+        if is_out_of_memory(exc):
+            raise out_of_memory(exc, f"building the collocation NLP ({size})") from None
+        raise
+
+
+def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Transcription:
+    """:func:`transcribe`'s work, once the size is known to fit."""
     n, d = problem.n, scheme.degree
     m = packed_size(n)
     nx = 2 + m
@@ -527,6 +655,7 @@ class NLPResult:
         return self.status in CONVERGED
 
 
+@one_line_out_of_memory("IPOPT on the collocation NLP")
 def solve_nlp(
     tr: Transcription,
     w0: np.ndarray,

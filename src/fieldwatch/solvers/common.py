@@ -5,6 +5,9 @@ A solver's own cost is never trusted: :func:`verify_trajectory` re-computes
 and records how well the two agree, together with checks every optimum must
 pass (``u(tf) ≈ 0`` for the unconstrained problem, Σ positive definite,
 constraints respected).
+
+Time limits: every method takes a :class:`~fieldwatch.budget.Budget` (or
+seconds) and verifies until its ``final`` (the deadline plus the grace).
 """
 
 from __future__ import annotations
@@ -16,11 +19,28 @@ from typing import Any
 
 import numpy as np
 
+from ..budget import Budget, OutOfTimeError, TooLargeError
 from ..problem import Problem
 from ..riccati import Evaluation, evaluate
 from ..trajectory import path_from_samples
 
 Progress = Callable[[str], None]
+
+__all__ = [
+    "COST_RTOL",
+    "STATUS_TIME_LIMIT",
+    "VERIFY_RTOL",
+    "Budget",
+    "OutOfTimeError",
+    "Progress",
+    "Stopwatch",
+    "TooLargeError",
+    "no_progress",
+    "verify_trajectory",
+]
+
+#: ``Solution.status`` of a solve stopped by its time limit (every method)
+STATUS_TIME_LIMIT = 3
 
 #: relative agreement required between a solver's cost and the evaluator's
 COST_RTOL = 1e-6
@@ -56,6 +76,8 @@ def verify_trajectory(
     p: np.ndarray,
     u: np.ndarray,
     solver_cost: float,
+    *,
+    deadline: float | None = None,
 ) -> tuple[Evaluation, dict[str, Any], list[str]]:
     """Re-cost a solver's trajectory and check it.
 
@@ -68,6 +90,9 @@ def verify_trajectory(
         Hermite spline through them, see :mod:`fieldwatch.trajectory`).
     solver_cost : float
         The solver's own value of J.
+    deadline : float, optional
+        ``time.perf_counter()`` value at which the evaluator is stopped
+        (a budget's ``final``).
 
     Returns
     -------
@@ -79,8 +104,13 @@ def verify_trajectory(
         has them, constraint figures.
     failures : list of str
         Checks that failed (empty when all passed).
+
+    Raises
+    ------
+    OutOfTimeError
+        The evaluator was stopped at ``deadline``.
     """
-    ev = evaluate(problem, path_from_samples(t, p, u), rtol=VERIFY_RTOL)
+    ev = evaluate(problem, path_from_samples(t, p, u), rtol=VERIFY_RTOL, deadline=deadline)
     rel = abs(solver_cost - ev.cost) / max(abs(ev.cost), np.finfo(float).tiny)
     speed = np.linalg.norm(u, axis=1)
     figures: dict[str, Any] = {

@@ -29,10 +29,11 @@ from typing import Any
 
 import numpy as np
 
+from ..budget import Budget, OutOfTimeError, TooLargeError
 from ..errors import SolverError, invalid
 from ..problem import Problem
 from ..riccati import evaluate
-from ..solution import Solution
+from ..solution import COST_KEYS, Solution
 from ..trajectory import Path, path_from_callables
 from .collocation import (
     FORMS,
@@ -52,7 +53,7 @@ from .collocation import (
 from .common import Progress, Stopwatch, no_progress, verify_trajectory
 
 #: status codes of the returned Solution
-STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NOT_VERIFIED = 0, 1, 2
+STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NOT_VERIFIED, STATUS_TIME_LIMIT = 0, 1, 2, 3
 
 #: loop start: radius as a fraction of the mean distance from the centroid to
 #: the centres, and period in seconds
@@ -409,10 +410,15 @@ def solve_direct(
     refine : int
         Mesh refinements (halving every interval) allowed when the NLP's cost
         and the evaluator's differ by more than the verification tolerance.
-    time_limit : float, optional
-        Seconds after which running IPOPT solves are stopped and no new one is
-        started (the evaluator's verification of answers already found still
-        runs); the starts not tried are listed as such.
+    time_limit : float or Budget, optional
+        Seconds (or a :class:`~fieldwatch.budget.Budget` shared with other
+        stages) after which running IPOPT solves are stopped and no new one
+        is started; an NLP that could not be built in the time left is not
+        built. Answers already found are verified within the budget's grace
+        (a stopped IPOPT's last iterate too); the starts not tried are listed
+        as such. The solve returns within the limit plus
+        :attr:`~fieldwatch.budget.Budget.slack`, ``status`` 3 when the
+        limit stopped it.
     raise_on_failure : bool
         Raise :class:`~fieldwatch.errors.SolverError` instead of returning an
         unsuccessful Solution.
@@ -449,7 +455,9 @@ def solve_direct(
         isinstance(continuation, (int, float)) and continuation >= 0
     ):
         raise invalid("continuation", f"must be a number >= 0; got {continuation!r}")
-    if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
+    if not isinstance(time_limit, Budget) and (
+        time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0)
+    ):
         raise invalid("time_limit", f"must be a number > 0; got {time_limit!r}")
     for name, value in (("extend", extend), ("refine", refine)):
         if isinstance(value, bool) or not isinstance(value, int) or value < (name == "extend"):
@@ -457,23 +465,41 @@ def solve_direct(
     paths = _resolve_starts(problem, starts)
 
     clock = Stopwatch()
-    deadline = None if time_limit is None else clock.start + time_limit
+    budget = Budget.of(time_limit)
+    deadline = budget.deadline
+    stops: list[str] = []  # what the time limit stopped, in order (for the message)
 
-    def out_of_time(name: str, horizon: float) -> bool:
-        if deadline is None or clock.elapsed < time_limit:
-            return False
+    def skip(name: str, horizon: float, why: str) -> None:
         records.append(
             {
                 "start": name,
                 "horizon": horizon,
-                "status": f"not tried: time limit of {time_limit:g} s reached",
+                "status": why,
                 "cost": None,
                 "iterations": 0,
                 "time": 0.0,
                 "verified": False,
             }
         )
+
+    def out_of_time(name: str, horizon: float) -> bool:
+        if not budget.expired():
+            return False
+        skip(name, horizon, f"not tried: time limit of {budget.limit:g} s reached")
+        stops.append(f"time limit of {budget.limit:g} s reached")
         return True
+
+    def start_guess(tr: Transcription, name: str, path: Path, horizon: float):
+        """The start's decision vector, or None (recorded) if it could not be integrated."""
+        try:
+            return tr.guess(path, deadline)
+        except TooLargeError:
+            raise
+        except RuntimeError as exc:  # the time limit, or an integrator failure: this start only
+            skip(name, horizon, f"not solved: {exc}")
+            if isinstance(exc, OutOfTimeError):
+                stops.append(str(exc))
+            return None
 
     say = progress or no_progress
     scheme = radau_scheme(degree)
@@ -485,6 +511,8 @@ def solve_direct(
     records: list[dict[str, Any]] = []
     finals: list[_Final] = []
     diag: dict[str, Any] = {"degree": degree, "form": form, "candidates": records}
+    if budget.limit is not None:
+        diag["time_limit"] = {"limit": budget.limit, "slack": budget.slack}
 
     def build(pr: Problem, mesh: np.ndarray, iterations: int = max_iter) -> Transcription:
         return transcribe(
@@ -495,32 +523,68 @@ def solve_direct(
             ipopt={**ipopt, "max_iter": iterations},
             form=form,
             progress=progress,
+            budget=budget,
         )
+
+    def try_build(pr: Problem, mesh: np.ndarray, iterations: int = max_iter):
+        """:func:`build`, or None when the time left does not allow it (recorded)."""
+        try:
+            return build(pr, mesh, iterations)
+        except OutOfTimeError as exc:
+            stops.append(str(exc))
+            say(f"direct: {exc}")
+            return None
 
     def finish(name: str, tr: Transcription, res: NLPResult, record: dict[str, Any]) -> _Final:
         S = samples(tr, res)
         say(f"direct {name}: verifying J = {res.cost:.10g} with the evaluator")
-        ev, figures, failures = verify_trajectory(problem, S.t, S.p, S.u, res.cost)
+        try:
+            ev, figures, failures = verify_trajectory(
+                problem, S.t, S.p, S.u, res.cost, deadline=budget.final
+            )
+        except TooLargeError:
+            raise
+        except RuntimeError as exc:  # stopped by the time limit, or the evaluator failed
+            speed = np.linalg.norm(S.u, axis=1)
+            ev, failures = None, [f"not re-costed: {exc}"]
+            figures = {
+                "cost_solver": res.cost,
+                "u_tf_norm": float(speed[-1]),
+                "max_speed": float(speed.max()),
+            }
+            if isinstance(exc, OutOfTimeError):
+                stops.append(str(exc))
         record.update(
-            cost=ev.cost, verified=res.converged and not failures, failures=list(failures)
+            cost=None if ev is None else ev.cost,
+            verified=res.converged and not failures,
+            failures=list(failures),
         )
         return _Final(name, tr, res, S, ev, figures, failures, record)
 
     if not use_continuation:
-        tr = build(problem, default_mesh(problem, intervals))
+        tr = try_build(problem, default_mesh(problem, intervals))
         for k, (name, path) in enumerate(paths):
+            if tr is None:
+                skip(name, problem.duration, f"not tried: {stops[-1]}")
+                continue
             if out_of_time(name, problem.duration):
                 continue
             say(f"direct: start {name} ({k + 1}/{len(paths)}), {tr.N} intervals")
-            res = solve_nlp(tr, tr.guess(path), label=f"direct {name}: ", deadline=deadline)
+            w0 = start_guess(tr, name, path, problem.duration)
+            if w0 is None:
+                continue
+            res = solve_nlp(tr, w0, label=f"direct {name}: ", deadline=deadline)
             rec = _record(name, problem.duration, tr, res)
             records.append(rec)
             finals.append(finish(name, tr, res, rec))
     else:
         short = problem.replace(tf=problem.t0 + H_short)
-        tr_s = build(short, default_mesh(short), min(max_iter, SHORT_MAX_ITER))
+        tr_s = try_build(short, default_mesh(short), min(max_iter, SHORT_MAX_ITER))
         shorts = []
         for k, (name, path) in enumerate(paths):
+            if tr_s is None:
+                skip(name, H_short, f"not tried: {stops[-1]}")
+                continue
             if out_of_time(name, H_short):
                 continue
             say(
@@ -528,9 +592,10 @@ def solve_direct(
                 f"{H_short:g} s, {tr_s.N} intervals"
             )
             sp = path_from_callables(path.p, path.u, short.t0, short.tf)
-            res = solve_nlp(
-                tr_s, tr_s.guess(sp), label=f"direct {name} (short): ", deadline=deadline
-            )
+            w0 = start_guess(tr_s, name, sp, H_short)
+            if w0 is None:
+                continue
+            res = solve_nlp(tr_s, w0, label=f"direct {name} (short): ", deadline=deadline)
             S = samples(tr_s, res)
             motion = steady_motion(short, S)
             # the short solution's cost, plus its steady rate over the added time
@@ -541,12 +606,16 @@ def solve_direct(
             shorts.append((estimate, name, S, motion, res.converged))
         shorts.sort(key=lambda c: (not c[4], c[0]))
         tr = None  # the full-horizon NLP, built once it is needed (not after the deadline)
-        diag["continuation"] = {"short_horizon": H_short, "short_intervals": tr_s.N}
+        if tr_s is not None:
+            diag["continuation"] = {"short_horizon": H_short, "short_intervals": tr_s.N}
         for estimate, name, S, motion, _ in shorts[:extend]:
             if out_of_time(name, problem.duration):
                 continue
             if tr is None:
-                tr = build(problem, default_mesh(problem))
+                tr = try_build(problem, default_mesh(problem))
+                if tr is None:
+                    skip(name, problem.duration, f"not extended: {stops[-1]}")
+                    break
             if motion.period is not None:
                 S, motion = _match_periods(
                     problem,
@@ -571,7 +640,7 @@ def solve_direct(
             finals.append(finish(name, tr, res, rec))
 
     if not finals:
-        return _no_answer(problem, diag, clock.elapsed, raise_on_failure)
+        return _no_answer(problem, diag, clock.elapsed, raise_on_failure, budget, stops)
     best = _choose(finals)
     for _ in range(refine):
         only_mesh = (
@@ -582,7 +651,11 @@ def solve_direct(
         if not only_mesh or out_of_time(best.name, problem.duration):
             break
         mesh = np.sort(np.concatenate([best.tr.mesh, 0.5 * (best.tr.mesh[1:] + best.tr.mesh[:-1])]))
-        tr = build(problem, mesh)
+        try:
+            tr = build(problem, mesh)
+        except (OutOfTimeError, TooLargeError) as exc:  # keep the answer found
+            skip(best.name, problem.duration, f"not refined: {exc}")
+            break
         say(f"direct {best.name}: refining the mesh to {tr.N} intervals")
         w0 = extended_guess(tr, best.S, lambda t: (t, np.ones_like(t)))
         res = solve_nlp(tr, w0, label=f"direct {best.name} (refined): ", deadline=deadline)
@@ -592,7 +665,7 @@ def solve_direct(
         finals.append(finish(best.name, tr, res, rec))
         best = _choose(finals)
 
-    sol = _solution(problem, best, diag, clock.elapsed)
+    sol = _solution(problem, best, diag, clock.elapsed, budget)
     if raise_on_failure and not sol.success:
         raise SolverError(sol.message)
     return sol
@@ -602,7 +675,8 @@ def _match_periods(problem, S, motion, build, records, name, say, deadline):
     """Re-solve the short problem on ``tf − k T`` so that tiling it adds whole periods.
 
     Returns the new short solution and its steady motion, or the old ones if
-    the horizon already fits or the re-solve failed; the attempt is recorded.
+    the horizon already fits, the re-solve failed or there was no time to
+    build it; the attempt is recorded.
 
     Inserting a non-integer number of periods shifts the phase between the
     start transient and the end effect; spread over the inserted loops as a
@@ -616,7 +690,11 @@ def _match_periods(problem, S, motion, build, records, name, say, deadline):
     if abs(H1 - H) <= 1e-9 * problem.duration or H1 <= 0.5 * H:
         return S, motion
     matched = problem.replace(tf=t0 + H1)
-    tr_m = build(matched, default_mesh(matched))
+    try:
+        tr_m = build(matched, default_mesh(matched))
+    except OutOfTimeError as exc:
+        say(f"direct {name}: not matching the short horizon to {k} periods: {exc}")
+        return S, motion
     say(f"direct {name}: matching the short horizon to {k} periods: {H1:.6g} s")
     r = H / H1
     w0 = extended_guess(tr_m, S, lambda t: (t0 + (t - t0) * r, np.full_like(t, r)))
@@ -631,10 +709,20 @@ def _match_periods(problem, S, motion, build, records, name, say, deadline):
     return S1, m1
 
 
-def _no_answer(problem: Problem, diag: dict[str, Any], wall: float, raise_: bool) -> Solution:
-    """No full-horizon solve was made (time limit): report the robot held at p0, unverified."""
+def _no_answer(
+    problem: Problem,
+    diag: dict[str, Any],
+    wall: float,
+    raise_: bool,
+    budget: Budget,
+    stops: list[str],
+) -> Solution:
+    """No full-horizon solve was made (time limit): report the robot held at p0, unverified.
+
+    Its cost is the evaluator's if that fits in the budget's grace, else NaN."""
+    why = f" ({stops[0]})" if stops else ""
     message = (
-        "time limit reached before any full-horizon solve; raise time_limit "
+        f"time limit reached before any full-horizon solve{why}; raise time_limit "
         "(fieldwatch solve --time-limit), or give fewer starts"
     )
     if raise_:
@@ -642,31 +730,45 @@ def _no_answer(problem: Problem, diag: dict[str, Any], wall: float, raise_: bool
     path = dict(plain_starts(problem))["stay"]
     t = np.linspace(problem.t0, problem.tf, 201)
     p, u = path.p(t), path.u(t)
-    ev = evaluate(problem, t, p, u)
+    try:
+        ev = evaluate(problem, t, p, u, deadline=budget.final)
+        Sigma, trace, parts = ev.Sigma, ev.trace_MSigma, ev.parts()
+    except (OutOfTimeError, TooLargeError):
+        nan = float("nan")
+        Sigma = np.full((t.size, problem.n, problem.n), nan)
+        trace, parts = np.full(t.size, nan), dict.fromkeys(COST_KEYS, nan)
     return Solution(
         scenario=problem.name,
         method="direct",
         success=False,
-        status=STATUS_NOT_CONVERGED,
+        status=STATUS_TIME_LIMIT,
         message=message,
         t=t,
         p=p,
         u=u,
-        Sigma=ev.Sigma,
-        trace_MSigma=ev.trace_MSigma,
-        **ev.parts(),
+        Sigma=Sigma,
+        trace_MSigma=trace,
+        **parts,
         diagnostics=diag,
         wall_time=wall,
     )
 
 
 def _choose(finals: list[_Final]) -> _Final:
-    """Lowest verified cost; failing that, the lowest evaluator cost."""
+    """Lowest verified cost; failing that, the lowest evaluator cost; failing that (nothing
+    re-costed in time), the lowest NLP cost."""
     ok = [f for f in finals if f.ok]
-    return min(ok or finals, key=lambda f: f.ev.cost)
+    if ok:
+        return min(ok, key=lambda f: f.ev.cost)
+    costed = [f for f in finals if f.ev is not None]
+    if costed:
+        return min(costed, key=lambda f: f.ev.cost)
+    return min(finals, key=lambda f: f.res.cost)
 
 
-def _solution(problem: Problem, best: _Final, diag: dict[str, Any], wall: float) -> Solution:
+def _solution(
+    problem: Problem, best: _Final, diag: dict[str, Any], wall: float, budget: Budget
+) -> Solution:
     tr, res, S, ev = best.tr, best.res, best.S, best.ev
     verification = dict(best.figures)
     verification.update(
@@ -681,6 +783,15 @@ def _solution(problem: Problem, best: _Final, diag: dict[str, Any], wall: float)
         h_min=float(np.min(np.diff(tr.mesh))),
         h_max=float(np.max(np.diff(tr.mesh))),
     )
+    if ev is None:  # not re-costed (the time limit, or the evaluator failed): the NLP's own Σ
+        Sigma = S.Sigma
+        trace = np.einsum("ij,kji->k", np.asarray(problem.M), S.Sigma)
+        parts = dict.fromkeys(COST_KEYS, float("nan"))
+        recost = f"its last iterate {best.failures[0]} (the NLP's own J = {res.cost:.10g})"
+    else:
+        Sigma, trace, parts = ev.Sigma, ev.trace_MSigma, ev.parts()
+        recost = f"its last iterate re-costed by the evaluator: J = {ev.cost:.10g}"
+    timed_out = res.status == "User_Requested_Stop" and budget.expired()
     if best.ok:
         status, message = (
             STATUS_OK,
@@ -689,17 +800,22 @@ def _solution(problem: Problem, best: _Final, diag: dict[str, Any], wall: float)
                 f"J = {ev.cost:.10g} verified by the evaluator"
             ),
         )
+    elif timed_out or (ev is None and "time limit" in best.failures[0]):
+        status, message = (
+            STATUS_TIME_LIMIT,
+            (
+                f"stopped by the time limit of {budget.limit:g} s: IPOPT "
+                + ("did not converge" if not res.converged else "converged")
+                + f" from {best.name!r} (status {res.status}); {recost}; raise the time "
+                "limit (fieldwatch solve --time-limit)"
+            ),
+        )
     elif not res.converged:
-        if res.status == "User_Requested_Stop":
-            why = " (stopped by the time limit)"
-            advice = "raise the time limit (fieldwatch solve --time-limit)"
-        else:
-            why, advice = "", "try more iterations (max_iter), other starts, or a finer mesh"
         status, message = (
             STATUS_NOT_CONVERGED,
             (
                 f"IPOPT did not converge from any start (best: {best.name!r}, status "
-                f"{res.status}{why}); {advice}"
+                f"{res.status}); try more iterations (max_iter), other starts, or a finer mesh"
             ),
         )
     else:
@@ -720,9 +836,9 @@ def _solution(problem: Problem, best: _Final, diag: dict[str, Any], wall: float)
         t=S.t,
         p=S.p,
         u=S.u,
-        Sigma=ev.Sigma,
-        trace_MSigma=ev.trace_MSigma,
-        **ev.parts(),
+        Sigma=Sigma,
+        trace_MSigma=trace,
+        **parts,
         Lam=S.Lam,
         lam=S.lam,
         H=hamiltonian(problem, S),

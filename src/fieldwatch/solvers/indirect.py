@@ -28,6 +28,7 @@ import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
 from scipy.interpolate import CubicSpline
 
+from ..budget import Budget, OutOfTimeError, check_memory, gib, memory_limit, until
 from ..errors import InputError, SolverError
 from ..pmp import Layout, NecessaryConditions
 from ..problem import Problem
@@ -36,10 +37,12 @@ from ..scenario import Guess
 from ..solution import Solution
 from ..symmetric import pack, unpack
 from ..trajectory import Path, path_from_callables, path_from_samples
-from .common import Progress, Stopwatch, no_progress, verify_trajectory
+from .common import STATUS_TIME_LIMIT, Progress, Stopwatch, no_progress, verify_trajectory
 
 
-def sweep_guess(problem: Problem, path: Path, t: np.ndarray) -> np.ndarray:
+def sweep_guess(
+    problem: Problem, path: Path, t: np.ndarray, deadline: float | None = None
+) -> np.ndarray:
     """A BVP guess consistent with every equation of (16) but ``u = −λ/w_u``.
 
     Σ is integrated forward along ``path`` (eq. (6)); Λ and λ backward from
@@ -51,6 +54,9 @@ def sweep_guess(problem: Problem, path: Path, t: np.ndarray) -> np.ndarray:
     path : Path
     t : ndarray, shape (N,)
         Mesh, from t0 to tf.
+    deadline : float, optional
+        ``time.perf_counter()`` value past which both integrations stop
+        (:class:`~fieldwatch.budget.OutOfTimeError`).
 
     Returns
     -------
@@ -59,7 +65,7 @@ def sweep_guess(problem: Problem, path: Path, t: np.ndarray) -> np.ndarray:
     """
     nc = NecessaryConditions(problem)
     L = nc.layout
-    ev = evaluate(problem, path, t_eval=t, rtol=1e-8)
+    ev = evaluate(problem, path, t_eval=t, rtol=1e-8, deadline=deadline)
     Sigma_of_t = CubicSpline(t, pack(ev.Sigma), axis=0)
 
     def backward(s: float, z: np.ndarray) -> np.ndarray:
@@ -68,7 +74,13 @@ def sweep_guess(problem: Problem, path: Path, t: np.ndarray) -> np.ndarray:
 
     zf = np.concatenate([pack(nc.Lam_final()), np.zeros(2)])
     sol = solve_ivp(
-        backward, (t[-1], t[0]), zf, method="LSODA", t_eval=t[::-1], rtol=1e-8, atol=1e-10
+        until(backward, deadline, "the backward costate sweep stopped by the time limit"),
+        (t[-1], t[0]),
+        zf,
+        method="LSODA",
+        t_eval=t[::-1],
+        rtol=1e-8,
+        atol=1e-10,
     )
     if sol.status != 0:
         raise RuntimeError(f"backward costate sweep failed: {sol.message}")
@@ -89,6 +101,9 @@ DEFAULT_MAX_NODES = 50_000
 POLISH_NODES_PER_SAMPLE = 15
 #: relative drift of the Hamiltonian allowed in a verified solution
 HAMILTONIAN_RTOL = 1e-4
+#: solve_bvp's memory per entry of its per-node Jacobian blocks, per node (paper-c's
+#: polish: about 4 GB at 113k nodes of 16 unknowns, 138 bytes)
+BVP_BYTES_PER_ENTRY = 150.0
 
 
 def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -251,21 +266,18 @@ def bvp_cost(nc: NecessaryConditions, sol) -> float:
     return J
 
 
-class _OutOfTimeError(Exception):
-    """Raised from solve_bvp's callbacks once the time limit has passed."""
+def bvp_memory(states: int, nodes: int) -> float:
+    """Bytes solve_bvp needs for ``states`` unknowns per node on ``nodes`` mesh nodes.
+
+    ``BVP_BYTES_PER_ENTRY`` per entry of the per-node Jacobian blocks
+    (``states²``): the blocks, the sparse global Jacobian and its LU factors.
+    """
+    return BVP_BYTES_PER_ENTRY * states**2 * nodes
 
 
-def _until(fun, deadline: float | None):
-    """``fun``, raising :class:`_OutOfTimeError` when called after ``deadline`` (perf_counter)."""
-    if deadline is None:
-        return fun
-
-    def timed(*args):
-        if time.perf_counter() > deadline:
-            raise _OutOfTimeError
-        return fun(*args)
-
-    return timed
+def bvp_node_cap(states: int) -> int:
+    """The most mesh nodes whose :func:`bvp_memory` fits in the machine's memory."""
+    return max(int(memory_limit() / (BVP_BYTES_PER_ENTRY * states**2)), 2)
 
 
 def _run_bvp(problem, t, y, tol, max_nodes, label, stage, attempts, progress, deadline=None):
@@ -276,20 +288,23 @@ def _run_bvp(problem, t, y, tol, max_nodes, label, stage, attempts, progress, de
     nc = NecessaryConditions(problem)
     progress(f"{label}: {stage}: solve_bvp from {t.size} nodes")
     clock = Stopwatch()
+    stop = "stopped by the time limit"
     try:
         sol = solve_bvp(
-            _until(nc.rhs, deadline),
+            until(nc.rhs, deadline, stop),
             nc.bc,
             t,
             y,
-            fun_jac=_until(nc.rhs_jacobian, deadline),
+            fun_jac=until(nc.rhs_jacobian, deadline, stop),
             bc_jac=nc.bc_jacobian,
             tol=tol,
             max_nodes=max_nodes,
         )
         ok, message, nodes = sol.status == 0, sol.message, sol.x.size
-    except _OutOfTimeError:
-        sol, ok, message, nodes = None, False, "stopped by the time limit", t.size
+        if sol.status == 1 and max_nodes < DEFAULT_MAX_NODES:
+            message += f" (max_nodes = {max_nodes:,}, capped by memory)"
+    except OutOfTimeError:
+        sol, ok, message, nodes = None, False, stop, t.size
     except (MemoryError, np.linalg.LinAlgError, FloatingPointError) as exc:
         sol, ok, message, nodes = None, False, f"{type(exc).__name__}: {exc}", t.size
     if ok and not np.all(np.isfinite(sol.y)):
@@ -327,7 +342,7 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, d
     ``deadline`` is checked between attempts, and a running solve_bvp is
     stopped at it (see :func:`_run_bvp`)."""
     if cand.mesh is not None:
-        y = cand.y if cand.y is not None else sweep_guess(problem, cand.path, cand.mesh)
+        y = cand.y if cand.y is not None else sweep_guess(problem, cand.path, cand.mesh, deadline)
         return _run_bvp(
             problem,
             cand.mesh,
@@ -345,7 +360,8 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, d
     def start(pr: Problem, tt: np.ndarray) -> np.ndarray:
         if cand.guess is not None:
             return guess_array(pr, cand.guess, tt)
-        return sweep_guess(pr, _samples_path(cand.path, pr.t0, pr.tf, max(tt.size, 200)), tt)
+        path = _samples_path(cand.path, pr.t0, pr.tf, max(tt.size, 200))
+        return sweep_guess(pr, path, tt, deadline)
 
     # a quick direct try on a capped mesh: when it fails, it fails by growing the mesh
     cap = min(max_nodes, 10 * nodes)
@@ -366,7 +382,7 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, d
         if prev is None:
             y = start(pr, tt)
         else:
-            y = sweep_guess(pr, _extended(pr, prev, NecessaryConditions(pr), pr.tf), tt)
+            y = sweep_guess(pr, _extended(pr, prev, NecessaryConditions(pr), pr.tf), tt, deadline)
         prev = _run_bvp(
             pr, tt, y, tol, max_nodes, cand.label, f"tf = {pr.tf:g}", attempts, progress, deadline
         )
@@ -396,14 +412,15 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, d
 # --------------------------------------------------------------------------- the solver
 
 
-def _verify(problem: Problem, sol, label: str):
-    """Cost, verification figures and failures of one converged BVP solution."""
+def _verify(problem: Problem, sol, label: str, deadline: float | None = None):
+    """Cost, verification figures and failures of one converged BVP solution; the
+    evaluator stops at ``deadline`` (OutOfTimeError)."""
     nc = NecessaryConditions(problem)
     L = nc.layout
     p = sol.y[L.p].T
     u = nc.control(sol.y[L.lam].T)
     J = bvp_cost(nc, sol)
-    ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J)
+    ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J, deadline=deadline)
     H = nc.hamiltonian(sol.y)
     drift = float((H.max() - H.min()) / max(np.max(np.abs(H)), np.finfo(float).tiny))
     figures.update(
@@ -431,7 +448,7 @@ def solve_indirect(
     max_nodes: int | None = None,
     progress: Progress | None = None,
     raise_on_failure: bool = False,
-    time_limit: float | None = None,
+    time_limit: float | Budget | None = None,
     first_verified: bool = False,
 ) -> Solution:
     """Solve the necessary conditions (16) from several starts; return the best verified one.
@@ -455,11 +472,13 @@ def solve_indirect(
     raise_on_failure : bool
         Raise :class:`~fieldwatch.errors.SolverError` instead of returning an
         unsuccessful Solution.
-    time_limit : float, optional
-        Seconds after which no new attempt is started and a running solve_bvp
-        is stopped (within one evaluation of the right-hand side; the
-        verification of an answer already found still runs); the candidates
-        not tried are listed as such.
+    time_limit : float or Budget, optional
+        Seconds (or a :class:`~fieldwatch.budget.Budget` shared with other
+        stages) after which no new attempt is started and a running
+        solve_bvp, sweep or evaluator is stopped (within one evaluation of
+        its right-hand side); an answer already found is verified within the
+        budget's grace. The candidates not tried are listed as such; a time
+        limit stop has ``status`` 3.
     first_verified : bool
         Stop at the first candidate that verifies (for :func:`polish`, whose
         candidates are two views of one answer); the rest are listed as not
@@ -470,7 +489,15 @@ def solve_indirect(
     Solution
         ``success`` only when some candidate converged and passed
         verification; then the lowest verified cost. ``diagnostics`` lists
-        every candidate and every solve_bvp attempt.
+        every candidate and every solve_bvp attempt. A candidate that raises
+        (an integration failure, the time limit) is recorded with its reason
+        and the search goes on.
+
+    Raises
+    ------
+    TooLargeError
+        solve_bvp's first mesh would not fit in memory (:func:`bvp_memory`);
+        larger meshes are capped to what fits (``max_nodes``).
     """
     if problem.has_constraints:
         raise InputError(
@@ -479,9 +506,24 @@ def solve_indirect(
             param="method",
         )
     progress = progress or no_progress
+    budget = Budget.of(time_limit)
     max_nodes = max_nodes or DEFAULT_MAX_NODES
     nodes = min(initial_nodes or DEFAULT_INITIAL_NODES, max_nodes)
     clock = Stopwatch()
+    states = Layout(problem.n).size
+    check_memory(  # the first mesh must fit; larger meshes are capped to what fits
+        bvp_memory(states, nodes),
+        f"solve_bvp on the necessary conditions (16) ({states:,} unknowns per node, "
+        f"{nodes:,} nodes)",
+        "use fewer basis functions",
+    )
+    cap = bvp_node_cap(states)
+    if max_nodes > cap:
+        progress(
+            f"indirect: max_nodes capped from {max_nodes:,} to {cap:,}: "
+            f"{gib(bvp_memory(states, max_nodes))} would not fit in memory"
+        )
+        max_nodes = cap
     cands = list(candidates) if candidates is not None else plain_candidates(problem)
     if guess is not None:
         cands.append(Candidate("the scenario's own guess", guess=guess))
@@ -489,16 +531,15 @@ def solve_indirect(
     attempts: list[Attempt] = []
     records: list[dict] = []
     best = None
-
-    deadline = None if time_limit is None else clock.start + time_limit
+    deadline = budget.deadline
 
     for k, cand in enumerate(cands, start=1):
         done = first_verified and best is not None
-        if done or _out_of_time(deadline):
+        if done or budget.expired():
             if done:
                 why = "an earlier candidate verified"
             else:
-                why = f"time limit of {time_limit:g} s reached"
+                why = f"time limit of {budget.limit:g} s reached"
             records.append(
                 {
                     "candidate": cand.label,
@@ -512,21 +553,31 @@ def solve_indirect(
             continue
         progress(f"candidate {k}/{len(cands)}: {cand.label}")
         c_clock = Stopwatch()
-        sol = _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, deadline)
+        try:
+            sol = _solve_candidate(
+                problem, cand, nodes, tol, max_nodes, attempts, progress, deadline
+            )
+            failed = "solve_bvp did not converge"
+        except Exception as exc:  # this candidate's failure, not the search's
+            sol, failed = None, _reason(exc)
+            attempts.append(Attempt(cand.label, "start", False, failed, 0, c_clock.elapsed))
         record: dict = {"candidate": cand.label, "converged": sol is not None}
         if sol is not None:
-            ev, figures, failures, H = _verify(problem, sol, cand.label)
+            try:
+                ev, figures, failures, H = _verify(problem, sol, cand.label, budget.final)
+            except Exception as exc:  # the evaluator stopped or failed: not verified
+                ev, failures = None, [f"converged, but not verified: {_reason(exc)}"]
             record.update(
-                cost=ev.cost,
+                cost=None if ev is None else ev.cost,
                 verified=not failures,
                 failures=failures,
-                end_position=ev.p[-1].tolist(),
-                verification=figures,
             )
+            if ev is not None:
+                record.update(end_position=ev.p[-1].tolist(), verification=figures)
             if not failures and (best is None or ev.cost < best[0].cost * (1 - 1e-9)):
                 best = (ev, figures, sol, H, cand.label)
         else:
-            record.update(cost=None, verified=False, failures=["solve_bvp did not converge"])
+            record.update(cost=None, verified=False, failures=[failed])
         record["seconds"] = c_clock.elapsed
         records.append(record)
         progress(_record_line(record))
@@ -538,6 +589,7 @@ def solve_indirect(
         "initial_nodes": nodes,
         "max_nodes": max_nodes,
     }
+    timed_out = any("time limit" in r["failures"][0] for r in records if r["failures"])
     if best is None:
         tried = sum(1 for r in records if not r["failures"][0].startswith("not tried"))
         advice = (
@@ -545,25 +597,35 @@ def solve_indirect(
             if first_verified  # the polish of another method's answer
             else (
                 f"Try a larger max_nodes (now {max_nodes}), a looser tol (now {tol:g}), "
-                + ("" if time_limit is None else f"a longer time limit (now {time_limit:g} s), ")
+                + (f"a longer time limit (now {budget.limit:g} s), " if budget.limit else "")
                 + "a [guess] in the scenario, or --method auto (direct collocation first, "
                 + "then this method from its answer)."
             )
         )
         message = (
-            f"no candidate converged to a verified solution ({tried} of {len(cands)} tried: "
+            (f"stopped by the time limit of {budget.limit:g} s: " if timed_out else "")
+            + f"no candidate converged to a verified solution ({tried} of {len(cands)} tried: "
             + "; ".join(f"{r['candidate']}: {r['failures'][0]}" for r in records)
             + f"). {advice}"
         )
         if raise_on_failure:
             raise SolverError(message)
-        return _failed_solution(problem, message, diagnostics, clock.elapsed)
+        status = STATUS_TIME_LIMIT if timed_out else 1
+        return _failed_solution(problem, message, diagnostics, clock.elapsed, status)
 
     ev, figures, sol, H, label = best
     diagnostics["chosen"] = label
     nc = NecessaryConditions(problem)
     Sigma, p, Lam, lam = nc.layout.split(sol.y)
     better = sum(1 for r in records if r.get("verified") and r["cost"] > ev.cost * (1 + 1e-9))
+    skipped = sum(
+        1 for r in records if r["failures"][:1] and r["failures"][0].startswith("not tried: time")
+    )
+    errors = [
+        f"'{r['candidate']}': {r['failures'][0]}"
+        for r in records
+        if r["failures"][:1] and not r["failures"][0].startswith("not tried")
+    ]
     return Solution(
         scenario=problem.name,
         method="indirect",
@@ -573,18 +635,8 @@ def solve_indirect(
             f"verified local optimum from candidate '{label}' "
             f"(lowest of {sum(1 for r in records if r.get('verified'))} verified, "
             f"{better} worse stationary points found)"
-            + (
-                f"; {skipped} candidate(s) not tried within the time limit"
-                if (
-                    skipped := sum(
-                        1
-                        for r in records
-                        if r["failures"][:1]
-                        and r["failures"][0].startswith("not tried: time limit")
-                    )
-                )
-                else ""
-            )
+            + (f"; {skipped} candidate(s) not tried within the time limit" if skipped else "")
+            + (f"; {len(errors)} failed (first: {errors[0]})" if errors else "")
         ),
         t=sol.x,
         p=p,
@@ -607,7 +659,7 @@ def polish(
     *,
     tol: float = 1e-6,
     max_nodes: int | None = None,
-    time_limit: float | None = None,
+    time_limit: float | Budget | None = None,
     progress: Progress | None = None,
 ) -> Solution:
     """Polish another method's solution into a PMP-verified one.
@@ -629,8 +681,8 @@ def polish(
         solve_bvp's mesh cap; default ``POLISH_NODES_PER_SAMPLE`` times
         ``start``'s sample count, at least ``DEFAULT_MAX_NODES`` (a long
         horizon needs a large mesh: paper-c's took 113k nodes).
-    time_limit : float, optional
-        Seconds; a running solve_bvp is stopped when they are up.
+    time_limit : float or Budget, optional
+        Seconds (or a shared Budget); a running solve_bvp is stopped when they are up.
     progress : callable, optional
     """
     path = path_from_samples(start.t, start.p, start.u)
@@ -657,14 +709,25 @@ def _record_line(r: dict) -> str:
     return f"  {r['candidate']}: J = {r['cost']:.6f}, {tag} ({r['seconds']:.1f} s)"
 
 
-def _failed_solution(problem: Problem, message: str, diagnostics: dict, wall: float) -> Solution:
+def _reason(exc: BaseException) -> str:
+    """One line saying why a candidate failed: a time-limit stop as it reads, else the
+    exception's type and the first line of its message."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    if isinstance(exc, OutOfTimeError):
+        return text or "stopped by the time limit"
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _failed_solution(
+    problem: Problem, message: str, diagnostics: dict, wall: float, status: int = 1
+) -> Solution:
     """An unsuccessful Solution: no trajectory worth returning, NaN costs."""
     empty2 = np.empty((0, 2))
     return Solution(
         scenario=problem.name,
         method="indirect",
         success=False,
-        status=1,
+        status=status,
         message=message,
         t=np.empty(0),
         p=empty2,
