@@ -133,6 +133,31 @@ BAD = [
     ({"name": 7}, r"^name must be a non-empty string; got 7"),
     ({"domain": (0, 1)}, r"^domain must be a fieldwatch\.Domain; got tuple"),
     ({"basis": None}, r"^basis must be a fieldwatch\.RBFBasis; got NoneType"),
+    # issue 11: finite values the model cannot represent
+    ({"R": 1e-300}, r"^R is too small: 1e-300 is below 1e-100"),
+    ({"Q": 1e200}, r"^Q is too large: \|Q\| = 1e\+200 exceeds 1e\+100"),
+    ({"Q": 1e-120}, r"^Q is too small"),
+    ({"A": [[-1.0, 1e101], [0.0, -1.0]]}, r"^A is too large: \|A\| = 1e\+101"),
+    ({"tf": 1e300}, r"^tf is too large: \|tf\| = 1e\+300 exceeds 1e\+100"),
+    ({"t0": -1e100, "tf": 1e100}, r"^tf is too far from t0: the horizon 2e\+100 exceeds"),
+    ({"t0": 1e9, "tf": 1e9 + 0.5}, r"^tf is too close to t0 = 1000000000\.0 for float times"),
+    ({"Sigma0": 1.7e308}, r"^Sigma0 is too large: \|Sigma0\| = 1\.7e\+308"),
+    ({"Sigma0": 1e99}, r"^Sigma0 makes the cost's scale .* = 2\.\d+e\+102 exceed 1e\+100"),
+    ({"Q": 1e99, "A": 0.0, "tf": 100.0}, r"^Q makes the covariance scale .* = 1e\+101 exceed"),
+    ({"R": 1e-100}, r"^R makes the sensor's rate K\^2 S / R = 5\.05e\+100 exceed"),
+    ({"estimation_weight": 1e99}, r"^estimation_weight makes the cost's scale"),
+    ({"u_max": 1e-200}, r"^u_max is too small"),
+    (
+        {"basis": RBFBasis([[20.0, 25.0]], sigma=6.0, K=1e100)},
+        r"^basis\.K makes the sensor's rate K\^2 S / R = 5\.05e\+199 exceed 1e\+100 \(K = 1e\+100",
+    ),
+    (
+        {"basis": RBFBasis([[20.0, 25.0]], sigma=1e-300)},
+        r"^basis\.sigma = 1e-300 is 1\.88e-302 times the domain's diagonal 53\.1507; "
+        r"it must be 1e-06 to 1e\+06 times it",
+    ),
+    ({"basis": RBFBasis([[20.0, 25.0]], sigma=1e8)}, r"^basis\.sigma = 1e\+08 is 1\.88e\+06 times"),
+    ({"basis": RBFBasis([[1e101, 25.0]], sigma=6.0)}, r"^basis\.centres is too large"),
 ]
 
 
@@ -141,7 +166,7 @@ def test_bad_input_names_the_parameter_and_value(changes, match):
     with pytest.raises(InputError, match=match) as info:
         Problem(**_kwargs(**changes))
     assert isinstance(info.value, ValueError)
-    assert info.value.param == match.lstrip("^").split(" ")[0]
+    assert info.value.param == match.lstrip("^").split(" ")[0].replace("\\", "")
     assert "\n" not in str(info.value)
 
 
@@ -149,9 +174,35 @@ def test_huge_matrices_do_not_overflow_into_acceptance():
     """Entries near the float limit must not be symmetrised into inf and accepted."""
     with pytest.raises(InputError, match=r"^Sigma0 must be symmetric positive definite"):
         Problem(**_kwargs(Sigma0=[[1e308, 1.5e308], [1.5e308, 1e308]]))
-    pr = Problem(**_kwargs(Sigma0=1.7e308))
-    assert np.all(np.isfinite(pr.Sigma0))
-    np.testing.assert_array_equal(pr.Sigma0, 1.7e308 * np.eye(2))
+
+
+def test_limits_are_what_the_docstring_says_and_the_edges_are_accepted():
+    """Values just inside the limits load; the paper's scales are far inside."""
+    from fieldwatch.problem import LIMIT, RESOLUTION, SIGMA_RANGE
+
+    assert (LIMIT, SIGMA_RANGE, RESOLUTION) == (1e100, (1e-6, 1e6), 1e-9)
+    doc = Problem.__doc__
+    assert "``LIMIT = 1e100``" in doc and "(1e-6, 1e6)" in doc and "1e-9" in doc
+    diag = Domain(x=(10.0, 50.0), y=(0.0, 35.0)).size
+    for changes in (
+        {"R": 1e-98},  # K² S / R = 5.05e98
+        {"Q": 1e-100},
+        {"estimation_weight": 1e-100, "control_weight": 1e100},
+        {"basis": RBFBasis([[20.0, 25.0]], sigma=1.01e-6 * diag)},
+        {"basis": RBFBasis([[20.0, 25.0]], sigma=0.99e6 * diag)},
+        {"t0": 1e9, "tf": 1e9 + 2.0},
+        {"A": 0.0, "Q": 1.0, "tf": 1e40},  # S = Q (tf - t0) = 1e40, cost scale 2e82
+    ):
+        Problem(**_kwargs(**changes))
+    pr = Problem(**_kwargs(A=[[-0.5, 0.0], [0.0, 2.0]]))  # not stable: S = |Q| (tf - t0)
+    assert pr.sigma_scale == 50.0
+    assert Problem(**_kwargs()).sigma_scale == pytest.approx(5.0 / 0.99)  # |Q| / decay rate
+
+
+def test_a_domain_too_narrow_for_its_coordinates():
+    narrow = Domain(x=(1e10, 1e10 + 5.0), y=(0.0, 35.0))
+    with pytest.raises(InputError, match=r"^domain\.x is too narrow for its coordinates"):
+        Problem(**_kwargs(domain=narrow, p0=(1e10 + 1.0, 20.0)))
 
 
 def test_converters():

@@ -396,3 +396,57 @@ def test_fuzz_random_text_raises_only_scenario_errors(text):
 def test_fuzz_truncated_scenarios_raise_only_scenario_errors(name, cut, extra):
     text = scenario_to_toml(load_scenario(name))
     _check(text[: int(cut * len(text))] + extra)
+
+
+# ------------------------------------------------------------------ issue 11: limits, nesting
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "a = " + "[" * 500 + "]" * 500 + "\n",
+        "a = " + "{b = " * 500 + "1" + "}" * 500 + "\n",
+    ],
+)
+def test_deeply_nested_toml_is_a_malformed_file_not_a_numerical_failure(text, tmp_path, capsys):
+    with pytest.raises(ScenarioError, match=r"^deep\.toml: malformed: .* nested too deeply"):
+        parse_scenario(text, source="deep.toml")
+    f = tmp_path / "deep.toml"
+    f.write_text(text)
+    from fieldwatch.cli import main
+
+    assert main(["show", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fieldwatch: error: ") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "match"),
+    [
+        ("basis", "K", 1e100, r"basis\.K makes the sensor's rate"),
+        ("basis", "sigma", 1e-300, r"basis\.sigma = 1e-300 is .* times the domain's diagonal"),
+        ("sensor", "R", 1e-300, r"sensor\.R is too small: 1e-300"),
+        ("dynamics", "Q", 1e200, r"dynamics\.Q is too large"),
+        ("horizon", "tf", 1e300, r"horizon\.tf is too large"),
+        ("initial", "Sigma0", 1e99, r"initial\.Sigma0 makes the sensor's rate .* = 9e\+100"),
+        ("cost", "estimation_weight", 1e99, r"cost\.estimation_weight makes the cost's scale"),
+        ("guess", "lam", [1e200, 0.0], r"guess\.lam is too large"),
+        ("guess", "p", {"centre": [30, 18], "radii": [1e101, 1]}, r"guess\.p\.radii is too large"),
+    ],
+)
+def test_values_the_model_cannot_represent_are_refused_naming_the_key(section, key, value, match):
+    """Issue 11: these overflowed inside the evaluator with a traceback."""
+    doc = scenario_to_dict(load_scenario("paper-c"))
+    doc[section][key] = value
+    with pytest.raises(ScenarioError, match=f"^<scenario>: {match}") as info:
+        parse_scenario(toml_io.dumps(doc))
+    assert info.value.param.startswith(f"{section}.{key}") and "\n" not in str(info.value)
+
+
+def test_benchmark_scenarios_load_within_the_limits():
+    from pathlib import Path
+
+    files = sorted((Path(__file__).parents[1] / "benchmarks" / "scenarios").glob("*.toml"))
+    assert files
+    for f in files:
+        assert load_scenario(f).problem.n >= 9

@@ -14,6 +14,7 @@ with ``M = w_M ∫_Q CᵀC dq`` (case C of the paper uses ``w_M = 1/900``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from numbers import Real
@@ -25,6 +26,16 @@ from .errors import invalid
 from .field import Domain, RBFBasis
 
 COST_KINDS = ("running", "terminal")
+
+#: Representable range. Every value of a problem and every scale derived from it (below)
+#: lies within ``[1/LIMIT, LIMIT]``, so that the product or ratio of any two — which is what
+#: the evaluator's and the solvers' intermediate terms are — stays inside float range (~1e±308).
+LIMIT = 1e100
+#: allowed RBF width ``σ_c``, relative to the domain's diagonal
+SIGMA_RANGE = (1e-6, 1e6)
+#: smallest horizon (domain width) relative to the magnitude of its times (coordinates): a
+#: million steps across it stay distinct floats
+RESOLUTION = 1e-9
 
 
 def _is_number(v: Any) -> bool:
@@ -155,6 +166,28 @@ class Problem:
         Keep the robot inside the domain (not in the paper).
     name : str
         Label used in reports and run directories.
+
+    Notes
+    -----
+    Values the model cannot represent in float arithmetic are refused
+    (:class:`~fieldwatch.errors.InputError` naming the key), with
+    ``LIMIT = 1e100``:
+
+    - every entry of ``A, Q, Σ0, p0``, the domain and the centres, and
+      ``t0, tf, R, K, σ_c, w_u, w_M, u_max``, at most ``LIMIT`` in magnitude;
+      ``R, K, w_u, w_M, u_max``, ``tf − t0`` and the scales ``max|Q_ij|``,
+      ``max|Σ0_ij|`` at least ``1/LIMIT``;
+    - ``σ_c`` within ``SIGMA_RANGE = (1e-6, 1e6)`` domain diagonals (narrower
+      basis functions are not resolved by any grid on the domain, wider ones
+      are constant on it);
+    - ``tf − t0`` at least ``RESOLUTION = 1e-9`` times ``max(|t0|, |tf|)``,
+      and each side of the domain as much relative to its coordinates;
+    - the derived scales at most ``LIMIT``: the covariance scale ``S``
+      (:attr:`sigma_scale`), the sensor's rate ``K² S / R`` (the measurement
+      term ``ΣCᵀR⁻¹CΣ`` of eq. (6) over ``Σ``), and the cost's scale
+      ``(tf − t0) · w_M · tr(∫CᵀC) · S`` (eq. (4)).
+
+    The paper's cases are ~1e-3 to ~1e3 in all of these.
     """
 
     domain: Domain
@@ -214,6 +247,20 @@ class Problem:
             raise invalid("name", f"must be a non-empty string; got {self.name!r}")
         for key, value in fields.items():
             object.__setattr__(self, key, value)
+        _check_representable(self)
+
+    @property
+    def sigma_scale(self) -> float:
+        """Scale ``S`` of the covariance: ``max(‖Σ0‖, ‖Q‖ T)``, ``T = min(tf − t0, 1/γ)``.
+
+        ``γ = −max Re λ(A)`` is the decay rate of the weights (``T = tf − t0``
+        when ``A`` is not stable): without readings Σ tends to ``P∞ ≈ Q/γ`` or
+        grows by ``Q`` per unit time. Norms are the largest absolute entries.
+        """
+        eig = np.linalg.eigvals(self.A).real
+        decay = -float(np.max(eig))
+        T = min(self.duration, 1.0 / decay) if decay > 0 else self.duration
+        return max(float(np.max(np.abs(self.Sigma0))), float(np.max(np.abs(self.Q))) * T)
 
     @property
     def n(self) -> int:
@@ -249,3 +296,107 @@ class Problem:
         kwargs = {name: getattr(self, name) for name in self.__dataclass_fields__}
         kwargs.update(changes)
         return Problem(**kwargs)
+
+
+def _log10(x: float) -> float:
+    return math.log10(x) if x > 0 else -math.inf
+
+
+def _pow10(x: float) -> str:
+    """``10**x`` for a message, also beyond float range."""
+    return f"{10.0**x:.3g}" if x < 300 else f"1e{x:.0f}"
+
+
+def _check_representable(pr: Problem) -> None:
+    """Refuse values outside what the model represents (see the class's Notes)."""
+    big = [
+        ("A", pr.A),
+        ("Q", pr.Q),
+        ("Sigma0", pr.Sigma0),
+        ("p0", pr.p0),
+        ("t0", pr.t0),
+        ("tf", pr.tf),
+        ("R", pr.R),
+        ("control_weight", pr.control_weight),
+        ("estimation_weight", pr.estimation_weight),
+        ("u_max", pr.u_max),
+        ("domain.x", pr.domain.x),
+        ("domain.y", pr.domain.y),
+        ("basis.centres", pr.basis.centres),
+        ("basis.K", pr.basis.K),
+        ("basis.sigma", pr.basis.sigma),
+    ]
+    for param, value in big:
+        if value is not None:
+            top = float(np.max(np.abs(value)))
+            if top > LIMIT:
+                raise invalid(param, f"is too large: |{param}| = {top:.3g} exceeds {LIMIT:g}")
+    small = [
+        ("R", pr.R),
+        ("basis.K", pr.basis.K),
+        ("control_weight", pr.control_weight),
+        ("estimation_weight", pr.estimation_weight),
+        ("u_max", pr.u_max),
+        ("Q", float(np.max(np.abs(pr.Q)))),
+        ("Sigma0", float(np.max(np.abs(pr.Sigma0)))),
+    ]
+    for param, value in small:
+        if value is not None and value < 1.0 / LIMIT:
+            raise invalid(param, f"is too small: {value:.3g} is below {1.0 / LIMIT:g}")
+    for param, (lo, hi) in (("domain.x", pr.domain.x), ("domain.y", pr.domain.y)):
+        if hi - lo < max(RESOLUTION * max(abs(lo), abs(hi)), 1.0 / LIMIT):
+            raise invalid(
+                param, f"is too narrow for its coordinates: [{lo}, {hi}] (width {hi - lo:.3g})"
+            )
+    if pr.duration < max(RESOLUTION * max(abs(pr.t0), abs(pr.tf)), 1.0 / LIMIT):
+        raise invalid(
+            "tf",
+            f"is too close to t0 = {pr.t0} for float times: the horizon "
+            f"{pr.duration:.3g} must be at least {RESOLUTION:g} times |tf| and {1 / LIMIT:g}",
+        )
+    if pr.duration > LIMIT:
+        raise invalid("tf", f"is too far from t0: the horizon {pr.duration:.3g} exceeds {LIMIT:g}")
+    ratio = pr.basis.sigma / pr.domain.size
+    if not SIGMA_RANGE[0] <= ratio <= SIGMA_RANGE[1]:
+        raise invalid(
+            "basis.sigma",
+            f"= {pr.basis.sigma:.6g} is {ratio:.3g} times the domain's diagonal "
+            f"{pr.domain.size:.6g}; it must be {SIGMA_RANGE[0]:g} to {SIGMA_RANGE[1]:g} times it",
+        )
+    # derived scales, in log10 so that the check itself cannot overflow
+    S = pr.sigma_scale
+    if S > LIMIT:
+        param = "Sigma0" if float(np.max(np.abs(pr.Sigma0))) >= S else "Q"
+        raise invalid(
+            param,
+            f"makes the covariance scale max(|Sigma0|, |Q| T) = {S:.3g} exceed {LIMIT:g} "
+            f"(T = min(tf - t0, 1/decay rate of A))",
+        )
+    logs = {"basis.K": 2 * _log10(pr.basis.K), "R": -_log10(pr.R), "Sigma0|Q": _log10(S)}
+    if sum(logs.values()) > math.log10(LIMIT):
+        raise invalid(
+            _largest(logs, pr),
+            f"makes the sensor's rate K^2 S / R = {_pow10(sum(logs.values()))} exceed {LIMIT:g} "
+            f"(K = {pr.basis.K:.3g}, R = {pr.R:.3g}, covariance scale S = {S:.3g})",
+        )
+    trace_gram = float(np.trace(pr.basis.gram(pr.domain)))
+    logs = {
+        "tf": _log10(pr.duration),
+        "estimation_weight": _log10(pr.estimation_weight),
+        "basis.K": _log10(trace_gram),
+        "Sigma0|Q": _log10(S),
+    }
+    if sum(logs.values()) > math.log10(LIMIT):
+        raise invalid(
+            _largest(logs, pr),
+            f"makes the cost's scale (tf - t0) w_M tr(int C^T C) S = {_pow10(sum(logs.values()))} "
+            f"exceed {LIMIT:g}",
+        )
+
+
+def _largest(logs: dict[str, float], pr: Problem) -> str:
+    """The parameter contributing most to a product of scales (its log10 farthest above 0)."""
+    key = max(logs, key=lambda k: logs[k])
+    if key == "Sigma0|Q":
+        return "Sigma0" if float(np.max(np.abs(pr.Sigma0))) >= pr.sigma_scale else "Q"
+    return key

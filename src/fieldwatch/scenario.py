@@ -36,7 +36,7 @@ import numpy as np
 from . import toml_io
 from .errors import InputError, ScenarioError, invalid
 from .field import Domain, RBFBasis
-from .problem import Problem, as_array, as_float, as_matrix, as_vector
+from .problem import LIMIT, Problem, as_array, as_float, as_matrix, as_vector
 from .rundir import check_run_name
 
 BUILTIN_PACKAGE = "fieldwatch.scenarios"
@@ -173,8 +173,12 @@ def parse_scenario(
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and tables recursively
+        raise ScenarioError(f"{source}: malformed: arrays or tables nested too deeply") from None
     try:
         return _build(doc, default_name)
+    except RecursionError:  # a nested value checked element by element
+        raise ScenarioError(f"{source}: malformed: a value is nested too deeply") from None
     except InputError as exc:
         key = _PROBLEM_KEYS.get(exc.param, exc.param) if exc.param else None
         where = f"{key} " if key else ""
@@ -332,6 +336,15 @@ def _build_guess(g: Mapping[str, Any], n: int) -> Guess:
             if not np.allclose(S, S.T, rtol=1e-10, atol=0):
                 raise invalid(f"guess.{key}", f"must be symmetric; got {S.tolist()}")
             mats[key] = S
+    parts = {"guess.lam": lam, **{f"guess.{k}": v for k, v in mats.items()}}
+    if isinstance(path, Ellipse):
+        parts.update({"guess.p.centre": path.centre, "guess.p.radii": path.radii})
+        parts.update({"guess.p.omega": path.omega, "guess.p.phase": path.phase})
+    else:
+        parts["guess.p"] = path
+    for param, value in parts.items():  # the model's range (Problem's LIMIT)
+        if value is not None and float(np.max(np.abs(value))) > LIMIT:
+            raise invalid(param, f"is too large: entries up to {LIMIT:g} in magnitude; got {value}")
     return Guess(p=path, lam=lam, **mats)
 
 
