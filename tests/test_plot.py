@@ -361,6 +361,9 @@ def test_animation_options_are_checked(run, tmp_path, monkeypatch):
         animate(run, tmp_path / "a.avi")
     with pytest.raises(InputError, match="span must satisfy"):
         animate(run, tmp_path / "a.gif", span=(2.0, 1.0))
+    for trail in (-1.0, 0.0, float("nan")):  # issue 11: --trail -1 was accepted
+        with pytest.raises(InputError, match=r"^trail must be > 0 seconds"):
+            animate(run, tmp_path / "a.gif", trail=trail)
     monkeypatch.setattr(animation.writers, "is_available", lambda name: False)
     with pytest.raises(InputError, match="needs ffmpeg"):
         animate(run, tmp_path / "a.mp4")

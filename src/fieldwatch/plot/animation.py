@@ -48,8 +48,8 @@ def animate(
     span : (float, float), optional
         Part of the horizon to animate (default ``[t0, tf]``).
     trail : float, optional
-        Seconds of path shown behind the robot (default all; a few periods
-        help on long horizons).
+        Seconds of path shown behind the robot, finite and > 0 (default all;
+        a few periods help on long horizons).
     nx : int
         Grid points per axis.
     width : float
@@ -76,6 +76,8 @@ def animate(
         raise invalid("frames", f"must be in [2, {MAX_FRAMES}]; got {frames}")
     if not (np.isfinite(duration) and duration > 0):
         raise invalid("duration", f"must be > 0 seconds; got {duration!r}")
+    if trail is not None and not (np.isfinite(trail) and trail > 0):
+        raise invalid("trail", f"must be > 0 seconds (omit it for the whole path); got {trail!r}")
     pr = run.problem
     a, b = (pr.t0, pr.tf) if span is None else (float(span[0]), float(span[1]))
     if not pr.t0 <= a < b <= pr.tf:
