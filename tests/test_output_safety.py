@@ -65,6 +65,11 @@ def _fake_solution(problem, tag: str) -> Solution:
 @pytest.fixture
 def solves(monkeypatch):
     """Replace the solver by a fake; the list records the scenarios it was asked to solve."""
+    return fake_solver(monkeypatch)
+
+
+def fake_solver(monkeypatch) -> list[str]:
+    """Replace the solver by a fake; returns the list of scenarios it was asked to solve."""
     calls: list[str] = []
 
     def solve(scenario, **kwargs):

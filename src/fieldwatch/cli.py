@@ -448,11 +448,20 @@ def _failure(exc: BaseException) -> int:
 
 
 def entry() -> None:
-    """Console-script entry point (signals stay handled until the process exits)."""
+    """Console-script entry point.
+
+    Signals stay handled until the command's work is done; then they are
+    ignored, since Python's shutdown (a few tenths of a second with CasADi
+    loaded) would otherwise meet them with the default action.
+    """
     interrupts.install()
     try:
-        status = main()
+        try:
+            status = main()
+        finally:
+            interrupts.ignore()
     except KeyboardInterrupt as exc:  # a signal just after main() returned
+        interrupts.ignore()
         status = getattr(exc, "exit_status", 130)
         print(f"fieldwatch: {exc or 'interrupted'}", file=sys.stderr)
     sys.exit(status)

@@ -81,6 +81,13 @@ def handling() -> Iterator[None]:
         _defer_depth = 0
 
 
+def ignore() -> None:
+    """Ignore SIGINT and SIGTERM from now on (the process is exiting)."""
+    with contextlib.suppress(ValueError):
+        for sig in SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+
+
 def ending() -> None:
     """The command is ending on a signal: further ones are only recorded (no second raise)."""
     global _defer_depth
