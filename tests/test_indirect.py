@@ -171,3 +171,69 @@ def test_time_limit_stops_a_running_solve_bvp():
     assert attempts and attempts[0]["message"] == "stopped by the time limit"
     assert attempts[0]["seconds"] < 5.0
     assert "1 of " in sol.message  # one candidate tried, the rest listed as not tried
+
+
+def test_a_failing_candidate_is_recorded_and_the_search_goes_on(monkeypatch):
+    """Issue 11: candidate 1's verified answer was thrown away when candidate 2 raised."""
+    from fieldwatch.solvers import indirect
+    from fieldwatch.solvers.indirect import plain_candidates
+
+    problem = load_scenario("paper-a").problem
+    straight, stay = plain_candidates(problem)[1], plain_candidates(problem)[0]
+    real = indirect._solve_candidate
+
+    def flaky(pr, cand, *args, **kwargs):
+        if cand.label == stay.label:
+            raise RuntimeError("Riccati integration failed: step size too small\nsecond line")
+        return real(pr, cand, *args, **kwargs)
+
+    monkeypatch.setattr(indirect, "_solve_candidate", flaky)
+    third = Candidate("straight again", path=straight.path)
+    sol = solve_indirect(problem, candidates=[straight, stay, third])
+    assert sol.success and sol.diagnostics["chosen"] == straight.label
+    records = {r["candidate"]: r for r in sol.diagnostics["candidates"]}
+    reason = "RuntimeError: Riccati integration failed: step size too small"
+    assert records[stay.label]["failures"] == [reason]  # its name and reason, one line
+    assert records["straight again"]["verified"]  # the search went on after it
+    attempts = [a for a in sol.diagnostics["attempts"] if a["candidate"] == stay.label]
+    assert attempts and attempts[0]["message"] == reason and not attempts[0]["converged"]
+    assert f"1 failed (first: '{stay.label}': {reason})" in sol.message
+
+
+def test_every_candidate_failing_names_each_one(monkeypatch):
+    from fieldwatch.solvers import indirect
+
+    def boom(pr, cand, *args, **kwargs):
+        raise np.linalg.LinAlgError(f"singular at {cand.label}")
+
+    monkeypatch.setattr(indirect, "_solve_candidate", boom)
+    sol = solve_indirect(load_scenario("paper-a").problem)
+    assert not sol.success and sol.status == 1
+    for r in sol.diagnostics["candidates"]:
+        assert r["failures"] == [f"LinAlgError: singular at {r['candidate']}"]
+        assert f"{r['candidate']}: LinAlgError" in sol.message
+
+
+def test_a_candidate_whose_verification_runs_out_of_time_is_recorded(monkeypatch):
+    from fieldwatch.budget import OutOfTimeError
+    from fieldwatch.solvers import indirect
+
+    def late(*args, **kwargs):
+        raise OutOfTimeError("the evaluator's Riccati integration stopped by the time limit")
+
+    monkeypatch.setattr(indirect, "_verify", late)
+    sol = solve_indirect(load_scenario("paper-a").problem, time_limit=60)
+    assert not sol.success and sol.status == 3  # STATUS_TIME_LIMIT
+    assert sol.message.startswith("stopped by the time limit of 60 s")
+    failures = [r["failures"][0] for r in sol.diagnostics["candidates"] if r["converged"]]
+    assert failures
+    assert all(f.startswith("converged, but not verified: the evaluator") for f in failures)
+
+
+def test_max_nodes_is_capped_to_what_fits_in_memory(monkeypatch):
+    from fieldwatch.solvers import indirect
+
+    problem = load_scenario("paper-a").problem  # 6 unknowns per node
+    monkeypatch.setattr(indirect, "memory_limit", lambda: 150.0 * 36 * 1000)  # 1000 nodes fit
+    sol = solve_indirect(problem, max_nodes=50_000, initial_nodes=100)
+    assert sol.diagnostics["max_nodes"] == 1000

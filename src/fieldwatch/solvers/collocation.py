@@ -263,7 +263,8 @@ class NLPSize:
 
     def __str__(self) -> str:
         return (
-            f"{self.intervals:,} intervals, {self.variables:,} variables, "
+            f"{self.intervals:,} interval{'s' if self.intervals != 1 else ''}, "
+            f"{self.variables:,} variables, "
             f"{self.jacobian_nonzeros + self.hessian_nonzeros:,} Jacobian and Hessian nonzeros"
         )
 
@@ -276,14 +277,14 @@ def nlp_size(problem: Problem, intervals: int, degree: int) -> NLPSize:
     at the ``d + 1`` nodes and, through ``ΣCᵀR⁻¹CΣ``, on rows a and b of Σ
     and on p (at most ``d + 2n + 1``); the C¹ condition (2 rows of ``d + 2``).
     The Hessian couples every pair of Σ's entries at a node (``m(m + 1)/2``),
-    Σ with p (``2m``), p and u (5). Exact for one basis function, an
-    overestimate by < 10 % for three (paper-c).
+    Σ with p (``2m``), p and u (5). Exact for one basis function (paper-a),
+    an overestimate by < 10 % for three (paper-c).
     """
     n, N, d = problem.n, int(intervals), int(degree)
     m = packed_size(n)
     nx = 2 + m
-    jac = N * (d * (2 * (d + 2) + m * (d + 2 * n + 1)) + 2 * (d + 2))
-    hess = N * (d * (m * (m + 1) // 2 + 2 * m + 5) + 12)
+    jac = N * d * (2 * (d + 2) + m * (d + 2 * n + 1)) + (N - 1) * 2 * (d + 2)
+    hess = N * (d * (m * (m + 1) // 2 + 2 * m + 5) + 12) + 2
     nnz = jac + hess
     return NLPSize(
         intervals=N,

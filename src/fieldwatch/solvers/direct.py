@@ -40,6 +40,7 @@ from .collocation import (
     NLPResult,
     Samples,
     Transcription,
+    check_nlp,
     costate_figures,
     default_mesh,
     extended_guess,
@@ -463,6 +464,7 @@ def solve_direct(
         if isinstance(value, bool) or not isinstance(value, int) or value < (name == "extend"):
             raise invalid(name, f"must be an integer >= {int(name == 'extend')}; got {value!r}")
     paths = _resolve_starts(problem, starts)
+    check_nlp(problem, 1, degree, None)  # too large even on one interval: before any mesh
 
     clock = Stopwatch()
     budget = Budget.of(time_limit)
@@ -721,9 +723,10 @@ def _no_answer(
 
     Its cost is the evaluator's if that fits in the budget's grace, else NaN."""
     why = f" ({stops[0]})" if stops else ""
+    fewer = "" if stops and "not built" in stops[0] else ", or give fewer starts"
     message = (
         f"time limit reached before any full-horizon solve{why}; raise time_limit "
-        "(fieldwatch solve --time-limit), or give fewer starts"
+        f"(fieldwatch solve --time-limit){fewer}"
     )
     if raise_:
         raise SolverError(message)

@@ -554,9 +554,11 @@ def solve_indirect(
         progress(f"candidate {k}/{len(cands)}: {cand.label}")
         c_clock = Stopwatch()
         try:
-            sol = _solve_candidate(
-                problem, cand, nodes, tol, max_nodes, attempts, progress, deadline
-            )
+            # overflow in a diverging attempt is caught as non-finite values, not printed
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                sol = _solve_candidate(
+                    problem, cand, nodes, tol, max_nodes, attempts, progress, deadline
+                )
             failed = "solve_bvp did not converge"
         except Exception as exc:  # this candidate's failure, not the search's
             sol, failed = None, _reason(exc)
