@@ -313,8 +313,7 @@ def check_nlp(problem: Problem, intervals: int, degree: int, budget: Budget | No
     check_memory(
         size.memory,
         what,
-        "a shorter horizon, a weaker or smoother sensor (a coarser mesh), or fewer basis "
-        "functions",
+        "a shorter horizon, a weaker or smoother sensor (a coarser mesh), or fewer basis functions",
     )
     if budget is not None and 2 * size.build_seconds > budget.left():
         left = max(budget.left(), 0.0)
