@@ -265,4 +265,3 @@ def _march(solver: DOP853, t_int: np.ndarray, max_steps: int | None, rho_max: li
     if j < t_int.size:  # outputs at the very end (rounding of the last step)
         Y[j:] = solver.y
     return Y
-
