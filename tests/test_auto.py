@@ -59,3 +59,20 @@ def test_no_polish_when_the_direct_stage_used_all_the_time(monkeypatch, paper_a,
     assert sol.diagnostics["path"] == "direct (time limit: no polish)"
     assert sol.diagnostics["polish"] is None
     assert "time limit of 0.25 s was used up" in sol.message
+
+
+def test_a_polish_stopped_by_the_time_limit_says_so(monkeypatch, paper_a, direct_a):
+    import dataclasses
+
+    from fieldwatch.solvers.common import STATUS_TIME_LIMIT
+
+    monkeypatch.setattr(direct, "solve_direct", _fake_direct(direct_a, {}, 0.0))
+
+    def stopped(problem, start, **kwargs):
+        return dataclasses.replace(start, success=False, status=STATUS_TIME_LIMIT)
+
+    monkeypatch.setattr(indirect, "polish", stopped)
+    sol = solve_auto(paper_a.problem, time_limit=60.0)
+    assert sol.success and sol.cost == direct_a.cost  # the verified direct answer
+    assert sol.diagnostics["path"] == "direct (polish rejected)"
+    assert "the polish was stopped by the time limit of 60 s" in sol.message

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .budget import OutOfTimeError, check_memory, until
+from .budget import OutOfTimeError, check_memory, one_line_out_of_memory, until
 from .errors import NonFiniteError, invalid
 from .problem import Problem, as_array, as_float
 from .symmetric import duplication, pack, packed_size, selection, trace_weights, unpack
@@ -113,6 +113,7 @@ class Evaluation:
         }
 
 
+@one_line_out_of_memory("the evaluator's Riccati integration")
 def evaluate(
     problem: Problem,
     path: Path | Any,

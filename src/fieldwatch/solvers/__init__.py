@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+from ..budget import Budget
 from ..errors import InputError
 from ..scenario import Scenario
 from ..solution import Solution
@@ -23,14 +24,16 @@ def solve(
     method: str = "auto",
     tol: float | None = None,
     max_nodes: int | None = None,
-    time_limit: float | None = None,
+    time_limit: float | Budget | None = None,
     verbose: bool = False,
     progress: Progress | None = None,
 ) -> Solution:
     """Solve a scenario with the named method, using its ``[solver]`` and ``[guess]`` settings.
 
     Arguments given here override the scenario's. ``verbose`` prints IPOPT's
-    own log (the direct and auto methods).
+    own log (the direct and auto methods). ``time_limit`` (seconds, or a
+    :class:`~fieldwatch.budget.Budget`) bounds everything from here on:
+    building, solving and verifying return within it plus its ``slack``.
     """
     settings = dict(scenario.solver)
     if tol is not None:
@@ -43,7 +46,7 @@ def solve(
         ("time_limit", time_limit),
     )
     for key, value in checks:  # before any work, whichever method
-        if value is not None and not value > 0:
+        if value is not None and not isinstance(value, Budget) and not value > 0:
             raise InputError(f"{key} must be > 0; got {value!r}", param=key)
     if method == "indirect":
         from .indirect import solve_indirect

@@ -21,7 +21,7 @@ import dataclasses
 from ..budget import Budget
 from ..problem import Problem
 from ..solution import Solution
-from .common import COST_RTOL, Progress, Stopwatch, no_progress
+from .common import COST_RTOL, STATUS_TIME_LIMIT, Progress, Stopwatch, no_progress
 
 
 def solve_auto(
@@ -111,11 +111,12 @@ def solve_auto(
             f"PMP-verified: direct J = {direct.cost:.10g} polished to J = "
             f"{polished.cost:.10g} ({rel:.1e} relative)",
         )
-    why = (
-        "the polish did not converge"
-        if not polished.success
-        else f"the polish found a costlier point (J = {polished.cost:.10g})"
-    )
+    if polished.success:
+        why = f"the polish found a costlier point (J = {polished.cost:.10g})"
+    elif polished.status == STATUS_TIME_LIMIT:
+        why = f"the polish was stopped by the time limit of {budget.limit:g} s"
+    else:
+        why = "the polish did not converge"
     return finish(direct, "direct (polish rejected)", f"{direct.message}; {why}")
 
 
