@@ -378,7 +378,14 @@ def test_an_overflowing_cost_is_a_non_finite_error(paper_b):
     pr = paper_b.problem
     t = np.linspace(pr.t0, pr.tf, 21)
     p = np.tile(pr.p0, (21, 1))
-    p[10, 0] = 1e200
-    with pytest.raises(NonFiniteError, match="control energy .* overflows"):
+    p[10, 0] = 1e200  # beyond the model's range: refused
+    with pytest.raises(InputError, match=r"^p is too large: entries up to 1e\+100"):
         evaluate(pr, t, p)
+    p[10, 0] = 1e99  # J ~ 1e199: large but a correct, finite answer
+    assert 1e195 < evaluate(pr, t, p).cost < 1e203
+    fast = path_from_callables(
+        lambda s: np.tile(pr.p0, (len(s), 1)), lambda s: np.full((len(s), 2), 1e200), pr.t0, pr.tf
+    )  # a Path whose u is not its ṗ: ∫ ½‖u‖² overflows
+    with pytest.raises(NonFiniteError, match="control energy .* overflows"):
+        evaluate(pr, fast)
     assert issubclass(NonFiniteError, RuntimeError)  # the CLI's exit 1

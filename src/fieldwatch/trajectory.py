@@ -27,7 +27,7 @@ from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 
 from .csv_io import read_columns
 from .errors import InputError, NonFiniteError, invalid
-from .problem import as_array
+from .problem import LIMIT, as_array
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,13 +119,30 @@ def path_from_samples(t, p, u=None) -> Path:
     p = as_array(p, "p")
     if p.shape != (t.size, 2):
         raise invalid("p", f"must have shape ({t.size}, 2) to match t; got shape {p.shape}")
-    if u is None:
-        spline: PPoly = CubicSpline(t, p, axis=0) if t.size > 2 else _linear(t, p)
-    else:
+    if u is not None:
         u = as_array(u, "u")
         if u.shape != (t.size, 2):
             raise invalid("u", f"must have shape ({t.size}, 2) to match t; got shape {u.shape}")
-        spline = CubicHermiteSpline(t, p, u, axis=0)
+    for name, a in (("t", t), ("p", p), ("u", u)):  # the model's range (Problem's LIMIT)
+        if a is not None and float(np.max(np.abs(a))) > LIMIT:
+            raise invalid(
+                name,
+                f"is too large: entries up to {LIMIT:g} in magnitude; got {np.max(np.abs(a)):.3g}",
+            )
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):  # checked below
+            if u is None:
+                spline: PPoly = CubicSpline(t, p, axis=0) if t.size > 2 else _linear(t, p)
+            else:
+                spline = CubicHermiteSpline(t, p, u, axis=0)
+    except ValueError:  # SciPy: "`dydx` must contain only finite values"
+        spline = None
+    if spline is None or not np.all(np.isfinite(spline.c)):
+        raise invalid(
+            "p",
+            "makes a spline beyond float range: samples too far apart in space for their "
+            "spacing in time",
+        )
     velocity = spline.derivative()
     knots = t.copy()
     knots.setflags(write=False)
