@@ -419,6 +419,10 @@ def test_summary_needs_two_runs_and_outputs_are_finite(paper_a, tmp_path):
     lines = (tmp_path / "out" / "simulation.csv").read_text().splitlines()
     assert lines[0] == "t,filter,measured_mean,band_low,band_high,standard_error"  # no NaN column
     assert "nan" not in "".join(lines).lower()
+    broken = simulate(pr, runs=3, dt=0.1, predict=False)
+    broken.mean_error[-1] = np.nan
+    with pytest.raises(NonFiniteError, match="summary is not finite: final.measured"):
+        summary(broken)  # before anything is printed
     report = summary(sim)
     report["final"]["measured"] = float("inf")
     with pytest.raises(NonFiniteError, match="summary is not finite: final.measured"):

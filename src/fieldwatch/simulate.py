@@ -517,6 +517,13 @@ def summary(sim: Simulation, level: float = 0.95) -> dict[str, Any]:
 
     ``z`` values are (measured − predicted) / standard error; ``coverage`` is
     the fraction of grid times whose ``level`` band holds the prediction.
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 runs (no standard error).
+    NonFiniteError
+        A number of the summary is not finite.
     """
     if sim.runs < 2:
         raise invalid(
@@ -552,6 +559,10 @@ def summary(sim: Simulation, level: float = 0.95) -> dict[str, Any]:
         inside = (pred >= lo) & (pred <= hi)
         out["coverage"] = float(np.mean(inside[1:]))  # t0: no noise in the mean of a known prior
         out["discretisation_bias"] = float(np.max(np.abs(sim.filter_error - pred) / pred))
+    with np.errstate(all="ignore"):
+        bad = [k for k, v in _flatten(out) if not np.isfinite(v)]
+    if bad:  # before anything is printed or written
+        raise NonFiniteError(f"the simulation's summary is not finite: {', '.join(bad)}")
     return out
 
 
