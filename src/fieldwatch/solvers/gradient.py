@@ -1,0 +1,501 @@
+"""``--method gradient``: reduced-space descent on the controls, exact adjoint gradient.
+
+The unknowns are only the robot's velocities on a time grid; Σ follows from
+them by the discrete Kalman filter of :mod:`.gradient_cost`, and the exact
+gradient of the discretised cost comes from one forward and one reverse
+(adjoint) pass in JAX. Per step that costs O(n²) (diagonal A) or O(n³) (dense
+A), against the n⁴ Jacobians of the full-space methods.
+
+1. **Starts**: the plain starts (stay, flights to each centre, a loop), all
+   costed at once on the coarsest grid (``vmap``); the best ``keep`` are
+   descended.
+2. **Descent**: L-BFGS (SciPy's ``L-BFGS-B``, whose line search only accepts
+   steps that lower J), in variables scaled so that the control cost is
+   ``½‖x‖²``. A speed limit is a box on the signed speed in polar
+   coordinates; ``stay_in_domain`` a box on the control points of the path,
+   a quadratic B-spline. Both hold on the whole path, not only at the nodes
+   (see :class:`_Objective`).
+3. **Refinement**: the best answer is carried to grids with Δt halved and
+   descended again, until the evaluator's J of the returned path moves less
+   than ``tol`` (relative). The discretisation error ``J_Δ − J`` of the final
+   grid is reported.
+
+The answer is re-costed by the evaluator (:func:`fieldwatch.riccati.evaluate`),
+independent of the discrete filter. Its verification is *first order*: the
+gradient of ``J_Δ`` (projected for the constraints) is small and the
+refinement has converged; ``--method auto`` polishes it into a PMP-verified
+one where the problem is small.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..problem import Problem
+from ..riccati import evaluate
+from ..solution import Solution
+from .common import VERIFY_RTOL, Progress, Stopwatch, no_progress
+
+#: status codes of the returned Solution (as for the other methods)
+STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NOT_VERIFIED = 0, 1, 2
+
+#: refinement stops when the evaluator's J moves less than this, relative
+DEFAULT_TOL = 1e-5
+#: the coarsest grid: this many steps per second of horizon, at least MIN_STEPS
+STEPS_PER_SECOND = 10.0
+MIN_STEPS = 200
+#: no grid finer than this many steps
+MAX_STEPS = 200_000
+#: first-order optimality: ‖∇J_Δ‖ (scaled variables) relative to |J| at most this
+FIRST_ORDER_RTOL = 1e-5
+#: starts descended on the coarsest grid
+DEFAULT_KEEP = 4
+#: L-BFGS iterations per start and grid
+MAX_ITER = 3000
+#: the speed penalty's weight (speed limit and domain together) is raised this many times at most
+PENALTY_ROUNDS = 8
+
+
+@dataclass(eq=False)
+class _Descent:
+    """One start's descent on one grid."""
+
+    name: str
+    u: np.ndarray
+    J: float
+    gnorm: float
+    iterations: int
+    converged: bool
+    message: str
+    seconds: float
+    hull_excess: float = 0.0
+
+
+@dataclass(eq=False)
+class _Level:
+    """The best answer on one grid, re-costed by the evaluator."""
+
+    N: int
+    descent: _Descent
+    J_eval: float
+    record: dict[str, Any] = field(default_factory=dict)
+
+
+class _Objective:
+    """``J_Δ`` in the optimiser's variables ``x``, with the constraints as exact bounds.
+
+    - Free robot: ``x = s u`` with ``s = √(Δ w_u)``, so that the control cost
+      is about ``½‖x‖²``.
+    - Speed limit: polar coordinates with a signed speed,
+      ``u_k = σ_k (cos θ_k, sin θ_k)``, ``x = (s σ, θ)``; the limit is the box
+      ``|σ_k| ≤ u_max``. As u is linear between nodes,
+      ``‖u(t)‖ ≤ max(‖u_k‖, ‖u_{k+1}‖) ≤ u_max`` on the whole path.
+    - ``stay_in_domain``: the path is a uniform quadratic B-spline (C¹, knots
+      at the nodes) whose control points are ``b_k = p_k + Δ u_k / 2``
+      (``p_{k+1} = (b_k + b_{k+1})/2``); ``x = (b_0 … b_{N−1}, p_N)`` boxed in
+      the domain. Each piece lies in the convex hull of ``p_k, b_k, p_{k+1}``,
+      so the whole path provably stays inside. A speed limit on top is a
+      penalty, raised until it holds.
+    """
+
+    def __init__(self, dc, problem: Problem):
+        import jax
+        import jax.numpy as jnp
+
+        self.dc = dc
+        self.problem = problem
+        self.N = dc.grid.N
+        self.scale = math.sqrt(dc.dt * problem.control_weight)
+        self.weight = 0.0  # speed penalty weight (domain and speed limit together)
+        s, dt, K = self.scale, dc.dt, dc.grid.N + 1
+        p0 = jnp.asarray(problem.p0)
+        u_max = problem.u_max
+        self.mode = (
+            "hull" if problem.stay_in_domain else "polar" if u_max is not None else "free"
+        )
+        lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
+        if self.mode == "hull":
+            self.bounds = [(lo[j], hi[j]) for _ in range(K) for j in range(2)]
+        elif self.mode == "polar":
+            self.bounds = [(-u_max * s, u_max * s)] * K + [(None, None)] * K
+        else:
+            self.bounds = None
+
+        def to_u(x):
+            if self.mode == "free":
+                return x.reshape(-1, 2) / s
+            if self.mode == "polar":
+                speed, angle = x[:K] / s, x[K:]
+                return speed[:, None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=1)
+            z = x.reshape(-1, 2)
+            b, pN = z[:-1], z[-1]
+            first = 2.0 * (b[0] - p0) / dt
+            inner = (b[1:] - b[:-1]) / dt
+            last = 2.0 * (pN - b[-1]) / dt
+            return jnp.concatenate([first[None], inner, last[None]])
+
+        def speed_excess(u):
+            return jnp.maximum(jnp.sum(u**2, axis=1) - u_max**2, 0.0) if u_max else 0.0 * u[:, 0]
+
+        def fun(x, weight):
+            u = to_u(x)
+            J = dc.cost(u)
+            if self.mode == "hull" and u_max is not None:
+                J = J + weight * dt * jnp.sum(speed_excess(u) ** 2)
+            return J
+
+        self._to_u = jax.jit(to_u)
+        self._vg = jax.jit(jax.value_and_grad(fun))
+
+    def to_u(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(self._to_u(x))
+
+    def from_u(self, u: np.ndarray) -> np.ndarray:
+        """Variables for the controls ``u`` (clipped to the constraints where they break them)."""
+        u = np.asarray(u, dtype=float)
+        pr = self.problem
+        if self.mode == "free":
+            return (u * self.scale).reshape(-1)
+        if self.mode == "polar":
+            speed = np.minimum(np.linalg.norm(u, axis=1), pr.u_max)
+            angle = np.arctan2(u[:, 1], u[:, 0])
+            return np.concatenate([speed * self.scale, angle])
+        p = self.dc.positions(u)
+        z = np.concatenate([p[:-1] + 0.5 * self.dc.dt * u[:-1], p[-1:]])
+        lo, hi = pr.domain.bounds[:, 0], pr.domain.bounds[:, 1]
+        return np.clip(z, lo, hi).reshape(-1)
+
+    def projected_gradient(self, x: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """The gradient without the components that push through an active bound."""
+        if self.bounds is None:
+            return g
+        lo = np.array([-np.inf if b[0] is None else b[0] for b in self.bounds])
+        hi = np.array([np.inf if b[1] is None else b[1] for b in self.bounds])
+        g = g.copy()
+        span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+        g[(x <= lo + 1e-12 * span) & (g > 0)] = 0.0
+        g[(x >= hi - 1e-12 * span) & (g < 0)] = 0.0
+        return g
+
+    def first_order(self, x: np.ndarray, g: np.ndarray) -> float:
+        """‖projected ∇J_Δ‖ in units of the free variables ``s u`` (B-spline: ``× Δ/s``)."""
+        norm = float(np.linalg.norm(self.projected_gradient(x, g)))
+        return norm * self.dc.dt / self.scale if self.mode == "hull" else norm
+
+    def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        J, g = self._vg(x, self.weight)
+        return float(J), np.asarray(g)
+
+    def speed_excess(self, x: np.ndarray) -> float:
+        """How far the fastest node exceeds ``u_max``, relative (0 within it or unlimited)."""
+        if self.problem.u_max is None:
+            return 0.0
+        u = self.to_u(x)
+        return max(0.0, float(np.linalg.norm(u, axis=1).max() / self.problem.u_max - 1.0))
+
+
+def _descend(obj: _Objective, name: str, u0: np.ndarray, *, deadline, say, label) -> _Descent:
+    """L-BFGS-B from ``u0``; with the speed penalty raised until the limit holds."""
+    clock = Stopwatch()
+    pr = obj.problem
+    x = obj.from_u(u0)
+    J0, _ = obj.value_and_grad(x)
+    penalised = obj.mode == "hull" and pr.u_max is not None
+    if penalised:
+        obj.weight = 10.0 * max(abs(J0), 1.0) / (pr.u_max**4 * pr.duration)
+    state = {"k": 0, "last": 0.0}
+
+    def callback(intermediate_result):
+        state["k"] += 1
+        now = time.perf_counter()
+        if deadline is not None and now > deadline:
+            raise StopIteration
+        if now - state["last"] > 0.2:
+            state["last"] = now
+            say(f"{label}iter {state['k']:5d}  J_Δ = {intermediate_result.fun:.10g}")
+
+    result = None
+    for _ in range(PENALTY_ROUNDS if penalised else 1):
+        result = minimize(
+            obj.value_and_grad,
+            x,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=obj.bounds,
+            callback=callback,
+            options={"maxiter": MAX_ITER, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12},
+        )
+        x = result.x
+        if deadline is not None and time.perf_counter() > deadline:
+            break
+        if obj.speed_excess(x) <= 1e-10:
+            break
+        obj.weight *= 100.0
+    J, g = obj.value_and_grad(x)
+    if penalised:  # J_Δ itself, without the penalty
+        weight, obj.weight = obj.weight, 0.0
+        J, _ = obj.value_and_grad(x)
+        obj.weight = weight
+    gnorm = obj.first_order(x, g)
+    converged = gnorm <= FIRST_ORDER_RTOL * max(abs(J), 1.0)
+    u = obj.to_u(x)
+    return _Descent(
+        name=name,
+        u=u,
+        J=J,
+        gnorm=gnorm,
+        iterations=state["k"],
+        converged=bool(converged),
+        message=str(result.message),
+        seconds=clock.elapsed,
+        hull_excess=_hull_excess(pr, obj.dc, u),
+    )
+
+
+def _hull_excess(problem: Problem, dc, u: np.ndarray) -> float:
+    """How far the path's B-spline control points lie outside the domain (0 inside)."""
+    p = dc.positions(u)
+    q = np.concatenate([p, p[:-1] + 0.5 * dc.dt * u[:-1]])
+    lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
+    return float(np.max(np.maximum(lo - q, 0.0) + np.maximum(q - hi, 0.0)))
+
+
+def _start_controls(problem: Problem, t: np.ndarray, starts) -> list[tuple[str, np.ndarray]]:
+    """The starts' velocities at the grid's nodes."""
+    if starts is None:
+        from .direct import plain_starts
+
+        starts = plain_starts(problem)
+    return [(name, np.asarray(path.u(t), dtype=float)) for name, path in starts]
+
+
+def _resample(u: np.ndarray, t_old: np.ndarray, t_new: np.ndarray) -> np.ndarray:
+    """Piecewise-linear ``u`` on a finer grid (the same path, up to the new nodes' freedom)."""
+    return np.column_stack([np.interp(t_new, t_old, u[:, j]) for j in range(2)])
+
+
+def initial_steps(problem: Problem) -> int:
+    """Steps of the coarsest grid: ``STEPS_PER_SECOND`` per second, at least ``MIN_STEPS``."""
+    return int(min(MAX_STEPS, max(MIN_STEPS, math.ceil(STEPS_PER_SECOND * problem.duration))))
+
+
+def solve_gradient(
+    problem: Problem,
+    *,
+    tol: float = DEFAULT_TOL,
+    time_limit: float | None = None,
+    progress: Progress | None = None,
+    starts: list | None = None,
+    keep: int = DEFAULT_KEEP,
+    steps: int | None = None,
+    max_levels: int = 6,
+) -> Solution:
+    """Reduced-space descent on the controls with the exact adjoint gradient.
+
+    Parameters
+    ----------
+    problem : Problem
+    tol : float
+        Refinement stops when the evaluator's J moves less than ``tol``
+        (relative) between two grids.
+    time_limit : float, optional
+        Seconds for the whole solve, evaluator included; the best answer so
+        far is returned (not verified) when they are up.
+    progress : callable, optional
+        Receives one line per stage and updating iteration lines.
+    starts : list of (name, Path), optional
+        Starting paths; default the plain starts
+        (:func:`fieldwatch.solvers.direct.plain_starts`).
+    keep : int
+        Starts descended on the coarsest grid (the cheapest by ``J_Δ``).
+    steps : int, optional
+        Steps of the coarsest grid; default :func:`initial_steps`.
+    max_levels : int
+        Grids at most (each halving Δt).
+
+    Returns
+    -------
+    Solution
+        ``method="gradient"``; ``verification`` holds the evaluator's cost,
+        ``J_Δ``, the discretisation error, the gradient norm, the refinement
+        history; ``diagnostics["candidates"]`` every start descended.
+    """
+    from .gradient_cost import DiscreteCost, make_grid
+
+    for key, value in (("tol", tol), ("time_limit", time_limit)):
+        if value is not None and not value > 0:
+            from ..errors import invalid
+
+            raise invalid(key, f"must be > 0; got {value!r}")
+    say = progress or no_progress
+    clock = Stopwatch()
+    deadline = None if time_limit is None else time.perf_counter() + time_limit
+    N = int(steps) if steps is not None else initial_steps(problem)
+    grid = make_grid(N)
+    dc = DiscreteCost(problem, grid)
+    obj = _Objective(dc, problem)
+    cands = _start_controls(problem, dc.t, starts)
+    U = np.stack([u for _, u in cands])
+    say(f"gradient: {len(cands)} starts costed on {grid.N} steps (Δt = {dc.dt:.3g} s)")
+    screened = dc.batch_value(U)
+    order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))
+    records: list[dict[str, Any]] = [
+        {"candidate": name, "start_cost": float(J0), "descended": False}
+        for (name, _), J0 in zip(cands, screened, strict=True)
+    ]
+    descents: list[_Descent] = []
+    for i in order[: max(1, keep)]:
+        name, u0 = cands[i]
+        if deadline is not None and time.perf_counter() > deadline and descents:
+            break
+        say(f"gradient: start {name!r} (J_Δ = {screened[i]:.8g})")
+        d = _descend(obj, name, u0, deadline=deadline, say=say, label=f"{name}: ")
+        descents.append(d)
+        records[i].update(
+            descended=True,
+            cost=d.J,
+            verified=False,
+            gradient_norm=d.gnorm,
+            iterations=d.iterations,
+            seconds=d.seconds,
+            end_position=dc.positions(d.u)[-1].tolist(),
+        )
+    best = min(descents, key=lambda d: d.J)
+    levels: list[_Level] = []
+    level = _level(problem, dc, best, deadline)
+    levels.append(level)
+    say(f"gradient: {grid.N} steps: J_Δ = {best.J:.10g}, evaluator J = {level.J_eval:.10g}")
+    refined = False
+    for _ in range(max_levels - 1):
+        if deadline is not None and time.perf_counter() > deadline:
+            break
+        if 2 * grid.N > MAX_STEPS:
+            break
+        t_old = dc.t
+        grid = make_grid(2 * grid.N)
+        dc = DiscreteCost(problem, grid)
+        obj = _Objective(dc, problem)
+        u0 = _resample(levels[-1].descent.u, t_old, dc.t)
+        d = _descend(obj, best.name, u0, deadline=deadline, say=say, label=f"{grid.N} steps: ")
+        level = _level(problem, dc, d, deadline)
+        levels.append(level)
+        change = abs(level.J_eval - levels[-2].J_eval) / max(abs(level.J_eval), 1e-300)
+        say(
+            f"gradient: {grid.N} steps: J_Δ = {d.J:.10g}, evaluator J = {level.J_eval:.10g} "
+            f"(moved {change:.1e})"
+        )
+        if change <= tol:
+            refined = True
+            break
+    return _solution(problem, dc, levels, records, best.name, refined, tol, clock, deadline)
+
+
+def _level(problem: Problem, dc, d: _Descent, deadline) -> _Level:
+    p = dc.positions(d.u)
+    ev = evaluate(problem, dc.t, p, d.u, rtol=VERIFY_RTOL)
+    rel = (d.J - ev.cost) / max(abs(ev.cost), 1e-300)
+    record = {
+        "steps": dc.grid.N,
+        "dt": dc.dt,
+        "cost_discrete": d.J,
+        "cost_evaluator": ev.cost,
+        "discretisation_error": float(rel),
+        "gradient_norm": d.gnorm,
+        "iterations": d.iterations,
+        "seconds": d.seconds,
+    }
+    lvl = _Level(N=dc.grid.N, descent=d, J_eval=ev.cost, record=record)
+    lvl.evaluation = ev  # type: ignore[attr-defined]
+    return lvl
+
+
+def _solution(problem, dc, levels, records, chosen, refined, tol, clock, deadline) -> Solution:
+    last = levels[-1]
+    d = last.descent
+    ev = last.evaluation  # type: ignore[attr-defined]
+    speed = np.linalg.norm(d.u, axis=1)
+    change = (
+        abs(last.J_eval - levels[-2].J_eval) / max(abs(last.J_eval), 1e-300)
+        if len(levels) > 1
+        else math.inf
+    )
+    verification: dict[str, Any] = {
+        "kind": "first-order",
+        "cost_solver": d.J,
+        "cost_evaluator": ev.cost,
+        "cost_relative_error": abs(last.record["discretisation_error"]),
+        "discretisation_error": last.record["discretisation_error"],
+        "refinement_change": change,
+        "gradient_norm": d.gnorm,
+        "gradient_relative": d.gnorm / max(abs(d.J), 1.0),
+        "u_tf_norm": float(speed[-1]),
+        "max_speed": float(speed.max()),
+        "min_eig_Sigma": ev.min_eig_Sigma,
+        "steps": last.N,
+    }
+    failures = []
+    if not d.converged:
+        failures.append(
+            f"the gradient did not vanish (‖∇J_Δ‖ = {d.gnorm:.2e}, "
+            f"{verification['gradient_relative']:.1e} of |J|; L-BFGS: {d.message})"
+        )
+    if not refined:
+        failures.append(
+            f"refinement did not settle (J moved {change:.1e} relative on the last halving "
+            f"of Δt, > tol = {tol:g})"
+        )
+    if not ev.min_eig_Sigma > 0:
+        failures.append("Sigma is not positive definite")
+    if problem.u_max is not None:
+        excess = float(speed.max() / problem.u_max - 1.0)
+        verification["speed_limit_excess"] = excess
+        if excess > 1e-9:
+            failures.append(f"speed {speed.max():.6g} exceeds u_max = {problem.u_max:g}")
+    if problem.stay_in_domain:
+        verification["hull_outside_domain"] = d.hull_excess
+        if d.hull_excess > 1e-9 * problem.domain.size:
+            failures.append(
+                f"the path's control points lie up to {d.hull_excess:.3g} outside the domain"
+            )
+    out_of_time = deadline is not None and time.perf_counter() > deadline
+    if not failures:
+        status = STATUS_OK
+        message = (
+            f"first-order verified: ‖∇J_Δ‖ = {verification['gradient_relative']:.1e} of |J| "
+            f"on {last.N} steps; J moved {change:.1e} on the last halving of Δt"
+        )
+    else:
+        status = STATUS_NOT_VERIFIED
+        lead = "stopped by the time limit; " if out_of_time else ""
+        message = f"{lead}best found, optimality not verified: " + "; ".join(failures)
+    for rec in records:
+        rec["verified"] = rec["candidate"] == chosen and not failures
+    return Solution(
+        scenario=problem.name,
+        method="gradient",
+        success=not failures,
+        status=status,
+        message=message,
+        t=dc.t,
+        p=ev.p,
+        u=ev.u,
+        Sigma=ev.Sigma,
+        trace_MSigma=ev.trace_MSigma,
+        cost=ev.cost,
+        control_cost=ev.control_cost,
+        estimation_cost=ev.estimation_cost,
+        terminal_cost=ev.terminal_cost,
+        verification=verification,
+        diagnostics={
+            "candidates": records,
+            "chosen": chosen,
+            "levels": [lvl.record for lvl in levels],
+        },
+        wall_time=clock.elapsed,
+    )

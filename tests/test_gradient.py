@@ -1,0 +1,189 @@
+"""Tests for the gradient method: the discrete cost, its adjoint gradient, the descent."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fieldwatch.field import Domain, RBFBasis
+from fieldwatch.problem import Problem
+from fieldwatch.riccati import evaluate
+from fieldwatch.solvers.gradient import solve_gradient
+from fieldwatch.solvers.gradient_cost import DiscreteCost, make_grid
+from fieldwatch.trajectory import path_from_samples
+
+
+def _coupled(cost: str = "running") -> Problem:
+    """Three bases, a dense stable A, unequal Q: nothing diagonal to lean on."""
+    rng = np.random.default_rng(3)
+    n = 3
+    A = -np.eye(n) + 0.2 * rng.normal(size=(n, n))
+    B = rng.normal(size=(n, n))
+    return Problem(
+        domain=Domain((0.0, 30.0), (0.0, 20.0)),
+        basis=RBFBasis(centres=[[8.0, 6.0], [20.0, 14.0], [25.0, 5.0]], sigma=5.0, K=2.0),
+        A=A,
+        Q=np.eye(n) + 0.3 * B @ B.T,
+        R=4.0,
+        Sigma0=2.0,
+        p0=[15.0, 10.0],
+        tf=6.0,
+        cost=cost,
+        control_weight=0.5,
+    )
+
+
+# --------------------------------------------------------------------------- the discrete cost
+
+
+@pytest.mark.parametrize("cost", ["running", "terminal"])
+@pytest.mark.parametrize("dense", [False, True])
+def test_gradient_matches_finite_differences(paper_b, cost, dense):
+    pr = _coupled(cost) if dense else paper_b.problem.replace(cost=cost)
+    dc = DiscreteCost(pr, make_grid(60))
+    assert dc.diagonal_A is not dense
+    rng = np.random.default_rng(0)
+    u = 3.0 * rng.normal(size=(dc.grid.N + 1, 2))
+    _, g = dc.value_and_grad(u)
+    for _ in range(3):
+        d = rng.normal(size=u.shape)
+        h = 1e-4
+        fd = (dc.value(u + h * d) - dc.value(u - h * d)) / (2 * h)
+        assert np.sum(g * d) == pytest.approx(fd, rel=1e-6)
+
+
+def test_path_is_the_hermite_spline_of_the_samples(paper_b):
+    """The returned samples define exactly the path the discrete cost assumed."""
+    dc = DiscreteCost(paper_b.problem, make_grid(40))
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(dc.grid.N + 1, 2))
+    p = dc.positions(u)
+    path = path_from_samples(dc.t, p, u)
+    fine = np.linspace(dc.t[0], dc.t[-1], 2001)
+    k = np.minimum(np.searchsorted(dc.t, fine, side="right") - 1, dc.grid.N - 1)
+    s = fine - dc.t[k]
+    quad = p[k] + s[:, None] * u[k] + s[:, None] ** 2 / (2 * dc.dt) * (u[k + 1] - u[k])
+    np.testing.assert_allclose(path.p(fine), quad, atol=1e-10)
+    # control energy ∫½‖u‖² of the linear u is exact in the discrete cost
+    assert path.control_energy() == pytest.approx(
+        dc.value(u) - dc.value(np.zeros_like(u)) + _estimation_shift(dc, u), rel=1e-12
+    )
+
+
+def _estimation_shift(dc, u):
+    """J_Δ(0)'s estimation part minus J_Δ(u)'s, so that J_Δ(u) − J_Δ(0) + shift = control."""
+    tr_u = dc.trace(u)
+    tr_0 = dc.trace(np.zeros_like(u))
+    w = np.full(tr_u.size, dc.dt)
+    w[[0, -1]] *= 0.5
+    return float(w @ (tr_0 - tr_u))
+
+
+def test_discrete_covariance_converges_at_second_order(paper_b):
+    """Σ_N(tf) of the Strang-split filter against the Kalman–Bucy Σ(tf) (Radau, rtol 1e-12)."""
+    pr = paper_b.problem
+    a, b = np.array([1.5, -0.5]), np.array([-0.4, 0.3])  # u linear in t: the same path on any grid
+    errors = []
+    for N in (50, 100, 200, 400):
+        dc = DiscreteCost(pr, make_grid(N))
+        assert dc.grid.N == N
+        u = a + (dc.t - pr.t0)[:, None] * b
+        ev = evaluate(pr, dc.t, dc.positions(u), u, rtol=1e-12)
+        errors.append(abs(dc.trace(u)[-1] - ev.trace_MSigma[-1]))
+    slopes = np.diff(np.log(errors)) / np.log(2.0)
+    assert np.all(slopes < -1.9) and np.all(slopes > -2.2), slopes
+
+
+def test_sigma_stays_positive_definite_under_extreme_parameters():
+    pr = Problem(
+        domain=Domain((0.0, 10.0), (0.0, 10.0)),
+        basis=RBFBasis(centres=[[3.0, 3.0], [3.5, 3.2], [7.0, 7.0]], sigma=2.0, K=1.0),
+        A=-0.5,
+        Q=1.0,
+        R=1e-6,
+        Sigma0=1e6,
+        p0=[3.2, 3.1],
+        tf=2.0,
+    )
+    dc = DiscreteCost(pr, make_grid(100))
+    u = np.zeros((dc.grid.N + 1, 2))
+    _, Sigma = dc._traces(dc._basis(np.broadcast_to(pr.p0, (dc.grid.N, 2))))
+    assert np.all(np.isfinite(dc.trace(u)))
+    assert np.linalg.eigvalsh(np.asarray(Sigma))[0] > 0
+    J, g = dc.value_and_grad(u)
+    assert np.isfinite(J) and np.all(np.isfinite(g))
+
+
+# --------------------------------------------------------------------------- the method
+
+
+def test_solves_paper_b_to_the_indirect_optimum(paper_b):
+    from fieldwatch.solvers.indirect import solve_indirect
+
+    sol = solve_gradient(paper_b.problem)
+    assert sol.success, sol.message
+    assert sol.verification["kind"] == "first-order"
+    ref = solve_indirect(paper_b.problem, guess=paper_b.guess)
+    assert ref.success
+    assert sol.cost == pytest.approx(ref.cost, rel=1e-6)
+    assert sol.cost <= ref.cost * (1 + 1e-6)
+    # every start is recorded; the chosen one is the cheapest descended
+    cands = [c for c in sol.diagnostics["candidates"] if c["descended"]]
+    assert min(c["cost"] for c in cands) == pytest.approx(sol.verification["cost_solver"], rel=1e-3)
+
+
+def test_result_is_costed_by_the_evaluator(paper_a):
+    sol = solve_gradient(paper_a.problem)
+    ev = evaluate(paper_a.problem, sol.t, sol.p, sol.u)
+    assert sol.cost == pytest.approx(ev.cost, rel=1e-8)
+    lv = sol.diagnostics["levels"]
+    assert len(lv) >= 2 and lv[-1]["dt"] == pytest.approx(lv[-2]["dt"] / 2, rel=1e-2)
+    # the discrete cost's error falls with Δt²
+    assert abs(lv[-1]["discretisation_error"]) < 0.35 * abs(lv[-2]["discretisation_error"])
+
+
+def test_descent_never_ends_above_its_start(paper_b):
+    sol = solve_gradient(paper_b.problem, keep=10)
+    for c in sol.diagnostics["candidates"]:
+        assert c["cost"] <= c["start_cost"] * (1 + 1e-12)
+
+
+def test_speed_limit_holds_on_the_whole_path(paper_a):
+    pr = paper_a.problem.replace(u_max=4.0)  # the unconstrained optimum peaks at ≈ 7.6
+    sol = solve_gradient(pr)
+    assert sol.success, sol.message
+    fine = np.linspace(pr.t0, pr.tf, 20001)
+    speed = np.linalg.norm(path_from_samples(sol.t, sol.p, sol.u).u(fine), axis=1)
+    assert speed.max() <= 4.0 * (1 + 1e-12)  # rounding only
+    assert speed.max() > 3.9  # the limit binds
+    free = solve_gradient(paper_a.problem)
+    assert sol.cost > free.cost
+
+
+def test_domain_constraint_holds_on_the_whole_path(paper_a):
+    """The centre (20, 25) is outside a domain cut at y = 22: free, the robot leaves it."""
+    base = paper_a.problem.replace(domain=Domain((0.0, 35.0), (0.0, 22.0)), control_weight=0.1)
+    pr = base.replace(stay_in_domain=True)
+    sol = solve_gradient(pr)
+    assert sol.success, sol.message
+    fine = np.linspace(pr.t0, pr.tf, 20001)
+    q = path_from_samples(sol.t, sol.p, sol.u).p(fine)
+    assert np.all(pr.domain.contains(q, tol=1e-9 * pr.domain.size))
+    assert q[:, 1].max() > 22.0 - 1e-2  # it goes to the wall
+    free = solve_gradient(base)
+    assert free.p[:, 1].max() > 24.0
+    assert sol.cost > free.cost
+
+
+def test_time_limit_returns_the_best_so_far_unverified(paper_b):
+    sol = solve_gradient(paper_b.problem, time_limit=1e-3)
+    assert not sol.success
+    assert "time limit" in sol.message and "not verified" in sol.message
+    assert np.isfinite(sol.cost) and sol.t.size > 2
+
+
+def test_progress_has_iteration_lines(paper_a):
+    lines: list[str] = []
+    solve_gradient(paper_a.problem.replace(tf=3.0), progress=lines.append)
+    assert any(" iter " in s and "J_Δ" in s for s in lines)
+    assert any(s.startswith("gradient: ") for s in lines)
