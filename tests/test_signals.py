@@ -210,15 +210,38 @@ def test_a_failed_swap_puts_the_old_run_back(old_run, paper_a, monkeypatch):
 
 # --------------------------------------------------------------------------- subprocess
 
-SOLVE = [sys.executable, "-c", "from fieldwatch.cli import entry; entry()", "solve", "paper-a"]
+ENTRY = "from fieldwatch.cli import entry; entry()"
+
+#: the same command with its save slowed down and announced, so that a signal can be
+#: sent while the run is written ("[test] saving") or swapped in ("[test] renaming")
+SLOW_SAVE = """
+import os, sys, time
+import numpy as np
+def slow(name, real, pause):
+    def call(*args, **kwargs):
+        print("[test] " + name, file=sys.stderr, flush=True)
+        time.sleep(pause)
+        return real(*args, **kwargs)
+    return call
+np.savez_compressed = slow("saving", np.savez_compressed, 0.4)
+os.rename = slow("renaming", os.rename, 0.2)
+"""
 
 
-def interrupt_solve(out: Path, sig: int, moment: str, delay: float = 0.0, timeout: float = 120):
+def interrupt_solve(
+    out: Path,
+    sig: int,
+    moment: str,
+    delay: float = 0.0,
+    timeout: float = 120,
+    slow_save: bool = False,
+):
     """Run ``fieldwatch solve paper-a --out out``; send ``sig`` ``delay`` s after the
     first progress line containing ``moment``. Returns ``(returncode, stderr lines,
     seconds from the signal to the exit or None)``."""
+    code = (SLOW_SAVE if slow_save else "") + ENTRY
     proc = subprocess.Popen(
-        [*SOLVE, "--out", str(out)],
+        [sys.executable, "-c", code, "solve", "paper-a", "--out", str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -277,6 +300,21 @@ MOMENTS = [
     (signal.SIGTERM, "verified (", 0.0),  # choosing, saving
     (signal.SIGINT, "verified (", 0.05),
 ]
+
+
+@pytest.mark.parametrize(
+    "sig, moment, outcome",
+    [(signal.SIGTERM, "[test] saving", "old"), (signal.SIGINT, "[test] renaming", "new")],
+)
+def test_interrupting_a_real_save(tmp_path, paper_a, sig, moment, outcome):
+    """While the files are written the old run stays; once the swap began it completes."""
+    out = tmp_path / "run"
+    fake_solution(paper_a.problem, tag="old").save(out)
+    old_json = (out / "solution.json").read_bytes()
+    rc, err, took = interrupt_solve(out, sig, moment, delay=0.05, slow_save=True)
+    assert took is not None, f"never saw {moment!r}: {err}"
+    assert check_interrupted_run(out, old_json, sig, rc, err) == outcome
+    assert rc == EXIT[sig]
 
 
 @pytest.mark.parametrize("sig, moment, delay", MOMENTS)
