@@ -1,9 +1,9 @@
-"""Interrupt ``fieldwatch solve paper-a --out DIR`` N times in a row (issue 11: 50 must pass).
+"""Interrupt ``fieldwatch solve paper-a --method direct --out DIR`` N times (50 must pass).
 
 Each round puts a previous run in DIR, starts the solve, and sends SIGINT or
-SIGTERM (alternately) at a random moment: a delay of 0–1.8 s after the first
-progress line (the command's handlers are up by then), a short delay after
-the polish's "verified" line (choosing and saving), or, with the save slowed
+SIGTERM (alternately) at a random moment: a delay of 0–1.8 s after the direct
+method's first start (the command's handlers are up by then), a short delay
+into the last start's verification (then choosing and saving), or, with the save slowed
 down and announced, while the files are written or the run is swapped in. Every round is checked as
 in ``tests/test_signals.py``: exit 130/143 (or 0 if the solve finished first),
 one line on stderr and no traceback, no temporary folder, the previous run
@@ -38,12 +38,12 @@ def main(rounds: int = 50, seed: int = 0) -> int:
         sig = (signal.SIGINT, signal.SIGTERM)[i % 2]
         slow, x = False, rng.random()
         if x < 0.15:
-            moment, delay = "verified (", float(rng.uniform(0.0, 0.15))
+            moment, delay = "line-0: verifying", float(rng.uniform(0.1, 0.4))
         elif x < 0.4:  # the save, slowed down and announced (see tests/test_signals.py)
             slow, moment = True, str(rng.choice(["[test] saving", "[test] renaming"]))
             delay = float(rng.uniform(0.0, 0.3 if moment.endswith("saving") else 0.15))
         else:
-            moment, delay = "auto: direct", float(rng.uniform(0.0, 1.8))
+            moment, delay = "direct: start stay", float(rng.uniform(0.0, 1.8))
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
             fake_solution(problem, tag="old").save(out)

@@ -235,13 +235,15 @@ def interrupt_solve(
     delay: float = 0.0,
     timeout: float = 120,
     slow_save: bool = False,
+    method: str = "direct",
 ):
-    """Run ``fieldwatch solve paper-a --out out``; send ``sig`` ``delay`` s after the
-    first progress line containing ``moment``. Returns ``(returncode, stderr lines,
-    seconds from the signal to the exit or None)``."""
+    """Run ``fieldwatch solve paper-a --method method --out out``; send ``sig``
+    ``delay`` s after the first progress line containing ``moment``. Returns
+    ``(returncode, stderr lines, seconds from the signal to the exit or None)``."""
     code = (SLOW_SAVE if slow_save else "") + ENTRY
+    argv = ["solve", "paper-a", "--method", method, "--out", str(out)]
     proc = subprocess.Popen(
-        [sys.executable, "-c", code, "solve", "paper-a", "--out", str(out)],
+        [sys.executable, "-c", code, *argv],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -269,7 +271,9 @@ def interrupt_solve(
     return proc.returncode, got, took
 
 
-def check_interrupted_run(out: Path, old_json: bytes, sig: int, rc: int, err: list[str]):
+def check_interrupted_run(
+    out: Path, old_json: bytes, sig: int, rc: int, err: list[str], method: str = "direct"
+):
     """The invariants of one interrupted solve; returns 'old', 'new' (or raises)."""
     assert not [x for x in err if "Traceback" in x or "KeyboardInterrupt" in x], err
     others = [x for x in err if not x.startswith("[")]  # not a progress line
@@ -284,22 +288,23 @@ def check_interrupted_run(out: Path, old_json: bytes, sig: int, rc: int, err: li
         assert load_solution(out).method == "old"
         return "old"
     new = load_solution(out)  # complete: every file there and readable
-    assert new.method == "auto" and new.success
+    assert new.method == method and new.success
     assert sorted(p.name for p in out.iterdir()) == sorted([rundir.MARKER, *rundir.RUN_FILES])
     assert json.loads((out / "solution.json").read_text())["scenario"] == "paper-a"
     return "new"
 
 
 MOMENTS = [
-    (signal.SIGINT, "direct: start stay", 0.0),  # building the NLP
-    (signal.SIGTERM, "direct stay: iter", 0.0),  # inside IPOPT
-    (signal.SIGINT, "direct line-0: iter", 0.0),
-    (signal.SIGTERM, "verifying", 0.0),  # the evaluator
-    (signal.SIGINT, "polishing", 0.1),  # solve_bvp
-    (signal.SIGTERM, "direct: start line-0", 0.3),
-    (signal.SIGTERM, "verified (", 0.0),  # choosing, saving
-    (signal.SIGINT, "verified (", 0.05),
+    (signal.SIGINT, "direct", "direct: start stay", 0.0),  # building the NLP
+    (signal.SIGTERM, "direct", "direct stay: iter", 0.0),  # inside IPOPT
+    (signal.SIGINT, "direct", "direct line-0: iter", 0.0),
+    (signal.SIGTERM, "direct", "verifying", 0.0),  # the evaluator
+    (signal.SIGTERM, "direct", "direct: start line-0", 0.3),
+    (signal.SIGINT, "auto", "polishing", 0.1),  # solve_bvp
+    (signal.SIGTERM, "direct", "line-0: verifying", 0.15),  # verifying, choosing, saving
+    (signal.SIGINT, "direct", "line-0: verifying", 0.25),
 ]
+NEAR_THE_END = "line-0: verifying"
 
 
 @pytest.mark.parametrize(
@@ -317,14 +322,14 @@ def test_interrupting_a_real_save(tmp_path, paper_a, sig, moment, outcome):
     assert rc == EXIT[sig]
 
 
-@pytest.mark.parametrize("sig, moment, delay", MOMENTS)
-def test_interrupting_a_real_solve(tmp_path, paper_a, sig, moment, delay):
+@pytest.mark.parametrize("sig, method, moment, delay", MOMENTS)
+def test_interrupting_a_real_solve(tmp_path, paper_a, sig, method, moment, delay):
     out = tmp_path / "run"
     fake_solution(paper_a.problem, tag="old").save(out)
     old_json = (out / "solution.json").read_bytes()
-    rc, err, took = interrupt_solve(out, sig, moment, delay)
+    rc, err, took = interrupt_solve(out, sig, moment, delay, method=method)
     assert took is not None, f"never saw {moment!r}: {err}"
-    outcome = check_interrupted_run(out, old_json, sig, rc, err)
-    if moment != "verified (":  # well before the save: nothing new may appear
+    outcome = check_interrupted_run(out, old_json, sig, rc, err, method)
+    if moment != NEAR_THE_END:  # well before the save: nothing new may appear
         assert rc == EXIT[sig] and outcome == "old", (rc, err)
     assert took < 10, took  # promptly (on a loaded 2-core machine)
