@@ -1,78 +1,115 @@
-"""``--method auto``: how the direct answer and the polish share the time limit and options.
+"""``--method auto``: the gradient answer, the polish, and how they share the time limit.
 
 The real two-stage solve of paper-a is tested in ``test_cli_solve.py``; here the
-stages are replaced by fakes that record what they were given.
+stages are replaced by fakes that record what they were given, except where
+the real stages are cheap.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import pytest
 
-from fieldwatch.solvers import direct, indirect
-from fieldwatch.solvers.auto import solve_auto
+from fieldwatch.solvers import gradient, indirect
+from fieldwatch.solvers.auto import POLISH_MAX_N, solve_auto
+from fieldwatch.solvers.common import STATUS_TIME_LIMIT
 
 
 @pytest.fixture(scope="module")
-def direct_a(paper_a):
-    return direct.solve_direct(paper_a.problem, starts=["line-0"])
+def gradient_a(paper_a):
+    return gradient.solve_gradient(paper_a.problem)
 
 
-def _fake_direct(answer, seen, seconds):
+def _fake_gradient(answer, seen, seconds):
     def fake(problem, **kwargs):
-        seen["direct"] = kwargs
+        seen["gradient"] = kwargs
         time.sleep(seconds)
         return answer
 
     return fake
 
 
-def test_polish_gets_the_time_that_is_left(monkeypatch, paper_a, direct_a):
+def test_the_real_stages_give_a_pmp_verified_answer(paper_a, gradient_a):
+    sol = solve_auto(paper_a.problem)
+    assert sol.success, sol.message
+    assert sol.diagnostics["path"] == "gradient -> indirect polish"
+    assert "hamiltonian_relative_drift" in sol.verification  # the polish's verification
+    assert sol.cost == pytest.approx(gradient_a.cost, rel=1e-7)  # the same stationary point
+    assert sol.cost <= gradient_a.cost * (1 + 1e-6)
+    names = [c["candidate"] for c in sol.diagnostics["candidates"]]
+    assert names == [c["candidate"] for c in gradient_a.diagnostics["candidates"]]
+
+
+def test_polish_gets_the_time_that_is_left(monkeypatch, paper_a, gradient_a):
     seen = {}
-    monkeypatch.setattr(direct, "solve_direct", _fake_direct(direct_a, seen, 0.2))
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, seen, 0.2))
 
     def fake_polish(problem, start, **kwargs):
         seen["polish"] = kwargs
         return start  # "verified, and costs no more"
 
     monkeypatch.setattr(indirect, "polish", fake_polish)
-    sol = solve_auto(paper_a.problem, time_limit=10.0, direct_options={"verbose": True})
-    budget = seen["direct"]["time_limit"]  # one budget, shared by both stages
-    assert budget.limit == 10.0 and seen["direct"]["verbose"] is True
+    sol = solve_auto(paper_a.problem, time_limit=10.0, gradient_options={"keep": 2})
+    budget = seen["gradient"]["time_limit"]  # one budget, shared by both stages
+    assert budget.limit == 10.0 and seen["gradient"]["keep"] == 2
     assert seen["polish"]["time_limit"] is budget
     assert 9.0 < budget.left() <= 10.0 - 0.2  # what the polish had left
-    assert sol.diagnostics["path"] == "direct -> indirect polish"
+    assert sol.diagnostics["path"] == "gradient -> indirect polish"
 
 
-def test_no_polish_when_the_direct_stage_used_all_the_time(monkeypatch, paper_a, direct_a):
-    seen = {}
-    monkeypatch.setattr(direct, "solve_direct", _fake_direct(direct_a, seen, 0.3))
+def test_no_polish_when_the_gradient_stage_used_all_the_time(monkeypatch, paper_a, gradient_a):
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, {}, 0.3))
 
     def no_polish(problem, start, **kwargs):
         raise AssertionError("the polish must not start after the time limit")
 
     monkeypatch.setattr(indirect, "polish", no_polish)
     sol = solve_auto(paper_a.problem, time_limit=0.25)
-    assert sol.success  # the direct answer, verified, is still an answer
-    assert sol.cost == direct_a.cost
-    assert sol.diagnostics["path"] == "direct (time limit: no polish)"
+    assert sol.success  # the gradient answer, first-order verified, is still an answer
+    assert sol.cost == gradient_a.cost
+    assert sol.diagnostics["path"] == "gradient (time limit: no polish)"
     assert sol.diagnostics["polish"] is None
     assert "time limit of 0.25 s was used up" in sol.message
 
 
-def test_a_polish_stopped_by_the_time_limit_says_so(monkeypatch, paper_a, direct_a):
-    import dataclasses
-
-    from fieldwatch.solvers.common import STATUS_TIME_LIMIT
-
-    monkeypatch.setattr(direct, "solve_direct", _fake_direct(direct_a, {}, 0.0))
+def test_a_polish_stopped_by_the_time_limit_says_so(monkeypatch, paper_a, gradient_a):
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, {}, 0.0))
 
     def stopped(problem, start, **kwargs):
         return dataclasses.replace(start, success=False, status=STATUS_TIME_LIMIT)
 
     monkeypatch.setattr(indirect, "polish", stopped)
     sol = solve_auto(paper_a.problem, time_limit=60.0)
-    assert sol.success and sol.cost == direct_a.cost  # the verified direct answer
-    assert sol.diagnostics["path"] == "direct (polish rejected)"
+    assert sol.success and sol.cost == gradient_a.cost  # the verified gradient answer
+    assert sol.diagnostics["path"] == "gradient (polish rejected)"
     assert "the polish was stopped by the time limit of 60 s" in sol.message
+
+
+def test_a_costlier_polish_is_not_taken(monkeypatch, paper_a, gradient_a):
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, {}, 0.0))
+
+    def costlier(problem, start, **kwargs):
+        return dataclasses.replace(start, cost=start.cost * 1.01)
+
+    monkeypatch.setattr(indirect, "polish", costlier)
+    sol = solve_auto(paper_a.problem)
+    assert sol.cost == gradient_a.cost
+    assert "costlier point" in sol.message
+
+
+def test_large_and_constrained_problems_are_not_polished(monkeypatch, paper_a, gradient_a):
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, {}, 0.0))
+
+    def no_polish(problem, start, **kwargs):
+        raise AssertionError("no PMP polish here")
+
+    monkeypatch.setattr(indirect, "polish", no_polish)
+    sol = solve_auto(paper_a.problem.replace(u_max=100.0))
+    assert sol.diagnostics["path"] == "gradient (constraints: no PMP polish)"
+    assert "first-order verified" in sol.message
+    monkeypatch.setattr("fieldwatch.solvers.auto.POLISH_MAX_N", 0)
+    sol = solve_auto(paper_a.problem)
+    assert sol.diagnostics["path"].startswith("gradient (n = 1 > 0")
+    assert POLISH_MAX_N >= 9  # the 3×3 grid is polished

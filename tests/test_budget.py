@@ -210,22 +210,32 @@ def test_an_nlp_that_cannot_be_built_in_time_is_not_built(plenty_of_memory):
 # --------------------------------------------------------------------------- whole solves
 
 
-def test_stiff_auto_returns_within_its_time_limit(stiff, plenty_of_memory):
+def test_stiff_direct_returns_within_its_time_limit(stiff, plenty_of_memory):
     limit = 3.0
     start = time.perf_counter()
-    sol = solve(stiff, method="auto", time_limit=limit)
+    sol = solve(stiff, method="direct", time_limit=limit)
     elapsed = time.perf_counter() - start
     assert elapsed < limit + Budget(limit).slack
     assert not sol.success and sol.status == D.STATUS_TIME_LIMIT
     assert "time limit" in sol.message and "not built" in sol.message
 
 
-def test_stiff_auto_on_this_machine_is_refused_or_stopped(stiff):
+def test_stiff_auto_returns_an_answer_within_its_time_limit(stiff):
+    """The gradient method's cost does not grow with the stiffness: an answer in time."""
+    limit = 8.0
+    start = time.perf_counter()
+    sol = solve(stiff, method="auto", time_limit=limit)
+    assert time.perf_counter() - start < limit + Budget(limit).slack
+    assert sol.t.size > 2 and np.isfinite(sol.cost)
+    assert sol.success or "time limit" in sol.message
+
+
+def test_stiff_direct_on_this_machine_is_refused_or_stopped(stiff):
     """Here (24 GB) the stiff NLP's 21.7 GiB exceed the memory allowed; on a larger
     machine the time limit stops it. Either way: quickly, and saying why."""
     start = time.perf_counter()
     try:
-        sol = solve(stiff, method="auto", time_limit=3.0)
+        sol = solve(stiff, method="direct", time_limit=3.0)
     except TooLargeError as exc:
         assert "refused before allocating" in str(exc)
     else:

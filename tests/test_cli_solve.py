@@ -71,16 +71,16 @@ def test_solve_mesh_limit_exits_1_with_message(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_solve_default_is_auto_direct_then_polish(tmp_path, capsys):
+def test_solve_default_is_auto_gradient_then_polish(tmp_path, capsys):
     out = tmp_path / "run-auto"
     assert main(["solve", "paper-a", "--quiet", "--out", str(out)]) == 0
     summary = json.loads((out / "solution.json").read_text())
     assert summary["method"] == "auto" and summary["success"] is True
     diag = summary["diagnostics"]
-    assert diag["path"] == "direct -> indirect polish"
-    assert diag["direct"]["success"] and diag["polish"]["success"]
-    # direct and indirect agree on J (issue: <= 1e-4 relative; measured ~1e-10)
-    assert abs(diag["direct"]["cost"] - summary["cost"]) <= 1e-4 * summary["cost"]
+    assert diag["path"] == "gradient -> indirect polish"
+    assert diag["gradient"]["success"] and diag["polish"]["success"]
+    # gradient and indirect agree on J (measured ~2e-10)
+    assert abs(diag["gradient"]["cost"] - summary["cost"]) <= 1e-6 * summary["cost"]
     assert summary["cost"] == pytest.approx(2791.4712, rel=1e-6)
 
 

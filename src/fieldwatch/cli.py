@@ -23,6 +23,7 @@ from .errors import InputError, NonFiniteError
 from .riccati import evaluate
 from .rundir import check_output, remove_temporaries
 from .scenario import builtin_names, load_scenario, scenario_to_toml
+from .solvers import METHODS
 from .trajectory import path_from_samples, read_trajectory_csv
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -296,10 +297,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/NAME)")
     p.add_argument(
         "--method",
-        choices=["auto", "direct", "indirect"],
+        choices=list(METHODS),
         default="auto",
-        help="auto (default): direct collocation for the basin, then the indirect "
-        "method to polish it; direct: CasADi + IPOPT only; indirect: solve_bvp only",
+        help="auto (default): the gradient method for the basin, then (n <= 10, no "
+        "constraints) the indirect method to polish it; gradient: L-BFGS with the adjoint "
+        "gradient only (any n); direct: CasADi + IPOPT only; indirect: solve_bvp only",
     )
     p.add_argument(
         "--tol",

@@ -2,7 +2,8 @@
 
 - :mod:`.indirect`: the necessary conditions (16) as a BVP (``scipy.integrate.solve_bvp``)
 - :mod:`.direct`: Radau collocation NLP (CasADi + IPOPT)
-- :mod:`.auto`: direct for the basin, indirect to polish (the default)
+- :mod:`.gradient`: L-BFGS on the controls, adjoint gradient in JAX (any size)
+- :mod:`.auto`: gradient for the basin, indirect to polish (the default)
 - :mod:`.periodic`: the periodic loop of least average cost (persistent monitoring)
 - :mod:`.common`: verification shared by every method
 """
@@ -15,7 +16,7 @@ from ..scenario import Scenario
 from ..solution import Solution
 from .common import Progress
 
-METHODS = ("auto", "direct", "indirect")
+METHODS = ("auto", "gradient", "direct", "indirect")
 
 
 def solve(
@@ -31,7 +32,7 @@ def solve(
     """Solve a scenario with the named method, using its ``[solver]`` and ``[guess]`` settings.
 
     Arguments given here override the scenario's. ``verbose`` prints IPOPT's
-    own log (the direct and auto methods). ``time_limit`` (seconds, or a
+    own log (the direct method). ``time_limit`` (seconds, or a
     :class:`~fieldwatch.budget.Budget`) bounds everything from here on:
     building, solving and verifying return within it plus its ``slack``.
     """
@@ -60,6 +61,15 @@ def solve(
             time_limit=time_limit,
             progress=progress,
         )
+    if method == "gradient":
+        from .gradient import DEFAULT_TOL, solve_gradient
+
+        return solve_gradient(
+            scenario.problem,
+            tol=settings.get("tol", DEFAULT_TOL),
+            time_limit=time_limit,
+            progress=progress,
+        )
     if method == "direct":
         from .direct import solve_direct
 
@@ -75,6 +85,5 @@ def solve(
             max_nodes=settings.get("max_nodes"),
             time_limit=time_limit,
             progress=progress,
-            direct_options={"verbose": verbose},
         )
     raise InputError(f"method must be one of {list(METHODS)}; got {method!r}", param="method")

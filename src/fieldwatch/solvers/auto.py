@@ -1,17 +1,19 @@
-"""``--method auto``: the direct solver finds the basin, the indirect solver polishes it.
+"""``--method auto`` (the default): the gradient method for the basin, the indirect to polish.
 
-1. :func:`~fieldwatch.solvers.direct.solve_direct` from several plain starts,
-   keeping the lowest verified cost (IPOPT needs no costate guess and is not
-   lost by a poor one);
-2. where the problem has no active constraints, the direct answer (with its
-   costates from IPOPT's multipliers, and alternatively with costates swept
-   anew) starts :func:`~fieldwatch.solvers.indirect.polish`, which solves the
-   necessary conditions (16) to solve_bvp's tolerance: a PMP-verified answer
-   (Hamiltonian constant, ``u = −λ``, ``u(tf) = 0``).
+1. :func:`~fieldwatch.solvers.gradient.solve_gradient`: L-BFGS on the
+   controls with the exact adjoint gradient, from the plain starts, on grids
+   refined until the evaluator's J settles. Its cost per step grows like n²
+   (diagonal A), so it runs at any size, and every accepted step lowers J;
+   its verification is first order (the gradient vanishes).
+2. Where the problem has no constraints and is small (``n ≤ POLISH_MAX_N``),
+   its answer starts :func:`~fieldwatch.solvers.indirect.polish`, which
+   solves the necessary conditions (16) to solve_bvp's tolerance: a
+   PMP-verified answer (Hamiltonian constant, ``u = −λ``, ``u(tf) = 0``).
 
 The polished answer is returned when it verifies and costs no more than the
-direct one (to 1e-6 relative); otherwise the direct answer, saying why. The
-chosen path and every candidate of both stages are in the diagnostics.
+gradient one (to 1e-6 relative); otherwise the gradient answer, saying why
+and which verification it has. The chosen path and every candidate of both
+stages are in the diagnostics.
 """
 
 from __future__ import annotations
@@ -23,6 +25,10 @@ from ..problem import Problem
 from ..solution import Solution
 from .common import COST_RTOL, STATUS_TIME_LIMIT, Progress, Stopwatch, no_progress
 
+#: the PMP polish runs up to this many bases: its BVP has n(n+1) + 4 unknowns per
+#: mesh node and an n⁴ Jacobian block
+POLISH_MAX_N = 10
+
 
 def solve_auto(
     problem: Problem,
@@ -31,9 +37,9 @@ def solve_auto(
     max_nodes: int | None = None,
     time_limit: float | Budget | None = None,
     progress: Progress | None = None,
-    direct_options: dict | None = None,
+    gradient_options: dict | None = None,
 ) -> Solution:
-    """Direct collocation for the basin, then the indirect method to polish it.
+    """The gradient method for the basin, then the indirect method to polish it.
 
     Parameters
     ----------
@@ -42,37 +48,36 @@ def solve_auto(
         For the indirect polish (solve_bvp).
     time_limit : float or Budget, optional
         Seconds for both stages together (one :class:`~fieldwatch.budget.Budget`,
-        shared): the direct solver gets all of it, the polish what is left (a
-        running solve_bvp is stopped when it is up). The direct answer is
-        returned, verified, when no time is left to polish.
+        shared): the gradient method gets all of it, the polish what is left (a
+        running solve_bvp is stopped when it is up).
     progress : callable, optional
-    direct_options : dict, optional
-        Keyword arguments for :func:`~fieldwatch.solvers.direct.solve_direct`.
+    gradient_options : dict, optional
+        Keyword arguments for :func:`~fieldwatch.solvers.gradient.solve_gradient`.
 
     Returns
     -------
     Solution
         ``method="auto"``; ``diagnostics["path"]`` says which stage's answer
-        it is, ``diagnostics["direct"]`` and ``diagnostics["polish"]`` hold
+        it is, ``diagnostics["gradient"]`` and ``diagnostics["polish"]`` hold
         both stages' records.
     """
-    from .direct import solve_direct
-    from .indirect import polish
+    from . import gradient, indirect
 
     progress = progress or no_progress
     clock = Stopwatch()
     budget = Budget.of(time_limit)
-    progress("auto: direct collocation (IPOPT) for the basin")
-    options = dict(direct_options or {})
+    progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
+    options = dict(gradient_options or {})
     options.setdefault("time_limit", budget)
-    direct = solve_direct(problem, progress=progress, **options)
-    diagnostics: dict = {"direct": _stage_record(direct)}
+    first = gradient.solve_gradient(problem, progress=progress, **options)
+    diagnostics: dict = {"gradient": _stage_record(first)}
 
     def finish(sol: Solution, path: str, message: str) -> Solution:
         diagnostics["path"] = path
         # the basin search's candidates, as every method lists them
-        diagnostics["candidates"] = direct.diagnostics.get("candidates", [])
-        diagnostics["chosen"] = direct.diagnostics.get("chosen")
+        diagnostics["candidates"] = first.diagnostics.get("candidates", [])
+        diagnostics["chosen"] = first.diagnostics.get("chosen")
+        diagnostics["levels"] = first.diagnostics.get("levels", [])
         return dataclasses.replace(
             sol,
             method="auto",
@@ -81,34 +86,39 @@ def solve_auto(
             wall_time=clock.elapsed,
         )
 
-    if not direct.success:
-        diagnostics["polish"] = None
-        return finish(direct, "direct (failed)", f"direct solver failed: {direct.message}")
+    diagnostics["polish"] = None
+    if not first.cost == first.cost:  # NaN: no re-costed trajectory to polish
+        return finish(first, "gradient (not re-costed)", first.message)
     if problem.has_constraints:
-        diagnostics["polish"] = None
         return finish(
-            direct,
-            "direct (constraints: no PMP polish)",
-            f"{direct.message}; not polished: eq. (16) is for the unconstrained problem",
+            first,
+            "gradient (constraints: no PMP polish)",
+            f"{first.message}; not polished: eq. (16) is for the unconstrained problem",
+        )
+    if problem.n > POLISH_MAX_N:
+        return finish(
+            first,
+            f"gradient (n = {problem.n} > {POLISH_MAX_N}: no PMP polish)",
+            f"{first.message}; not polished: n = {problem.n} bases is beyond the "
+            f"indirect method's size (n ≤ {POLISH_MAX_N})",
         )
     if budget.expired():
-        diagnostics["polish"] = None
         return finish(
-            direct,
-            "direct (time limit: no polish)",
-            f"{direct.message}; not polished: the time limit of {budget.limit:g} s was used up",
+            first,
+            "gradient (time limit: no polish)",
+            f"{first.message}; not polished: the time limit of {budget.limit:g} s was used up",
         )
-    progress("auto: polishing the direct answer with the indirect method (solve_bvp)")
-    polished = polish(
-        problem, direct, tol=tol, max_nodes=max_nodes, time_limit=budget, progress=progress
+    progress("auto: polishing the gradient answer with the indirect method (solve_bvp)")
+    polished = indirect.polish(
+        problem, first, tol=tol, max_nodes=max_nodes, time_limit=budget, progress=progress
     )
     diagnostics["polish"] = _stage_record(polished)
-    if polished.success and polished.cost <= direct.cost * (1 + COST_RTOL):
-        rel = abs(polished.cost - direct.cost) / abs(direct.cost)
+    if polished.success and polished.cost <= first.cost * (1 + COST_RTOL):
+        rel = abs(polished.cost - first.cost) / abs(first.cost)
         return finish(
             polished,
-            "direct -> indirect polish",
-            f"PMP-verified: direct J = {direct.cost:.10g} polished to J = "
+            "gradient -> indirect polish",
+            f"PMP-verified: gradient J = {first.cost:.10g} polished to J = "
             f"{polished.cost:.10g} ({rel:.1e} relative)",
         )
     if polished.success:
@@ -117,7 +127,7 @@ def solve_auto(
         why = f"the polish was stopped by the time limit of {budget.limit:g} s"
     else:
         why = "the polish did not converge"
-    return finish(direct, "direct (polish rejected)", f"{direct.message}; {why}")
+    return finish(first, "gradient (polish rejected)", f"{first.message}; {why}")
 
 
 def _stage_record(sol: Solution) -> dict:

@@ -8,7 +8,8 @@ A), against the n⁴ Jacobians of the full-space methods.
 
 1. **Starts**: the plain starts (stay, flights to each centre, a loop), all
    costed at once on the coarsest grid (``vmap``); the best ``keep`` are
-   descended.
+   descended ``SCREEN_ITER`` iterations each, and the cheapest of them on to
+   convergence.
 2. **Descent**: L-BFGS (SciPy's ``L-BFGS-B``, whose line search only accepts
    steps that lower J), in variables scaled so that the control cost is
    ``½‖x‖²``. A speed limit is a box on the signed speed in polar
@@ -37,13 +38,16 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
+from ..budget import Budget, OutOfTimeError
+from ..errors import invalid
 from ..problem import Problem
 from ..riccati import evaluate
+from ..riccati_scalable import evaluate_scalable
 from ..solution import Solution
-from .common import VERIFY_RTOL, Progress, Stopwatch, no_progress
+from .common import STATUS_TIME_LIMIT, VERIFY_RTOL, Progress, Stopwatch, no_progress
 
-#: status codes of the returned Solution (as for the other methods)
-STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NOT_VERIFIED = 0, 1, 2
+#: status codes of the returned Solution (as for the other methods; STATUS_TIME_LIMIT = 3)
+STATUS_OK, STATUS_NOT_VERIFIED = 0, 2
 
 #: refinement stops when the evaluator's J moves less than this, relative
 DEFAULT_TOL = 1e-5
@@ -54,10 +58,16 @@ MIN_STEPS = 200
 MAX_STEPS = 200_000
 #: first-order optimality: ‖∇J_Δ‖ (scaled variables) relative to |J| at most this
 FIRST_ORDER_RTOL = 1e-5
+#: the judge: Radau with its (m+1)² Jacobian (m = n(n+1)/2) up to this n, the scalable
+#: explicit evaluator (:mod:`fieldwatch.riccati_scalable`) above it
+RADAU_MAX_N = 12
 #: starts descended on the coarsest grid
 DEFAULT_KEEP = 4
 #: L-BFGS iterations per start and grid
 MAX_ITER = 3000
+#: every start descended gets this many iterations first; only the cheapest then
+#: goes on to convergence (successive halving: a long horizon's starts cost a minute each)
+SCREEN_ITER = 150
 #: the speed penalty's weight (speed limit and domain together) is raised this many times at most
 PENALTY_ROUNDS = 8
 
@@ -82,9 +92,14 @@ class _Level:
     """The best answer on one grid, re-costed by the evaluator."""
 
     N: int
+    t: np.ndarray
     descent: _Descent
-    J_eval: float
+    evaluation: Any
     record: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def J_eval(self) -> float:
+        return float(self.evaluation.cost)
 
 
 class _Objective:
@@ -200,7 +215,9 @@ class _Objective:
         return max(0.0, float(np.linalg.norm(u, axis=1).max() / self.problem.u_max - 1.0))
 
 
-def _descend(obj: _Objective, name: str, u0: np.ndarray, *, deadline, say, label) -> _Descent:
+def _descend(
+    obj: _Objective, name: str, u0: np.ndarray, *, deadline, say, label, max_iter=MAX_ITER
+) -> _Descent:
     """L-BFGS-B from ``u0``; with the speed penalty raised until the limit holds."""
     clock = Stopwatch()
     pr = obj.problem
@@ -229,7 +246,7 @@ def _descend(obj: _Objective, name: str, u0: np.ndarray, *, deadline, say, label
             method="L-BFGS-B",
             bounds=obj.bounds,
             callback=callback,
-            options={"maxiter": MAX_ITER, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12},
+            options={"maxiter": max_iter, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12},
         )
         x = result.x
         if deadline is not None and time.perf_counter() > deadline:
@@ -328,14 +345,16 @@ def solve_gradient(
     """
     from .gradient_cost import DiscreteCost, make_grid
 
-    for key, value in (("tol", tol), ("time_limit", time_limit)):
+    checks = [("tol", tol), ("keep", keep), ("max_levels", max_levels)]
+    if not isinstance(time_limit, Budget):
+        checks.append(("time_limit", time_limit))
+    for key, value in checks:
         if value is not None and not value > 0:
-            from ..errors import invalid
-
             raise invalid(key, f"must be > 0; got {value!r}")
     say = progress or no_progress
     clock = Stopwatch()
-    deadline = None if time_limit is None else time.perf_counter() + time_limit
+    budget = Budget.of(time_limit)
+    deadline = budget.deadline
     N = int(steps) if steps is not None else initial_steps(problem)
     grid = make_grid(N)
     dc = DiscreteCost(problem, grid)
@@ -349,26 +368,30 @@ def solve_gradient(
         {"candidate": name, "start_cost": float(J0), "descended": False}
         for (name, _), J0 in zip(cands, screened, strict=True)
     ]
-    descents: list[_Descent] = []
+    descents: list[tuple[int, _Descent]] = []
     for i in order[: max(1, keep)]:
         name, u0 = cands[i]
         if deadline is not None and time.perf_counter() > deadline and descents:
             break
         say(f"gradient: start {name!r} (J_Δ = {screened[i]:.8g})")
-        d = _descend(obj, name, u0, deadline=deadline, say=say, label=f"{name}: ")
-        descents.append(d)
-        records[i].update(
-            descended=True,
-            cost=d.J,
-            verified=False,
-            gradient_norm=d.gnorm,
-            iterations=d.iterations,
-            seconds=d.seconds,
-            end_position=dc.positions(d.u)[-1].tolist(),
+        d = _descend(
+            obj, name, u0, deadline=deadline, say=say, label=f"{name}: ", max_iter=SCREEN_ITER
         )
-    best = min(descents, key=lambda d: d.J)
+        descents.append((int(i), d))
+        _record_descent(records[i], d, dc)
+    i, best = min(descents, key=lambda item: item[1].J)
+    if not best.converged and not (deadline is not None and time.perf_counter() > deadline):
+        say(f"gradient: start {best.name!r} on to convergence (J_Δ = {best.J:.10g})")
+        more = _descend(obj, best.name, best.u, deadline=deadline, say=say, label=f"{best.name}: ")
+        more.iterations += best.iterations
+        more.seconds += best.seconds
+        best = more
+        _record_descent(records[i], best, dc)
     levels: list[_Level] = []
-    level = _level(problem, dc, best, deadline)
+    try:
+        level = _level(problem, dc, best, budget)
+    except OutOfTimeError as exc:
+        return _unrecosted(problem, dc, best, records, str(exc), clock)
     levels.append(level)
     say(f"gradient: {grid.N} steps: J_Δ = {best.J:.10g}, evaluator J = {level.J_eval:.10g}")
     refined = False
@@ -383,7 +406,10 @@ def solve_gradient(
         obj = _Objective(dc, problem)
         u0 = _resample(levels[-1].descent.u, t_old, dc.t)
         d = _descend(obj, best.name, u0, deadline=deadline, say=say, label=f"{grid.N} steps: ")
-        level = _level(problem, dc, d, deadline)
+        try:
+            level = _level(problem, dc, d, budget)
+        except OutOfTimeError:
+            break  # the previous grid's answer stands, re-costed
         levels.append(level)
         change = abs(level.J_eval - levels[-2].J_eval) / max(abs(level.J_eval), 1e-300)
         say(
@@ -393,12 +419,30 @@ def solve_gradient(
         if change <= tol:
             refined = True
             break
-    return _solution(problem, dc, levels, records, best.name, refined, tol, clock, deadline)
+    return _solution(problem, levels, records, best.name, refined, tol, clock, deadline)
 
 
-def _level(problem: Problem, dc, d: _Descent, deadline) -> _Level:
+def _record_descent(record: dict[str, Any], d: _Descent, dc) -> None:
+    record.update(
+        descended=True,
+        cost=d.J,
+        converged=d.converged,
+        verified=False,
+        gradient_norm=d.gnorm,
+        iterations=d.iterations,
+        seconds=d.seconds,
+        end_position=dc.positions(d.u)[-1].tolist(),
+    )
+
+
+def judge(problem: Problem):
+    """The evaluator that re-costs answers: Radau for small n, the scalable one above."""
+    return evaluate if problem.n <= RADAU_MAX_N else evaluate_scalable
+
+
+def _level(problem: Problem, dc, d: _Descent, budget: Budget) -> _Level:
     p = dc.positions(d.u)
-    ev = evaluate(problem, dc.t, p, d.u, rtol=VERIFY_RTOL)
+    ev = judge(problem)(problem, dc.t, p, d.u, rtol=VERIFY_RTOL, deadline=budget.final)
     rel = (d.J - ev.cost) / max(abs(ev.cost), 1e-300)
     record = {
         "steps": dc.grid.N,
@@ -410,15 +454,39 @@ def _level(problem: Problem, dc, d: _Descent, deadline) -> _Level:
         "iterations": d.iterations,
         "seconds": d.seconds,
     }
-    lvl = _Level(N=dc.grid.N, descent=d, J_eval=ev.cost, record=record)
-    lvl.evaluation = ev  # type: ignore[attr-defined]
-    return lvl
+    return _Level(N=dc.grid.N, t=dc.t, descent=d, evaluation=ev, record=record)
 
 
-def _solution(problem, dc, levels, records, chosen, refined, tol, clock, deadline) -> Solution:
+def _unrecosted(problem: Problem, dc, d: _Descent, records, why: str, clock) -> Solution:
+    """The descent's answer when the time limit stopped its re-costing: costs NaN, J_Δ kept."""
+    p = dc.positions(d.u)
+    nan = float("nan")
+    return Solution(
+        scenario=problem.name,
+        method="gradient",
+        success=False,
+        status=STATUS_TIME_LIMIT,
+        message=f"{why}; best found (J_Δ = {d.J:.10g} on {dc.grid.N} steps), not re-costed "
+        "by the evaluator, optimality not verified",
+        t=dc.t,
+        p=p,
+        u=d.u,
+        Sigma=np.full((dc.t.size, problem.n, problem.n), nan),
+        trace_MSigma=np.full(dc.t.size, nan),
+        cost=nan,
+        control_cost=nan,
+        estimation_cost=nan,
+        terminal_cost=nan,
+        verification={"kind": "none", "cost_solver": d.J, "gradient_norm": d.gnorm},
+        diagnostics={"candidates": records, "chosen": d.name, "levels": []},
+        wall_time=clock.elapsed,
+    )
+
+
+def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -> Solution:
     last = levels[-1]
     d = last.descent
-    ev = last.evaluation  # type: ignore[attr-defined]
+    ev = last.evaluation
     speed = np.linalg.norm(d.u, axis=1)
     change = (
         abs(last.J_eval - levels[-2].J_eval) / max(abs(last.J_eval), 1e-300)
@@ -471,7 +539,7 @@ def _solution(problem, dc, levels, records, chosen, refined, tol, clock, deadlin
             f"on {last.N} steps; J moved {change:.1e} on the last halving of Δt"
         )
     else:
-        status = STATUS_NOT_VERIFIED
+        status = STATUS_TIME_LIMIT if out_of_time else STATUS_NOT_VERIFIED
         lead = "stopped by the time limit; " if out_of_time else ""
         message = f"{lead}best found, optimality not verified: " + "; ".join(failures)
     for rec in records:
@@ -482,7 +550,7 @@ def _solution(problem, dc, levels, records, chosen, refined, tol, clock, deadlin
         success=not failures,
         status=status,
         message=message,
-        t=dc.t,
+        t=last.t,
         p=ev.p,
         u=ev.u,
         Sigma=ev.Sigma,

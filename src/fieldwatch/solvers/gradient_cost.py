@@ -49,6 +49,9 @@ import jax.numpy as jnp  # noqa: E402
 from ..kalman import discretize  # noqa: E402
 from ..problem import Problem  # noqa: E402
 
+#: steps of the inner scan unrolled (fewer loop iterations for XLA on small n)
+UNROLL = 1
+
 
 @dataclass(frozen=True, eq=False)
 class Grid:
@@ -111,6 +114,7 @@ class DiscreteCost:
         self._value_and_grad = jax.jit(jax.value_and_grad(self.cost))
         self._batch = jax.jit(jax.vmap(self.cost))
         self._trace = jax.jit(self._trace_path)
+        self._positions = jax.jit(lambda u: self.positions_fn(u)[0])
 
     # ------------------------------------------------------------------ the recursion
 
@@ -150,7 +154,7 @@ class DiscreteCost:
 
         @jax.checkpoint
         def block(Sigma, cb):
-            return jax.lax.scan(self._step, Sigma, cb)
+            return jax.lax.scan(self._step, Sigma, cb, unroll=min(UNROLL, g.block))
 
         Sigma, tr = jax.lax.scan(block, self._data["Sigma0"], c.reshape(g.blocks, g.block, n))
         return tr.reshape(-1), Sigma
@@ -193,7 +197,7 @@ class DiscreteCost:
 
     def positions(self, u: np.ndarray) -> np.ndarray:
         """The nodes ``p_k``, shape (N + 1, 2)."""
-        return np.asarray(self.positions_fn(jnp.asarray(u))[0])
+        return np.asarray(self._positions(jnp.asarray(u)))
 
     def trace(self, u: np.ndarray) -> np.ndarray:
         """``tr(MΣ_k)`` at the nodes ``k = 0 … N``, shape (N + 1,)."""
