@@ -1,6 +1,7 @@
 """The ``fieldwatch`` command line.
 
-Exit status: 0 on success, 1 when a solver found no verified solution, 2 on
+Exit status: 0 on success, 1 when a solver found no verified solution (``solve``
+still writes its best-found trajectory when the evaluator re-costed one), 2 on
 bad input (with a one-line message on stderr, never a traceback).
 """
 
@@ -17,6 +18,8 @@ import signal
 import sys
 import time
 from collections.abc import Sequence
+
+import numpy as np
 
 from . import __version__, interrupts
 from .errors import InputError, NonFiniteError
@@ -216,33 +219,183 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             )
     finally:
         progress.close()
-    if not solution.success:
-        print(f"fieldwatch: no verified solution: {solution.message}", file=sys.stderr)
+    if not _has_trajectory(solution):
+        print(f"fieldwatch: no verified solution: {_nothing_written(solution)}", file=sys.stderr)
         return EXIT_FAILED
     run_dir = solution.save(target, scenario_to_toml(scenario))
-    v = solution.verification
-    print(f"{scenario.name}: {solution.message}")
-    print(f"  J            = {solution.cost:.10g}")
-    print(f"  control      = {solution.control_cost:.10g}")
-    print(f"  estimation   = {solution.estimation_cost:.10g}")
-    print(f"  terminal     = {solution.terminal_cost:.10g}")
-    print("  verification:")
-    print(f"    solver vs evaluator cost   {v['cost_relative_error']:.2e} relative")
-    if "bvp_max_rms_residual" in v:
-        print(f"    BVP max rms residual       {v['bvp_max_rms_residual']:.2e}")
-    if "hamiltonian_relative_drift" in v:
-        print(f"    Hamiltonian drift          {v['hamiltonian_relative_drift']:.2e} relative")
-    print(f"    |u(tf)|                    {v['u_tf_norm']:.2e}")
-    print(f"    min eigenvalue of Sigma    {v['min_eig_Sigma']:.4g}")
-    end = solution.p[-1]
-    print(f"  ends at ({end[0]:.4g}, {end[1]:.4g}); fastest speed {v['max_speed']:.4g}")
-    print(f"  wall time {solution.wall_time:.1f} s; files in {run_dir}")
+    print("\n".join(solve_summary(scenario.name, solution, run_dir)))
+    for line in optima_lines(solution.diagnostics):
+        print(line)
     if args.plot:
         from .plot import Run, write_figures
 
         files = write_figures(Run(scenario, solution, str(run_dir)), run_dir)
         print(f"  figures: {', '.join(f.name for f in files)}")
-    return EXIT_OK
+    if solution.success:
+        return EXIT_OK
+    print(f"fieldwatch: best found, optimality not verified; written to {run_dir}", file=sys.stderr)
+    return EXIT_FAILED
+
+
+# --------------------------------------------------------------------------- solve's report
+
+
+def _has_trajectory(solution) -> bool:
+    """A trajectory worth writing: two samples or more, re-costed by the evaluator (finite J)."""
+    t = solution.t
+    return t is not None and t.size > 1 and math.isfinite(solution.cost)
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _nothing_written(solution) -> str:
+    """Why no run directory is written, with the solver's own cost when there is a path."""
+    text = f"{solution.message}; nothing written"
+    own = solution.verification.get("cost_solver")
+    has_path = solution.t is not None and solution.t.size > 1
+    if has_path and _number(own) and math.isfinite(own) and f"{own:.10g}" not in text:
+        what = "J_Δ" if "kind" in solution.verification else "the solver's own J"  # gradient
+        text += f" ({what} = {own:.10g}, not re-costed by the evaluator)"
+    return text
+
+
+def verification_kind(solution) -> str:
+    """Which check the answer's figures come from: ``"pmp"``, ``"first-order"`` or ``"other"``.
+
+    ``"pmp"``: the necessary conditions (16) solved by solve_bvp (the indirect
+    method, auto's polish); ``"first-order"``: the gradient method's vanishing
+    projected gradient of ``J_Δ`` with Δt refined; ``"other"``: anything else
+    (the direct method's IPOPT convergence and cost agreement).
+    """
+    v = solution.verification or {}
+    if v.get("kind") == "first-order":
+        return "first-order"
+    if "hamiltonian_relative_drift" in v and "bvp_max_rms_residual" in v:
+        return "pmp"
+    return "other"
+
+
+#: the figures printed for each kind of verification: (key, label, format); absent keys skipped
+_FIGURES = {
+    "pmp": [
+        ("cost_relative_error", "solver vs evaluator cost", "{:.2e} relative"),
+        ("bvp_max_rms_residual", "BVP max rms residual", "{:.2e}"),
+        ("hamiltonian_relative_drift", "Hamiltonian drift", "{:.2e} relative"),
+        ("u_tf_norm", "|u(tf)|", "{:.2e}"),
+    ],
+    "first-order": [
+        ("gradient_relative", "projected |grad J_Δ| / |J|", "{:.2e}"),
+        ("discretisation_error", "J_Δ vs evaluator J", "{:.2e} relative (discretisation)"),
+        ("refinement_change", "J moved on last Δt halving", "{:.2e} relative"),
+        ("steps", "time steps", "{:d}"),
+        ("u_tf_norm", "|u(tf)|", "{:.2e}"),
+        ("speed_limit_excess", "speed over u_max", "{:.2e} relative"),
+        ("hull_outside_domain", "path outside the domain", "{:.2e}"),
+    ],
+    "other": [
+        ("cost_relative_error", "solver vs evaluator cost", "{:.2e} relative"),
+        ("ipopt_iterations", "IPOPT iterations", "{:d}"),
+        ("hamiltonian_drift", "Hamiltonian drift", "{:.2e} relative (multipliers)"),
+        ("u_tf_norm", "|u(tf)|", "{:.2e}"),
+        ("speed_limit_excess", "speed over u_max", "{:.2e} relative"),
+    ],
+}
+
+#: printed whatever the kind
+_EVERY_KIND = [("min_eig_Sigma", "min eigenvalue of Sigma", "{:.4g}")]
+
+_VERIFIED_AS = {
+    "pmp": "PMP-verified (the necessary conditions (16) solved by solve_bvp)",
+    "first-order": "first-order (projected gradient of J_Δ ~ 0, Δt refined until J settles)",
+    "other": "verified (IPOPT converged; cost re-checked by the evaluator)",
+}
+
+
+def _figure(value, fmt: str) -> str:
+    if isinstance(value, float) and not math.isfinite(value):
+        return "not measured (one grid only)" if math.isinf(value) else "not measured"
+    return fmt.format(int(value) if fmt == "{:d}" else value)
+
+
+def _point(xy) -> str:
+    """``(x, y)`` to 4 digits, round-off about 0 shown as 0."""
+    scale = max(abs(float(xy[0])), abs(float(xy[1])), 1.0)
+    x, y = (float(c) if abs(c) > 1e-9 * scale else 0.0 for c in xy)
+    return f"({x:.4g}, {y:.4g})"
+
+
+def solve_summary(name: str, solution, run_dir) -> list[str]:
+    """The lines ``fieldwatch solve`` prints about a written run.
+
+    The first says what the answer is (a best-found, unverified one says so);
+    the verification block says which kind of check it passed (or was put to)
+    and prints the figures that kind has.
+    """
+    v = solution.verification or {}
+    kind = verification_kind(solution)
+    head = solution.message
+    if solution.success:
+        verified = _VERIFIED_AS[kind]
+    else:
+        if "not verified" not in head:
+            head = f"best found, optimality not verified: {head}"
+        check = {"pmp": "PMP", "first-order": "first-order", "other": "the solver's"}[kind]
+        verified = f"NOT verified (status {solution.status}; figures of the {check} check)"
+    lines = [f"{name}: {head}"]
+    for key, label in (
+        ("cost", "J"),
+        ("control_cost", "control"),
+        ("estimation_cost", "estimation"),
+        ("terminal_cost", "terminal"),
+    ):
+        lines.append(f"  {label:12s} = {getattr(solution, key):.10g}")
+    lines.append(f"  verification: {verified}")
+    for key, label, fmt in _FIGURES[kind] + _EVERY_KIND:
+        if _number(v.get(key)):
+            lines.append(f"    {label:28s} {_figure(v[key], fmt)}")
+    speed = float(np.max(np.linalg.norm(solution.u, axis=1)))
+    lines.append(f"  ends at {_point(solution.p[-1])}; fastest speed {speed:.4g}")
+    lines.append(f"  wall time {solution.wall_time:.1f} s; files in {run_dir}")
+    return lines
+
+
+#: at most this many local optima are listed on the terminal (all are in solution.json)
+OPTIMA_SHOWN = 4
+#: at most this many start names per optimum
+STARTS_SHOWN = 4
+
+
+def optima_lines(diagnostics) -> list[str]:
+    """The distinct local optima the solver met (``diagnostics["optima"]``), a few lines.
+
+    Each entry is ``{"cost", "count", "starts", "end_position"}``, sorted by
+    cost; nothing is derived when the solver gave none (an empty list).
+    """
+    optima = (diagnostics or {}).get("optima")
+    if not isinstance(optima, list) or not optima:
+        return []
+    shown = []
+    for opt in optima:
+        if not isinstance(opt, dict) or not _number(opt.get("cost")):
+            continue
+        starts = [str(s) for s in opt.get("starts") or []]
+        count = opt.get("count", len(starts))
+        names = ", ".join(starts[:STARTS_SHOWN]) + (", ..." if len(starts) > STARTS_SHOWN else "")
+        text = f"J = {opt['cost']:.10g} ({count} start{'' if count == 1 else 's'}"
+        text += f": {names})" if names else ")"
+        end = opt.get("end_position")
+        if isinstance(end, (list, tuple)) and len(end) == 2 and all(map(_number, end)):
+            text += f", ends at {_point(end)}"
+        shown.append(text)
+    if not shown:
+        return []
+    lines = [f"  local optima met: {len(shown)}"]
+    lines += [f"    {text}" for text in shown[:OPTIMA_SHOWN]]
+    if len(shown) > OPTIMA_SHOWN:
+        lines.append(f"    ... and {len(shown) - OPTIMA_SHOWN} more (solution.json)")
+    return lines
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
