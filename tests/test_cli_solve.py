@@ -152,3 +152,280 @@ def test_the_printer_knows_the_direct_solvers_iteration_messages(paper_a):
     others = [m for m in messages if not _ITERATION.search(m)]
     assert len(iterations) >= 3 and all("objective" in m for m in iterations)
     assert others and not any("objective" in m for m in others)
+
+
+# --------------------------------------------------------------------------- issue 14: reporting
+
+
+def _fake(problem, **changes):
+    """A small solution of ``problem`` (a straight flight, re-costed by the evaluator)."""
+    import dataclasses
+
+    from fieldwatch.solution import Solution
+    from fieldwatch.trajectory import path_from_samples
+
+    t = np.linspace(problem.t0, problem.tf, 21)
+    p = problem.p0 + np.outer(t - problem.t0, [0.5, 0.25])
+    ev = evaluate(problem, path_from_samples(t, p))
+    sol = Solution(
+        scenario=problem.name,
+        method="gradient",
+        success=True,
+        status=0,
+        message="fake",
+        t=ev.t,
+        p=ev.p,
+        u=ev.u,
+        Sigma=ev.Sigma,
+        trace_MSigma=ev.trace_MSigma,
+        verification={"min_eig_Sigma": ev.min_eig_Sigma},
+        **ev.parts(),
+    )
+    return dataclasses.replace(sol, **changes)
+
+
+#: the gradient method's candidate records: one never descended (no cost), two descended
+GRADIENT_CANDIDATES = [
+    {"candidate": "stay", "start_cost": 3000.0, "descended": False},
+    {
+        "candidate": "line-0",
+        "start_cost": 2900.0,
+        "descended": True,
+        "cost": 2800.0,
+        "converged": False,
+        "verified": False,
+        "gradient_norm": 3.0,
+        "iterations": 150,
+        "seconds": 0.4,
+        "end_position": [20.0, 25.0],
+    },
+    {
+        "candidate": "spot-1",
+        "start_cost": 2950.0,
+        "descended": True,
+        "cost": 2856.0,
+        "converged": True,
+        "verified": False,
+        "gradient_norm": 1e-9,
+        "iterations": 40,
+        "seconds": 0.2,
+        "end_position": [0.0, 0.0],
+    },
+]
+
+UNVERIFIED_FIRST_ORDER = {
+    "kind": "first-order",
+    "cost_solver": 2800.1,
+    "discretisation_error": 4.0e-5,
+    "refinement_change": float("inf"),
+    "gradient_relative": 1.3e-3,
+    "steps": 200,
+}
+
+
+def _use_solver(monkeypatch, make):
+    """``fieldwatch solve`` gets ``make(problem)`` instead of solving."""
+    import fieldwatch.solvers
+
+    monkeypatch.setattr(fieldwatch.solvers, "solve", lambda scenario, **kw: make(scenario.problem))
+
+
+def test_a_best_found_unverified_answer_is_written_and_plotted_exit_1(
+    tmp_path, monkeypatch, capsys
+):
+    message = "stopped by the time limit; best found, optimality not verified: the gradient ..."
+
+    def make(problem):
+        diagnostics = {"candidates": GRADIENT_CANDIDATES, "chosen": "line-0", "levels": []}
+        verification = dict(UNVERIFIED_FIRST_ORDER, min_eig_Sigma=1.0)
+        return _fake(
+            problem,
+            success=False,
+            status=3,
+            message=message,
+            verification=verification,
+            diagnostics=diagnostics,
+        )
+
+    _use_solver(monkeypatch, make)
+    out = tmp_path / "run"
+    assert main(["solve", "paper-a", "--quiet", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    first = captured.out.splitlines()[0]
+    assert first == f"paper-a: {message}"
+    assert "verification: NOT verified (status 3; figures of the first-order check)" in captured.out
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "not verified" in err[0] and str(out) in err[0]
+    summary = json.loads((out / "solution.json").read_text())
+    assert summary["success"] is False and summary["status"] == 3
+    assert summary["message"] == message
+    assert np.isfinite(summary["cost"])
+    # the picture of an unverified run, with the gradient's candidate records
+    assert main(["plot", str(out)]) == 0
+    assert "NOT verified" in capsys.readouterr().out
+    for name in ("maps.png", "field.png", "diagnostics.png"):
+        assert (out / name).stat().st_size > 0
+    assert main(["simulate", str(out), "--runs", "2", "--out", str(tmp_path / "sim")]) == 0
+    assert "NOT verified" in capsys.readouterr().out
+
+
+def test_an_unverified_message_without_the_words_gets_them_first(tmp_path, monkeypatch, capsys):
+    _use_solver(monkeypatch, lambda pr: _fake(pr, success=False, status=2, message="IPOPT said"))
+    assert main(["solve", "paper-a", "--quiet", "--out", str(tmp_path / "run")]) == 1
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first == "paper-a: best found, optimality not verified: IPOPT said"
+
+
+@pytest.mark.parametrize(
+    "changes, said",
+    [
+        ({"t": np.empty(0), "p": np.empty((0, 2)), "u": np.empty((0, 2))}, "IPOPT gave up"),
+        ({"verification": {"cost_solver": 2801.5}}, "the solver's own J = 2801.5,"),
+        ({"verification": {"kind": "none", "cost_solver": 2801.5}}, "J_Δ = 2801.5,"),
+    ],
+)
+def test_no_recosted_trajectory_writes_nothing(tmp_path, monkeypatch, capsys, changes, said):
+    nan = float("nan")
+
+    def make(problem):
+        return _fake(
+            problem,
+            success=False,
+            status=3,
+            message="IPOPT gave up",
+            cost=nan,
+            control_cost=nan,
+            estimation_cost=nan,
+            terminal_cost=nan,
+            **changes,
+        )
+
+    _use_solver(monkeypatch, make)
+    out = tmp_path / "run"
+    assert main(["solve", "paper-a", "--quiet", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fieldwatch: no verified solution: IPOPT gave up")
+    assert said in err[0] and "nothing written" in err[0]
+    assert captured.out == "" and not out.exists()
+
+
+def test_the_summary_says_which_verification_and_prints_its_figures(tmp_path, paper_a):
+    from fieldwatch.cli import solve_summary
+
+    pr = paper_a.problem
+    pmp = {
+        "cost_relative_error": 3.9e-13,
+        "bvp_max_rms_residual": 1.0e-6,
+        "hamiltonian_relative_drift": 1.4e-10,
+        "u_tf_norm": 0.0,
+        "min_eig_Sigma": 2.27,
+    }
+    lines = solve_summary("paper-a", _fake(pr, method="auto", verification=pmp), tmp_path)
+    text = "\n".join(lines)
+    assert lines[0] == "paper-a: fake"
+    assert "verification: PMP-verified" in text
+    assert "BVP max rms residual         1.00e-06" in text
+    assert "Hamiltonian drift            1.40e-10 relative" in text
+    assert "solver vs evaluator cost     3.90e-13 relative" in text
+    # first order, with some of its keys missing: only those present are printed
+    first = {"kind": "first-order", "gradient_relative": 5.8e-10, "refinement_change": 3.4e-9}
+    text = "\n".join(solve_summary("paper-a", _fake(pr, verification=first), tmp_path))
+    assert "verification: first-order" in text and "PMP" not in text
+    assert "projected |grad J_Δ| / |J|   5.80e-10" in text
+    assert "J moved on last Δt halving   3.40e-09 relative" in text
+    for absent in ("discretisation", "solver vs evaluator", "time steps", "|u(tf)|", "Sigma"):
+        assert absent not in text
+    # the gradient's cost_solver is J_Δ: its disagreement is labelled the discretisation error
+    full = dict(UNVERIFIED_FIRST_ORDER, cost_relative_error=4.0e-5, u_tf_norm=1e-6)
+    lines = solve_summary("paper-a", _fake(pr, verification=full), tmp_path)
+    text = "\n".join(lines)
+    assert "J_Δ vs evaluator J           4.00e-05 relative (discretisation)" in text
+    assert "J moved on last Δt halving   not measured (one grid only)" in text
+    assert "time steps                   200" in text and "solver vs evaluator" not in text
+    assert not any(w in text for w in ("nan", "inf"))
+    # the direct method: IPOPT's convergence; nothing at all: no figures, no crash
+    direct = {
+        "cost_relative_error": 3.5e-11,
+        "ipopt_iterations": 5,
+        "ipopt_status": "Solve_Succeeded",
+    }
+    direct["hamiltonian_drift"] = 6.9e-5
+    text = "\n".join(solve_summary("paper-a", _fake(pr, method="direct", verification=direct), "d"))
+    assert "verification: verified (IPOPT converged" in text and "IPOPT iterations" in text
+    lines = solve_summary("paper-a", _fake(pr, verification={}), "d")
+    assert (
+        lines[5]
+        == "  verification: verified (the method's own checks; cost re-checked by the evaluator)"
+    )
+    assert lines[6].startswith("  ends at")
+    # not verified: says so, with the figures of the check it was put to
+    unverified = _fake(pr, success=False, status=2, message="x", verification=pmp)
+    text = "\n".join(solve_summary("paper-a", unverified, "d"))
+    assert (
+        "NOT verified (status 2; figures of the PMP check)" in text and "PMP-verified" not in text
+    )
+
+
+OPTIMA = [
+    {
+        "cost": 2791.605337,
+        "count": 2,
+        "starts": ["spot-21", "line-0"],
+        "end_position": [20.0, 25.0],
+    },
+    {"cost": 2855.99, "count": 1, "starts": ["stay"], "end_position": [1e-12, 2e-12]},
+]
+
+
+def test_optima_lines():
+    from fieldwatch.cli import OPTIMA_SHOWN, STARTS_SHOWN, optima_lines
+
+    assert optima_lines({}) == [] and optima_lines({"optima": []}) == []
+    assert optima_lines(None) == [] and optima_lines({"candidates": GRADIENT_CANDIDATES}) == []
+    assert optima_lines({"optima": OPTIMA}) == [
+        "  local optima met: 2",
+        "    J = 2791.605337 (2 starts: spot-21, line-0), ends at (20, 25)",
+        "    J = 2855.99 (1 start: stay), ends at (0, 0)",
+    ]
+    many = [
+        {"cost": 100.0 + k, "count": 6, "starts": [f"s{i}" for i in range(6)]}
+        for k in range(OPTIMA_SHOWN + 3)
+    ]
+    many.insert(1, {"cost": "bad"})  # a malformed entry is skipped, not a crash
+    lines = optima_lines({"optima": many})
+    assert len(lines) == OPTIMA_SHOWN + 2
+    assert lines[0] == f"  local optima met: {OPTIMA_SHOWN + 3}"
+    shown = ", ".join(f"s{i}" for i in range(STARTS_SHOWN))
+    assert lines[1] == f"    J = 100 (6 starts: {shown}, ...)"
+    assert lines[-1] == "    ... and 3 more (solution.json)"
+
+
+def test_the_optima_are_printed_after_the_summary(tmp_path, monkeypatch, capsys):
+    _use_solver(monkeypatch, lambda pr: _fake(pr, diagnostics={"optima": OPTIMA}))
+    out = tmp_path / "run"
+    assert main(["solve", "paper-a", "--quiet", "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    at = lines.index("  local optima met: 2")
+    assert lines[at - 1].startswith("  wall time") and len(lines) == at + 3
+    assert json.loads((out / "solution.json").read_text())["diagnostics"]["optima"] == OPTIMA
+
+
+def test_a_time_limit_that_cuts_the_gradient_solve_writes_its_best(tmp_path, capsys, paper_b):
+    """A real cut: 2 s of paper-b's ~6 s gradient solve (measured: cut in the first descent,
+    re-costed within the grace)."""
+    from fieldwatch.baselines import stay
+
+    out = tmp_path / "run"
+    args = ["solve", "paper-b", "--method", "gradient", "--time-limit", "2", "--quiet"]
+    assert main(args + ["--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    assert "optimality not verified" in captured.out.splitlines()[0]
+    summary = json.loads((out / "solution.json").read_text())
+    assert summary["success"] is False and "not verified" in summary["message"]
+    assert summary["status"] == 3  # the time limit
+    sol = load_solution(out)
+    ev = evaluate(paper_b.problem, sol.t, sol.p, sol.u)
+    assert ev.cost == pytest.approx(summary["cost"], rel=1e-8)
+    assert summary["cost"] < stay(paper_b.problem).cost  # better than never moving
+    assert main(["plot", str(out), "--what", "diagnostics"]) == 0

@@ -262,18 +262,20 @@ def _nothing_written(solution) -> str:
 
 
 def verification_kind(solution) -> str:
-    """Which check the answer's figures come from: ``"pmp"``, ``"first-order"`` or ``"other"``.
+    """Which check the answer's figures come from: ``"pmp"``, ``"first-order"``, ``"ipopt"``...
 
     ``"pmp"``: the necessary conditions (16) solved by solve_bvp (the indirect
     method, auto's polish); ``"first-order"``: the gradient method's vanishing
-    projected gradient of ``J_Δ`` with Δt refined; ``"other"``: anything else
-    (the direct method's IPOPT convergence and cost agreement).
+    projected gradient of ``J_Δ`` with Δt refined; ``"ipopt"``: the direct
+    method's IPOPT convergence; ``"other"``: anything else.
     """
     v = solution.verification or {}
     if v.get("kind") == "first-order":
         return "first-order"
     if "hamiltonian_relative_drift" in v and "bvp_max_rms_residual" in v:
         return "pmp"
+    if "ipopt_status" in v or "ipopt_iterations" in v:
+        return "ipopt"
     return "other"
 
 
@@ -294,12 +296,16 @@ _FIGURES = {
         ("speed_limit_excess", "speed over u_max", "{:.2e} relative"),
         ("hull_outside_domain", "path outside the domain", "{:.2e}"),
     ],
-    "other": [
+    "ipopt": [
         ("cost_relative_error", "solver vs evaluator cost", "{:.2e} relative"),
         ("ipopt_iterations", "IPOPT iterations", "{:d}"),
         ("hamiltonian_drift", "Hamiltonian drift", "{:.2e} relative (multipliers)"),
         ("u_tf_norm", "|u(tf)|", "{:.2e}"),
         ("speed_limit_excess", "speed over u_max", "{:.2e} relative"),
+    ],
+    "other": [
+        ("cost_relative_error", "solver vs evaluator cost", "{:.2e} relative"),
+        ("u_tf_norm", "|u(tf)|", "{:.2e}"),
     ],
 }
 
@@ -309,7 +315,8 @@ _EVERY_KIND = [("min_eig_Sigma", "min eigenvalue of Sigma", "{:.4g}")]
 _VERIFIED_AS = {
     "pmp": "PMP-verified (the necessary conditions (16) solved by solve_bvp)",
     "first-order": "first-order (projected gradient of J_Δ ~ 0, Δt refined until J settles)",
-    "other": "verified (IPOPT converged; cost re-checked by the evaluator)",
+    "ipopt": "verified (IPOPT converged; cost re-checked by the evaluator)",
+    "other": "verified (the method's own checks; cost re-checked by the evaluator)",
 }
 
 
@@ -341,7 +348,7 @@ def solve_summary(name: str, solution, run_dir) -> list[str]:
     else:
         if "not verified" not in head:
             head = f"best found, optimality not verified: {head}"
-        check = {"pmp": "PMP", "first-order": "first-order", "other": "the solver's"}[kind]
+        check = {"pmp": "PMP", "first-order": "first-order", "ipopt": "IPOPT"}.get(kind, "solver's")
         verified = f"NOT verified (status {solution.status}; figures of the {check} check)"
     lines = [f"{name}: {head}"]
     for key, label in (
