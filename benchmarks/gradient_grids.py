@@ -33,6 +33,7 @@ which others used more than ``--busy`` cores is run again, once, and the quieter
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -141,6 +142,30 @@ times = {times}
 
 def scenario_path(case: str) -> Path:
     return SCENARIO_DIR / f"{case}.toml"
+
+
+#: the code a baseline's J depends on (with the scenario file): a change reruns the baselines
+BASELINE_SOURCES = (
+    "baselines.py",
+    "kalman.py",
+    "problem.py",
+    "field.py",
+    "riccati.py",
+    "riccati_scalable.py",
+    "trajectory.py",
+    "symmetric.py",
+    "solution.py",
+    "budget.py",
+    "solvers/common.py",
+)
+
+
+def baseline_key(case: str) -> str:
+    """A hash of the scenario file and of the code its baselines run."""
+    h = hashlib.sha256(scenario_path(case).read_bytes())
+    for name in BASELINE_SOURCES:
+        h.update((ROOT / "src" / "fieldwatch" / name).read_bytes())
+    return h.hexdigest()[:16]
 
 
 def write_scenarios() -> None:
@@ -323,13 +348,22 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def run_child(args: list[str], timeout: float) -> dict[str, Any]:
-    """Run this script as a child (``--child ...``); its result and the machine's load."""
+def run_child(args: list[str], timeout: float, env: dict | None = None) -> dict[str, Any]:
+    """Run this script as a child (``--child ...``); its result and the machine's load.
+
+    ``env``: variables set for the child on top of this process's environment."""
     load = os.getloadavg()
     busy, own, wall = _cpu_busy(), _children_cpu(), time.perf_counter()
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", *args]
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+        proc = subprocess.run(
+            cmd,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+            env={**os.environ, **(env or {})},
+        )
         lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
         if proc.returncode == 0 and lines:
             out = json.loads(lines[-1][len("RESULT ") :])
@@ -352,17 +386,21 @@ def run_child(args: list[str], timeout: float) -> dict[str, Any]:
     return out
 
 
-def measure_gradient(case: str, args, log) -> dict[str, Any]:
+def measure_gradient(case: str, args, log, spare, env=None, label="") -> dict[str, Any]:
+    """A gradient run; once more when others were busy and ``spare()`` seconds allow it."""
     runs = []
     for attempt in range(2):
-        r = run_child(["gradient", case], args.budget)
+        r = run_child(["gradient", case], args.budget, env)
         runs.append(r)
         log(
-            f"  gradient {case}: {r['outcome']}"
+            f"  gradient {case}{label}: {r['outcome']}"
             + (f", {r['wall']:.1f} s, J = {r['cost']:.8g}" if r["outcome"] == "ok" else "")
             + f"; others used {r['others_cores']:.2f} cores, load {r['load_after'][0]:.2f}"
         )
         if r["others_cores"] <= args.busy or attempt == 1 or r["outcome"] != "ok":
+            break
+        if spare() < r["process_seconds"]:
+            log(f"  busy machine (> {args.busy:g} cores used by others); no time to run again")
             break
         log(f"  busy machine (> {args.busy:g} cores used by others): once more")
     best = min(runs, key=lambda r: (r["outcome"] != "ok", r["others_cores"]))
@@ -370,6 +408,8 @@ def measure_gradient(case: str, args, log) -> dict[str, Any]:
         {"others_cores": r["others_cores"], "wall": r.get("wall"), "outcome": r["outcome"]}
         for r in runs
     ]
+    if env:
+        best["env"] = env
     return best
 
 
@@ -429,6 +469,9 @@ def _iterations(r: dict) -> str:
 def report(doc: dict[str, Any]) -> str:
     results, baselines, info = doc["results"], doc.get("baselines", {}), doc["machine"]
     growth = doc.get("growth", {})
+    rows = [(case, case, r) for case, r in results.items()] + [
+        (case, f"{case} (OPENBLAS_NUM_THREADS=1)", r) for case, r in doc.get("variants", {}).items()
+    ]
     lines = [
         "# Gradient method on basis grids (issue 13)",
         "",
@@ -456,12 +499,12 @@ def report(doc: dict[str, Any]) -> str:
         "| ≤ every baseline | others (cores) | load 1/5/15 min |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for case, r in results.items():
+    for case, label, r in rows:
         side, tf = CASES[case]
         n = side * side
         if r.get("outcome") != "ok":
             lines.append(
-                f"| {case} | {n} | {tf:g} | {r['outcome']}: {r.get('message', '')} "
+                f"| {label} | {n} | {tf:g} | {r['outcome']}: {r.get('message', '')} "
                 "| | | | | | | | | | |"
             )
             continue
@@ -487,7 +530,7 @@ def report(doc: dict[str, Any]) -> str:
         verified = "yes" if r["success"] else f"**no**: {r['message']}"
         load = "/".join(f"{x:.1f}" for x in r["load_after"])
         lines.append(
-            f"| {case} | {n} | {tf:g} | {r['wall']:.1f} | {r['parts']['compile']:.1f} | "
+            f"| {label} | {n} | {tf:g} | {r['wall']:.1f} | {r['parts']['compile']:.1f} | "
             f"{r['wall'] - r['parts']['compile']:.1f} | {tgt} | {_iterations(r)} | {mem} | "
             f"{r['cost']:.6f} | {verified} | {below} | {r['others_cores']:.2f} | {load} |"
         )
@@ -508,7 +551,7 @@ def report(doc: dict[str, Any]) -> str:
         "| other | per evaluation at each grid (ms; steps: calls) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for case, r in results.items():
+    for _, label, r in rows:
         if r.get("outcome") != "ok":
             continue
         p = r["parts"]
@@ -517,7 +560,7 @@ def report(doc: dict[str, Any]) -> str:
             f"{N}: {1e3 * e['median']:.1f} ({e['calls']})" for N, e in r["per_evaluation"].items()
         )
         lines.append(
-            f"| {case} | {p['compile']:.1f} | {p['screening']:.1f} | {p['descent']:.1f} | "
+            f"| {label} | {p['compile']:.1f} | {p['screening']:.1f} | {p['descent']:.1f} | "
             f"{p['value_and_grad']:.1f} | {p['evaluator']:.1f} ({ev}) | {p['other']:.1f} "
             f"| {per} |"
         )
@@ -551,9 +594,13 @@ def report(doc: dict[str, Any]) -> str:
             "## J of the baseline patrols",
             "",
             "Each baseline (`fieldwatch.baselines`, as `fieldwatch compare` runs them) in its own "
-            f"process with a {doc['baseline_budget']:g} s budget; for n > 12 its final cost is "
+            "process with a time budget (default "
+            f"{doc['baseline_budget']:g} s); for n > 12 its final cost is "
             "`evaluate_scalable`'s (the baselines' own judge, Radau, cannot run there). "
-            "Seconds in brackets. The gradient J column repeats the table above.",
+            "Seconds in brackets. A baseline's J depends only on the scenario and the baseline "
+            "code, so `GRADIENT.json` keeps it, keyed by a hash of both, and later runs reuse it "
+            "(`--rerun-baselines` to measure again); when each was measured is in the JSON. "
+            "The gradient J column repeats the table above.",
             "",
             "| case | " + " | ".join(BASELINE_NAMES) + " | gradient J | gradient − best baseline |",
             "|---|" + "---|" * len(BASELINE_NAMES) + "---|---|",
@@ -568,7 +615,7 @@ def report(doc: dict[str, Any]) -> str:
                 elif x.get("outcome") == "ok":
                     cells.append(f"{x['cost']:.4f} ({x['seconds']:.0f} s)")
                 else:
-                    cells.append(f"not costed: {x['outcome']} ({x.get('message', '')})")
+                    cells.append(f"**not costed**: {x['outcome']} ({x.get('message', '')})")
             costed = [x["cost"] for x in b.values() if x.get("outcome") == "ok"]
             gj = r.get("cost") if r.get("outcome") == "ok" else None
             diff = _f(gj - min(costed), "{:+.4f}") if gj is not None and costed else "—"
@@ -619,10 +666,27 @@ def main() -> int:
     parser.add_argument("--no-baselines", action="store_true")
     parser.add_argument("--budget", type=float, default=240.0, help="seconds per gradient run")
     parser.add_argument(
-        "--baseline-budget", type=float, default=30.0, help="seconds per baseline run"
+        "--baseline-budget", type=float, default=120.0, help="seconds per baseline run"
     )
     parser.add_argument(
-        "--busy", type=float, default=0.5, help="others' cores above which a run is repeated"
+        "--busy", type=float, default=1.0, help="others' cores above which a run is repeated"
+    )
+    parser.add_argument(
+        "--deadline",
+        type=float,
+        default=600.0,
+        help="seconds for the gradient runs: a busy run is repeated only while they allow",
+    )
+    parser.add_argument(
+        "--one-blas-thread",
+        nargs="*",
+        default=["grid-3x3"],
+        help="cases run once more with OPENBLAS_NUM_THREADS=1 (a supplementary row)",
+    )
+    parser.add_argument(
+        "--rerun-baselines",
+        action="store_true",
+        help="run the baselines even where GRADIENT.json has them for the same code and scenario",
     )
     parser.add_argument("--from-json", action="store_true")
     parser.add_argument("--write-scenarios", action="store_true")
@@ -666,22 +730,53 @@ def main() -> int:
         OUT_JSON.write_text(json.dumps(_finite(doc), indent=1) + "\n", encoding="utf-8")
         OUT_MD.write_text(report(doc), encoding="utf-8")
 
+    #: rough seconds of each case's process, for the rerun decisions (the previous run's if known)
+    estimate = {c: 30.0 for c in CASES} | {"grid-10x10": 120.0, "grid-5x5-tf100": 90.0}
+    for c, r in previous.get("results", {}).items():
+        if r.get("process_seconds"):
+            estimate[c] = r["process_seconds"]
+    variants = [c for c in args.one_blas_thread if c in args.cases]
+    todo = list(args.cases) + [f"{c} (one BLAS thread)" for c in variants]
+
+    def spare() -> float:
+        left = args.deadline - (time.perf_counter() - started)
+        return left - sum(estimate.get(c.split(" ")[0], 30.0) for c in todo)
+
     for case in args.cases:
-        r = measure_gradient(case, args, log)
+        todo.remove(case)
+        r = measure_gradient(case, args, log, spare)
         doc["results"][case] = r
         if r.get("outcome") == "ok":
             doc["machine"].setdefault("jax", r["jax"])
             doc["machine"].setdefault("devices", ", ".join(r["devices"]))
         write()
+    doc["variants"] = {}
+    for case in variants:  # the same run with OpenBLAS on one thread (L-BFGS-B's BLAS calls)
+        todo.remove(f"{case} (one BLAS thread)")
+        env = {"OPENBLAS_NUM_THREADS": "1"}
+        doc["variants"][case] = measure_gradient(case, args, log, spare, env, " (one BLAS thread)")
+        write()
     if not args.no_baselines:
+        old = previous.get("baselines", {})
         for case in args.cases:
+            key = baseline_key(case)
+            cached = old.get(case, {})
             doc["baselines"][case] = {}
             for name in BASELINE_NAMES:
-                b = run_child(["baseline", case, name], args.baseline_budget)
+                b = cached.get(name)
+                if b is None or b.get("key") != key or args.rerun_baselines:
+                    b = run_child(["baseline", case, name], args.baseline_budget)
+                    b["key"] = key
+                    b["measured"] = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+                    b["budget"] = args.baseline_budget
+                    how = "run"
+                else:
+                    how = f"cached from {b['measured']}"
                 doc["baselines"][case][name] = b
                 log(
                     f"  baseline {case} {name}: {b['outcome']}"
                     + (f", J = {b['cost']:.8g}" if b["outcome"] == "ok" else "")
+                    + f" ({how})"
                 )
             write()
     log(f"done; wrote {OUT_MD.relative_to(ROOT)} and {OUT_JSON.relative_to(ROOT)}")
