@@ -412,20 +412,32 @@ def test_the_optima_are_printed_after_the_summary(tmp_path, monkeypatch, capsys)
 
 
 def test_a_time_limit_that_cuts_the_gradient_solve_writes_its_best(tmp_path, capsys, paper_b):
-    """A real cut: 2 s of paper-b's ~6 s gradient solve (measured: cut in the first descent,
-    re-costed within the grace)."""
-    from fieldwatch.baselines import stay
+    """A real cut: 8 s of paper-b's gradient solve stretched to tf = 120 s.
 
+    Measured under a load of 6.7 on 2 cores: 2-4 s of set-up (JAX compiling,
+    the starts costed) before the first descent, which the limit covers
+    twice over; the whole solve of tf = 60 s takes 19 s, so tf = 120 s is
+    cut well before it ends.
+    """
+    from fieldwatch.baselines import stay
+    from fieldwatch.budget import Budget
+
+    text = scenario_to_toml(paper_b).replace("tf = 10.0", "tf = 120.0")
+    assert "tf = 120.0" in text
+    scen = tmp_path / "long.toml"
+    scen.write_text(text)
     out = tmp_path / "run"
-    args = ["solve", "paper-b", "--method", "gradient", "--time-limit", "2", "--quiet"]
+    args = ["solve", str(scen), "--method", "gradient", "--time-limit", "8", "--quiet"]
     assert main(args + ["--out", str(out)]) == 1
     captured = capsys.readouterr()
     assert "optimality not verified" in captured.out.splitlines()[0]
     summary = json.loads((out / "solution.json").read_text())
     assert summary["success"] is False and "not verified" in summary["message"]
     assert summary["status"] == 3  # the time limit
+    assert summary["wall_time"] <= 8.0 + Budget(8.0).slack
+    problem = load_scenario(str(out / "scenario.toml")).problem
     sol = load_solution(out)
-    ev = evaluate(paper_b.problem, sol.t, sol.p, sol.u)
+    ev = evaluate(problem, sol.t, sol.p, sol.u)
     assert ev.cost == pytest.approx(summary["cost"], rel=1e-8)
-    assert summary["cost"] < stay(paper_b.problem).cost  # better than never moving
+    assert summary["cost"] < stay(problem).cost  # better than never moving
     assert main(["plot", str(out), "--what", "diagnostics"]) == 0
