@@ -483,7 +483,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=900.0,
         metavar="S",
         help="stop after S seconds (default 900): no new attempt starts and a running "
-        "IPOPT or solve_bvp is stopped; an answer found by then is still verified",
+        "IPOPT or solve_bvp is stopped; an answer found by then is still verified, and if "
+        "it does not verify the best found is written (exit 1)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
