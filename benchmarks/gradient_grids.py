@@ -39,8 +39,10 @@ import math
 import os
 import platform
 import resource
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -197,6 +199,20 @@ def _inside(spans, a: float, b: float) -> float:
     return _union([(max(s, a), min(e, b)) for s, e in spans if e > a and s < b])
 
 
+def code_version() -> dict[str, str]:
+    """HEAD, and a hash of each solver module as it is on disk now (uncommitted edits too)."""
+    head = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+        capture_output=True,
+        text=True,
+        check=False,
+    ).stdout.strip()
+    out = {"head": head or "?"}
+    for path in sorted((ROOT / "src" / "fieldwatch" / "solvers").glob("*.py")):
+        out[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    return out
+
+
 def child_gradient(case: str) -> dict[str, Any]:
     """One solve_gradient run, instrumented; run in a fresh process."""
     t_start = time.perf_counter()
@@ -241,6 +257,7 @@ def child_gradient(case: str) -> dict[str, Any]:
     grad.judge = lambda problem: timed("judge", original_judge(problem))
 
     problem = load_scenario(str(scenario_path(case))).problem
+    code = code_version()  # the shared tree may change between runs: each records its own
     load = os.getloadavg()
     a = time.time()
     start = time.perf_counter()
@@ -284,6 +301,7 @@ def child_gradient(case: str) -> dict[str, Any]:
     parts["other"] = wall - sum(parts[k] for k in ("compile", "screening", "descent", "evaluator"))
     return {
         "case": case,
+        "code": code,
         "n": problem.n,
         "tf": problem.tf,
         "imports": imported,
@@ -386,11 +404,19 @@ def run_child(args: list[str], timeout: float, env: dict | None = None) -> dict[
     return out
 
 
+def cold_cache(where: str | None) -> dict[str, str]:
+    return {} if where is None else {"FIELDWATCH_JAX_CACHE": where}
+
+
 def measure_gradient(case: str, args, log, spare, env=None, label="") -> dict[str, Any]:
     """A gradient run; once more when others were busy and ``spare()`` seconds allow it."""
     runs = []
     for attempt in range(2):
-        r = run_child(["gradient", case], args.budget, env)
+        # cold: an empty JAX compilation cache per run (as a first solve of this size), unless
+        # env names one
+        cache = None if env and "FIELDWATCH_JAX_CACHE" in env else tempfile.mkdtemp()
+        r = run_child(["gradient", case], args.budget, {**(env or {}), **cold_cache(cache)})
+        r["cache_dir"] = cache or env["FIELDWATCH_JAX_CACHE"]
         runs.append(r)
         log(
             f"  gradient {case}{label}: {r['outcome']}"
@@ -403,7 +429,8 @@ def measure_gradient(case: str, args, log, spare, env=None, label="") -> dict[st
             log(f"  busy machine (> {args.busy:g} cores used by others); no time to run again")
             break
         log(f"  busy machine (> {args.busy:g} cores used by others): once more")
-    best = min(runs, key=lambda r: (r["outcome"] != "ok", r["others_cores"]))
+    # the faster run is the less disturbed one (others' CPU is a coarse, whole-run average)
+    best = min(runs, key=lambda r: (r["outcome"] != "ok", r.get("wall", math.inf)))
     best["attempts"] = [
         {"others_cores": r["others_cores"], "wall": r.get("wall"), "outcome": r["outcome"]}
         for r in runs
@@ -466,11 +493,31 @@ def _iterations(r: dict) -> str:
     )
 
 
+def _code_note(rows) -> list[str]:
+    """Which version of the gradient code each run measured (the tree is shared)."""
+    seen: dict[str, list[str]] = {}
+    for _, label, r in rows:
+        c = r.get("code")
+        if c:
+            key = (
+                f"HEAD {c['head']}, gradient.py {c.get('gradient.py', '?')}, "
+                f"gradient_cost.py {c.get('gradient_cost.py', '?')}"
+            )
+            seen.setdefault(key, []).append(label)
+    if not seen:
+        return []
+    if len(seen) == 1:
+        return [f"Code measured (sha256 prefixes of the files on disk): {next(iter(seen))}.", ""]
+    lines = ["**The runs measured different versions of the gradient code** (shared tree):", ""]
+    lines += [f"- {key}: {', '.join(labels)}" for key, labels in seen.items()]
+    return [*lines, ""]
+
+
 def report(doc: dict[str, Any]) -> str:
     results, baselines, info = doc["results"], doc.get("baselines", {}), doc["machine"]
     growth = doc.get("growth", {})
     rows = [(case, case, r) for case, r in results.items()] + [
-        (case, f"{case} (OPENBLAS_NUM_THREADS=1)", r) for case, r in doc.get("variants", {}).items()
+        (v["case"], f"{v['case']} ({v['label']})", v) for v in doc.get("variants", [])
     ]
     lines = [
         "# Gradient method on basis grids (issue 13)",
@@ -483,15 +530,21 @@ def report(doc: dict[str, Any]) -> str:
         f"{info.get('jax', '?')} on {info.get('devices', '?')}; fieldwatch at commit "
         f"{info['commit']}. Thread settings (`OMP_NUM_THREADS`, XLA) left at their defaults.",
         "",
-        "Every run is `solve_gradient(problem)` with its defaults (tol 1e-5, 4 starts kept, "
-        "10 steps per second of horizon, at least 200), in a fresh process. **Wall** is the "
+        "Every run is `solve_gradient(problem)` with its defaults (tolerance, starts and grids "
+        "as the module sets them; the iterations column shows what it did), in a fresh "
+        "process. **Wall** is the "
         "call alone (imports and JAX's start-up excluded, listed in the JSON). **Compile** is "
         "the union of the time spans JAX reports for tracing, lowering and XLA compilation "
         "(`jax.monitoring`); **solve** = wall − compile. Each grid of the Δt refinement is a "
-        "new shape, so compile is paid once per grid. **Others** is the CPU (in cores) that "
+        "new shape, so compile is paid once per grid. Every run starts with an empty JAX "
+        "compilation cache (`FIELDWATCH_JAX_CACHE` set to a new directory: a first solve of "
+        "its size) except the *warm compilation cache* row, which reuses the cache its case's "
+        "kept run filled. **Others** is the CPU (in cores) that "
         "other processes used during the run; a run above "
-        f"{doc['busy']:g} cores was run once more and the quieter run kept.",
+        f"{doc['busy']:g} cores was run once more (while the deadline allowed) and the faster "
+        "run kept (both attempts are in the JSON).",
         "",
+        *_code_note(rows),
         "## Results",
         "",
         "| case | n | tf | wall (s) | compile (s) | solve (s) | target | L-BFGS iterations "
@@ -736,7 +789,7 @@ def main() -> int:
         if r.get("process_seconds"):
             estimate[c] = r["process_seconds"]
     variants = [c for c in args.one_blas_thread if c in args.cases]
-    todo = list(args.cases) + [f"{c} (one BLAS thread)" for c in variants]
+    todo = list(args.cases) + [f"{c} (variant)" for c in variants for _ in range(2)]
 
     def spare() -> float:
         left = args.deadline - (time.perf_counter() - started)
@@ -750,12 +803,24 @@ def main() -> int:
             doc["machine"].setdefault("jax", r["jax"])
             doc["machine"].setdefault("devices", ", ".join(r["devices"]))
         write()
-    doc["variants"] = {}
-    for case in variants:  # the same run with OpenBLAS on one thread (L-BFGS-B's BLAS calls)
-        todo.remove(f"{case} (one BLAS thread)")
-        env = {"OPENBLAS_NUM_THREADS": "1"}
-        doc["variants"][case] = measure_gradient(case, args, log, spare, env, " (one BLAS thread)")
-        write()
+    doc["variants"] = []
+    for case in variants:
+        # the same run with OpenBLAS on one thread (L-BFGS-B's BLAS calls), cold; and with the
+        # compilation cache that the kept run filled (a second solve of the same size)
+        for label, env in (
+            ("OPENBLAS_NUM_THREADS=1", {"OPENBLAS_NUM_THREADS": "1"}),
+            ("warm compilation cache", cold_cache(doc["results"][case].get("cache_dir"))),
+        ):
+            todo.remove(f"{case} (variant)")
+            if not env:
+                continue
+            r = measure_gradient(case, args, log, spare, env, f" ({label})")
+            doc["variants"].append({"case": case, "label": label, **r})
+            write()
+    for r in [*doc["results"].values(), *doc["variants"]]:
+        where = r.get("cache_dir")
+        if where and where.startswith(tempfile.gettempdir()):
+            shutil.rmtree(where, ignore_errors=True)
     if not args.no_baselines:
         old = previous.get("baselines", {})
         for case in args.cases:
