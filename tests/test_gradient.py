@@ -144,8 +144,23 @@ def test_result_is_costed_by_the_evaluator(paper_a):
 
 def test_descent_never_ends_above_its_start(paper_b):
     sol = solve_gradient(paper_b.problem, keep=10)
-    for c in sol.diagnostics["candidates"]:
+    descended = [c for c in sol.diagnostics["candidates"] if c["descended"]]
+    assert len(descended) == 10
+    for c in descended:
         assert c["cost"] <= c["start_cost"] * (1 + 1e-12)
+    # the result is at or below every start of the library, descended or not
+    assert sol.verification["cost_solver"] <= min(
+        c["start_cost"] for c in sol.diagnostics["candidates"]
+    )
+
+
+def test_local_optima_are_reported(paper_b):
+    sol = solve_gradient(paper_b.problem, keep=6)
+    optima = sol.diagnostics["optima"]
+    costs = [o["cost"] for o in optima]
+    assert costs == sorted(costs) and sum(o["count"] for o in optima) >= 2
+    # paper-b's two stationary points: fly to (20, 25), or park at (40, 25)
+    assert optima[0]["end_position"][0] == pytest.approx(20.0, abs=0.1)
 
 
 def test_speed_limit_holds_on_the_whole_path(paper_a):

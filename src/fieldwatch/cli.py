@@ -377,8 +377,9 @@ STARTS_SHOWN = 4
 def optima_lines(diagnostics) -> list[str]:
     """The distinct local optima the solver met (``diagnostics["optima"]``), a few lines.
 
-    Each entry is ``{"cost", "count", "starts", "end_position"}``, sorted by
-    cost; nothing is derived when the solver gave none (an empty list).
+    Each entry is ``{"cost", "count", "starts", "end_position"}`` (and
+    ``"measure"``, what the cost is), sorted by cost; nothing is derived when
+    the solver gave none (an empty list).
     """
     optima = (diagnostics or {}).get("optima")
     if not isinstance(optima, list) or not optima:
@@ -398,7 +399,8 @@ def optima_lines(diagnostics) -> list[str]:
         shown.append(text)
     if not shown:
         return []
-    lines = [f"  local optima met: {len(shown)}"]
+    label = optima[0].get("measure") if isinstance(optima[0], dict) else None
+    lines = [f"  local optima met: {len(shown)}" + (f" ({label})" if label else "")]
     lines += [f"    {text}" for text in shown[:OPTIMA_SHOWN]]
     if len(shown) > OPTIMA_SHOWN:
         lines.append(f"    ... and {len(shown) - OPTIMA_SHOWN} more (solution.json)")

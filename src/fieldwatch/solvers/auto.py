@@ -78,6 +78,7 @@ def solve_auto(
         diagnostics["candidates"] = first.diagnostics.get("candidates", [])
         diagnostics["chosen"] = first.diagnostics.get("chosen")
         diagnostics["levels"] = first.diagnostics.get("levels", [])
+        diagnostics["optima"] = first.diagnostics.get("optima", [])
         return dataclasses.replace(
             sol,
             method="auto",

@@ -6,10 +6,11 @@ gradient of the discretised cost comes from one forward and one reverse
 (adjoint) pass in JAX. Per step that costs O(n²) (diagonal A) or O(n³) (dense
 A), against the n⁴ Jacobians of the full-space methods.
 
-1. **Starts**: the plain starts (stay, flights to each centre, a loop), all
-   costed at once on the coarsest grid (``vmap``); the best ``keep`` are
-   descended ``SCREEN_ITER`` iterations each, and the cheapest of them on to
-   convergence.
+1. **Starts**: the start library (:mod:`.starts`: stay, flights to each
+   centre and to a grid of spots, circles, tours through the centres, seeded
+   random loops), all costed at once on the coarsest grid (``vmap``); the best ``keep`` are
+   (whose paths differ) descended ``SCREEN_ITER`` iterations each, and the
+   cheapest of them on to convergence.
 2. **Descent**: L-BFGS (SciPy's ``L-BFGS-B``, whose line search only accepts
    steps that lower J), in variables scaled so that the control cost is
    ``½‖x‖²``. A speed limit is a box on the signed speed in polar
@@ -45,6 +46,7 @@ from ..riccati import evaluate
 from ..riccati_scalable import evaluate_scalable
 from ..solution import Solution
 from .common import STATUS_TIME_LIMIT, VERIFY_RTOL, Progress, Stopwatch, no_progress
+from .starts import start_library
 
 #: status codes of the returned Solution (as for the other methods; STATUS_TIME_LIMIT = 3)
 STATUS_OK, STATUS_NOT_VERIFIED = 0, 2
@@ -62,7 +64,9 @@ FIRST_ORDER_RTOL = 1e-5
 #: explicit evaluator (:mod:`fieldwatch.riccati_scalable`) above it
 RADAU_MAX_N = 12
 #: starts descended on the coarsest grid
-DEFAULT_KEEP = 4
+DEFAULT_KEEP = 6
+#: starts descended differ by this fraction of the domain's diagonal (RMS over the path)
+DIVERSITY = 0.02
 #: L-BFGS iterations per start and grid
 MAX_ITER = 3000
 #: every start descended gets this many iterations first; only the cheapest then
@@ -129,7 +133,6 @@ class _Objective:
         self.scale = math.sqrt(dc.dt * problem.control_weight)
         self.weight = 0.0  # speed penalty weight (domain and speed limit together)
         s, dt, K = self.scale, dc.dt, dc.grid.N + 1
-        p0 = jnp.asarray(problem.p0)
         u_max = problem.u_max
         self.mode = (
             "hull" if problem.stay_in_domain else "polar" if u_max is not None else "free"
@@ -142,18 +145,18 @@ class _Objective:
         else:
             self.bounds = None
 
-        def to_u(x):
+        def to_u(x, xp=jnp):
             if self.mode == "free":
                 return x.reshape(-1, 2) / s
             if self.mode == "polar":
                 speed, angle = x[:K] / s, x[K:]
-                return speed[:, None] * jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=1)
+                return speed[:, None] * xp.stack([xp.cos(angle), xp.sin(angle)], axis=1)
             z = x.reshape(-1, 2)
             b, pN = z[:-1], z[-1]
-            first = 2.0 * (b[0] - p0) / dt
+            first = 2.0 * (b[0] - xp.asarray(problem.p0)) / dt
             inner = (b[1:] - b[:-1]) / dt
             last = 2.0 * (pN - b[-1]) / dt
-            return jnp.concatenate([first[None], inner, last[None]])
+            return xp.concatenate([first[None], inner, last[None]])
 
         def speed_excess(u):
             return jnp.maximum(jnp.sum(u**2, axis=1) - u_max**2, 0.0) if u_max else 0.0 * u[:, 0]
@@ -165,11 +168,11 @@ class _Objective:
                 J = J + weight * dt * jnp.sum(speed_excess(u) ** 2)
             return J
 
-        self._to_u = jax.jit(to_u)
+        self._to_u = to_u
         self._vg = jax.jit(jax.value_and_grad(fun))
 
     def to_u(self, x: np.ndarray) -> np.ndarray:
-        return np.asarray(self._to_u(x))
+        return self._to_u(np.asarray(x, dtype=float), xp=np)
 
     def from_u(self, u: np.ndarray) -> np.ndarray:
         """Variables for the controls ``u`` (clipped to the constraints where they break them)."""
@@ -283,13 +286,51 @@ def _hull_excess(problem: Problem, dc, u: np.ndarray) -> float:
     return float(np.max(np.maximum(lo - q, 0.0) + np.maximum(q - hi, 0.0)))
 
 
-def _start_controls(problem: Problem, t: np.ndarray, starts) -> list[tuple[str, np.ndarray]]:
-    """The starts' velocities at the grid's nodes."""
+def _start_controls(
+    problem: Problem, t: np.ndarray, starts, seed: int
+) -> list[tuple[str, np.ndarray]]:
+    """The starts' velocities at the grid's nodes: the given paths, or the start library."""
     if starts is None:
-        from .direct import plain_starts
-
-        starts = plain_starts(problem)
+        return start_library(problem, t, seed=seed)
     return [(name, np.asarray(path.u(t), dtype=float)) for name, path in starts]
+
+
+def _diverse(order: np.ndarray, paths: np.ndarray, keep: int, distance: float) -> list[int]:
+    """The first ``keep`` of ``order`` whose paths differ (RMS distance > ``distance``)."""
+    chosen: list[int] = []
+    for i in order:
+        if all(np.sqrt(np.mean(np.sum((paths[i] - paths[j]) ** 2, axis=1))) > distance
+               for j in chosen):
+            chosen.append(int(i))
+        if len(chosen) == keep:
+            break
+    return chosen
+
+
+def local_optima(
+    records: list[dict[str, Any]], steps: int, rtol: float = 1e-5
+) -> list[dict[str, Any]]:
+    """The distinct local optima among converged descents: ``J_Δ``, how many starts, which.
+
+    Two descents reached the same optimum when their ``J_Δ`` (on the coarsest
+    grid, ``steps`` steps) agree to ``rtol``.
+    """
+    done = sorted(
+        (r for r in records if r.get("descended") and r.get("converged")), key=lambda r: r["cost"]
+    )
+    optima: list[dict[str, Any]] = []
+    for r in done:
+        for o in optima:
+            if abs(r["cost"] - o["cost"]) <= rtol * abs(o["cost"]):
+                o["count"] += 1
+                o["starts"].append(r["candidate"])
+                break
+        else:
+            optima.append(
+                {"cost": r["cost"], "count": 1, "starts": [r["candidate"]],
+                 "end_position": r.get("end_position"), "measure": f"J_Δ on {steps} steps"}
+            )
+    return optima
 
 
 def _resample(u: np.ndarray, t_old: np.ndarray, t_new: np.ndarray) -> np.ndarray:
@@ -310,6 +351,7 @@ def solve_gradient(
     progress: Progress | None = None,
     starts: list | None = None,
     keep: int = DEFAULT_KEEP,
+    seed: int = 0,
     steps: int | None = None,
     max_levels: int = 6,
 ) -> Solution:
@@ -327,10 +369,13 @@ def solve_gradient(
     progress : callable, optional
         Receives one line per stage and updating iteration lines.
     starts : list of (name, Path), optional
-        Starting paths; default the plain starts
-        (:func:`fieldwatch.solvers.direct.plain_starts`).
+        Starting paths; default the start library
+        (:func:`fieldwatch.solvers.starts.start_library`).
     keep : int
-        Starts descended on the coarsest grid (the cheapest by ``J_Δ``).
+        Starts descended on the coarsest grid: the cheapest by ``J_Δ`` whose
+        paths differ.
+    seed : int
+        Seed of the library's random loops.
     steps : int, optional
         Steps of the coarsest grid; default :func:`initial_steps`.
     max_levels : int
@@ -359,17 +404,19 @@ def solve_gradient(
     grid = make_grid(N)
     dc = DiscreteCost(problem, grid)
     obj = _Objective(dc, problem)
-    cands = _start_controls(problem, dc.t, starts)
+    cands = _start_controls(problem, dc.t, starts, seed)
     U = np.stack([u for _, u in cands])
     say(f"gradient: {len(cands)} starts costed on {grid.N} steps (Δt = {dc.dt:.3g} s)")
     screened = dc.batch_value(U)
     order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))
+    paths = np.stack([dc.positions(u) for _, u in cands])
+    picked = _diverse(order, paths, max(1, keep), DIVERSITY * problem.domain.size)
     records: list[dict[str, Any]] = [
         {"candidate": name, "start_cost": float(J0), "descended": False}
         for (name, _), J0 in zip(cands, screened, strict=True)
     ]
     descents: list[tuple[int, _Descent]] = []
-    for i in order[: max(1, keep)]:
+    for i in picked:
         name, u0 = cands[i]
         if deadline is not None and time.perf_counter() > deadline and descents:
             break
@@ -563,6 +610,7 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
         diagnostics={
             "candidates": records,
             "chosen": chosen,
+            "optima": local_optima(records, levels[0].N),
             "levels": [lvl.record for lvl in levels],
         },
         wall_time=clock.elapsed,

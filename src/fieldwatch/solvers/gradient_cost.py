@@ -37,12 +37,36 @@ diffrax's ``RecursiveCheckpointAdjoint``, one level deep).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import jax
 import numpy as np
 
 jax.config.update("jax_enable_x64", True)
+
+
+def _compilation_cache() -> None:
+    """XLA's compiled programs kept on disk between runs (``FIELDWATCH_JAX_CACHE=off`` disables).
+
+    A grid's cost and gradient take about a second to compile; a second solve
+    of the same size (the same scenario, a sweep) loads them instead.
+    """
+    where = os.environ.get("FIELDWATCH_JAX_CACHE")
+    if where is not None and where.strip().lower() in ("", "0", "off", "no", "false"):
+        return
+    if where is None:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache")
+        where = os.path.join(base, "fieldwatch", "jax")
+    try:
+        jax.config.update("jax_compilation_cache_dir", where)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    except Exception:  # a cache is an optimisation, never a failure
+        pass
+
+
+_compilation_cache()
 
 import jax.numpy as jnp  # noqa: E402
 
@@ -114,15 +138,20 @@ class DiscreteCost:
         self._value_and_grad = jax.jit(jax.value_and_grad(self.cost))
         self._batch = jax.jit(jax.vmap(self.cost))
         self._trace = jax.jit(self._trace_path)
-        self._positions = jax.jit(lambda u: self.positions_fn(u)[0])
 
     # ------------------------------------------------------------------ the recursion
 
-    def positions_fn(self, u):
-        """Nodes ``p_k`` and step midpoints ``p_{k+½}`` of the piecewise-quadratic path."""
+    def positions_fn(self, u, xp=jnp):
+        """Nodes ``p_k`` and step midpoints ``p_{k+½}`` of the piecewise-quadratic path.
+
+        ``xp`` is the array module: ``jax.numpy`` inside the cost, NumPy outside
+        (no compilation for a cumulative sum).
+        """
         dt = self.dt
         steps = 0.5 * dt * (u[:-1] + u[1:])
-        p = self._data["p0"] + jnp.concatenate([jnp.zeros((1, 2)), jnp.cumsum(steps, axis=0)])
+        p = xp.asarray(self.problem.p0) + xp.concatenate(
+            [xp.zeros((1, 2)), xp.cumsum(steps, axis=0)]
+        )
         mid = p[:-1] + dt * (3.0 * u[:-1] + u[1:]) / 8.0
         return p, mid
 
@@ -197,7 +226,7 @@ class DiscreteCost:
 
     def positions(self, u: np.ndarray) -> np.ndarray:
         """The nodes ``p_k``, shape (N + 1, 2)."""
-        return np.asarray(self._positions(jnp.asarray(u)))
+        return self.positions_fn(np.asarray(u, dtype=float), xp=np)[0]
 
     def trace(self, u: np.ndarray) -> np.ndarray:
         """``tr(MΣ_k)`` at the nodes ``k = 0 … N``, shape (N + 1,)."""
