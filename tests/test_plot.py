@@ -128,7 +128,7 @@ def test_single_map_at_a_mesh_time_matches_the_solvers_covariance(run):
 def test_panels_at_the_paper_times_share_one_colour_scale(run):
     sol, pr = run.solution, run.problem
     times = np.array(run.scenario.plot_times)
-    assert times.tolist() == [0.01, 0.4, 0.6, 1.0, 2.0, 10.0]  # MODEL.md, Fig. 2
+    assert times.tolist() == [0.01, 0.4, 0.6, 1.0, 2.0, 10.0]  # docs/model.md, Fig. 2
     fig = plot_uncertainty_panels(run)
     axes = _map_axes(fig)
     assert len(axes) == times.size

@@ -30,7 +30,7 @@ def test_builtin_names():
 
 
 def test_builtins_are_the_papers_cases():
-    """The table in MODEL.md."""
+    """The table in docs/model.md."""
     a, b, c = (load_scenario(name).problem for name in BUILTINS)
     for pr in (a, b, c):
         assert pr.t0 == 0.0 and pr.R == 10.0 and pr.basis.sigma == 6.0 and pr.cost == "running"

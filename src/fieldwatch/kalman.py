@@ -1,7 +1,7 @@
 """The estimator: the discrete Kalman filter that the Kalman–Bucy filter becomes on readings.
 
 The weights follow ``ẋ = A x + w`` (intensity ``Q``); the sensor reads
-``y = C(p) x + v`` with ``v`` white of intensity ``R`` (MODEL.md). A
+``y = C(p) x + v`` with ``v`` white of intensity ``R`` (docs/model.md). A
 continuous sensor cannot be sampled pointwise (white noise has infinite
 variance); what can be sampled is its average over an interval of length
 ``Δ``, whose noise has variance ``R/Δ``. So reading ``k`` is

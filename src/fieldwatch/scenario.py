@@ -19,7 +19,7 @@ A scenario file has these tables (``*`` = required)::
 A scalar where a matrix is expected means ``s·I``. Unknown keys, missing
 keys, wrong shapes and invalid values raise :class:`~fieldwatch.errors.ScenarioError`
 naming the key and the value. The built-in scenarios ``paper-a``, ``paper-b``
-and ``paper-c`` are the paper's three cases (``MODEL.md``).
+and ``paper-c`` are the paper's three cases (``docs/model.md``).
 """
 
 from __future__ import annotations

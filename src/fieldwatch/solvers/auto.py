@@ -28,6 +28,9 @@ from .common import COST_RTOL, STATUS_TIME_LIMIT, Progress, Stopwatch, no_progre
 #: the PMP polish runs up to this many bases: its BVP has n(n+1) + 4 unknowns per
 #: mesh node and an n⁴ Jacobian block
 POLISH_MAX_N = 10
+#: before a polish, the gradient method's refinement stops when J moves less than
+#: this (the polish, not the grid, then gives the last digits)
+TOL_BEFORE_POLISH = 1e-4
 
 
 def solve_auto(
@@ -69,6 +72,8 @@ def solve_auto(
     progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
     options = dict(gradient_options or {})
     options.setdefault("time_limit", budget)
+    if not problem.has_constraints and problem.n <= POLISH_MAX_N:
+        options.setdefault("tol", TOL_BEFORE_POLISH)
     first = gradient.solve_gradient(problem, progress=progress, **options)
     diagnostics: dict = {"gradient": _stage_record(first)}
 
