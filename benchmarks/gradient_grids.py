@@ -33,6 +33,7 @@ which others used more than ``--busy`` cores is run again, once, and the quieter
 from __future__ import annotations
 
 import argparse
+import ast
 import hashlib
 import json
 import math
@@ -162,11 +163,22 @@ BASELINE_SOURCES = (
 )
 
 
+def _code_only(path: Path) -> bytes:
+    """The module's syntax tree without docstrings: edits to comments and docs do not count."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr):
+            if isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str):
+                node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree).encode()
+
+
 def baseline_key(case: str) -> str:
-    """A hash of the scenario file and of the code its baselines run."""
+    """A hash of the scenario file and of the code its baselines run (docstrings aside)."""
     h = hashlib.sha256(scenario_path(case).read_bytes())
     for name in BASELINE_SOURCES:
-        h.update((ROOT / "src" / "fieldwatch" / name).read_bytes())
+        h.update(_code_only(ROOT / "src" / "fieldwatch" / name))
     return h.hexdigest()[:16]
 
 
@@ -717,6 +729,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", choices=list(CASES), default=list(CASES))
     parser.add_argument("--no-baselines", action="store_true")
+    parser.add_argument(
+        "--baseline-cases",
+        nargs="+",
+        choices=list(CASES),
+        help="cases whose baselines are costed (default: every case run)",
+    )
     parser.add_argument("--budget", type=float, default=240.0, help="seconds per gradient run")
     parser.add_argument(
         "--baseline-budget", type=float, default=120.0, help="seconds per baseline run"
@@ -823,7 +841,7 @@ def main() -> int:
             shutil.rmtree(where, ignore_errors=True)
     if not args.no_baselines:
         old = previous.get("baselines", {})
-        for case in args.cases:
+        for case in [c for c in args.cases if c in (args.baseline_cases or args.cases)]:
             key = baseline_key(case)
             cached = old.get(case, {})
             doc["baselines"][case] = {}
