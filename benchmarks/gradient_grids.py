@@ -510,16 +510,19 @@ def _code_note(rows) -> list[str]:
     seen: dict[str, list[str]] = {}
     for _, label, r in rows:
         c = r.get("code")
-        if c:
-            key = (
-                f"HEAD {c['head']}, gradient.py {c.get('gradient.py', '?')}, "
-                f"gradient_cost.py {c.get('gradient_cost.py', '?')}"
-            )
-            seen.setdefault(key, []).append(label)
+        if c:  # grouped by the solver files' contents (HEAD also moves with other commits)
+            files = ", ".join(f"{k} {v}" for k, v in c.items() if k != "head")
+            seen.setdefault(files, []).append(f"{label} (HEAD {c['head']})")
     if not seen:
         return []
     if len(seen) == 1:
-        return [f"Code measured (sha256 prefixes of the files on disk): {next(iter(seen))}.", ""]
+        key, labels = next(iter(seen.items()))
+        heads = sorted({lb.rsplit("(HEAD ", 1)[1].rstrip(")") for lb in labels})
+        return [
+            f"Solver code measured, the same in every run (sha256 prefixes of the files on disk, "
+            f"HEAD {', '.join(heads)}): {key}.",
+            "",
+        ]
     lines = ["**The runs measured different versions of the gradient code** (shared tree):", ""]
     lines += [f"- {key}: {', '.join(labels)}" for key, labels in seen.items()]
     return [*lines, ""]
