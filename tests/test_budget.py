@@ -288,11 +288,24 @@ def test_direct_says_when_its_last_iterate_could_not_be_re_costed(monkeypatch):
     assert np.isnan(sol.cost) and sol.p.shape[0] == sol.t.size  # the trajectory is there
 
 
-def test_cli_refuses_500_centres_in_one_line(grid500, tmp_path, capsys):
+def test_cli_direct_refuses_500_centres_in_one_line(grid500, tmp_path, capsys):
     from fieldwatch.cli import main
 
     start = time.perf_counter()
-    code = main(["solve", grid500, "--time-limit", "30", "--quiet", "--out", str(tmp_path / "r")])
+    args = ["solve", grid500, "--method", "direct", "--time-limit", "30", "--quiet"]
+    code = main(args + ["--out", str(tmp_path / "r")])
     assert code == 1 and time.perf_counter() - start < 40
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "refused before allocating" in err
+
+
+def test_cli_auto_on_500_centres_ends_within_its_time_limit(grid500, tmp_path, capsys):
+    """The gradient method runs at n = 500 (O(n²) per step) but not in 20 s: one line, exit 1."""
+    from fieldwatch.cli import main
+
+    start = time.perf_counter()
+    code = main(["solve", grid500, "--time-limit", "20", "--quiet", "--out", str(tmp_path / "r")])
+    # the budget starts once the scenario is loaded (500 centres: a few seconds here)
+    assert time.perf_counter() - start < 20 + Budget(20).slack + 5
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and len(err.splitlines()) == 1 and "Traceback" not in err

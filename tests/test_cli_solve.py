@@ -412,18 +412,18 @@ def test_the_optima_are_printed_after_the_summary(tmp_path, monkeypatch, capsys)
 
 
 def test_a_time_limit_that_cuts_the_gradient_solve_writes_its_best(tmp_path, capsys, paper_b):
-    """A real cut: 8 s of paper-b's gradient solve stretched to tf = 120 s.
+    """A real cut: 8 s of paper-b's gradient solve stretched to tf = 1000 s.
 
-    Measured under a load of 6.7 on 2 cores: 2-4 s of set-up (JAX compiling,
-    the starts costed) before the first descent, which the limit covers
-    twice over; the whole solve of tf = 60 s takes 19 s, so tf = 120 s is
-    cut well before it ends.
+    2-4 s of set-up (JAX compiling, the starts costed) before the first
+    descent, which the limit covers twice over; the whole solve of tf = 120 s
+    takes about 8 s on a quiet machine, so tf = 1000 s (10,000 steps) is cut
+    well before it ends.
     """
     from fieldwatch.baselines import stay
     from fieldwatch.budget import Budget
 
-    text = scenario_to_toml(paper_b).replace("tf = 10.0", "tf = 120.0")
-    assert "tf = 120.0" in text
+    text = scenario_to_toml(paper_b).replace("tf = 10.0", "tf = 1000.0")
+    assert "tf = 1000.0" in text
     scen = tmp_path / "long.toml"
     scen.write_text(text)
     out = tmp_path / "run"

@@ -38,8 +38,9 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
-from ..budget import Budget, OutOfTimeError
+from ..budget import Budget, OutOfTimeError, check_memory
 from ..errors import invalid
 from ..problem import Problem
 from ..riccati import evaluate
@@ -65,6 +66,8 @@ FIRST_ORDER_RTOL = 1e-5
 RADAU_MAX_N = 12
 #: starts descended on the coarsest grid
 DEFAULT_KEEP = 6
+#: a screening batch holds about this many entries of Σ over its steps (time per pass)
+SCREEN_WORK = 200_000_000
 #: starts descended differ by this fraction of the domain's diagonal (RMS over the path)
 DIVERSITY = 0.02
 #: L-BFGS iterations per start and grid
@@ -218,18 +221,58 @@ class _Objective:
         return max(0.0, float(np.linalg.norm(u, axis=1).max() / self.problem.u_max - 1.0))
 
 
+class _DeadlineError(Exception):
+    """The next evaluation would end past the deadline."""
+
+
+class _Guarded:
+    """``obj.value_and_grad`` that refuses to start an evaluation it cannot finish in time.
+
+    It keeps the cheapest point evaluated (L-BFGS-B's line search only accepts
+    decrease, so that is also its current iterate) and the slowest evaluation's
+    duration, the estimate of the next one.
+    """
+
+    def __init__(self, obj: _Objective, deadline: float | None, estimate: float):
+        self.obj, self.deadline, self.seconds = obj, deadline, estimate
+        self.best: tuple[float, np.ndarray, np.ndarray] | None = None
+
+    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        start = time.perf_counter()
+        if self.deadline is not None and start + self.seconds > self.deadline:
+            raise _DeadlineError
+        J, g = self.obj.value_and_grad(x)
+        self.seconds = max(self.seconds, time.perf_counter() - start)
+        if self.best is None or J < self.best[0]:
+            self.best = (J, np.array(x), g)
+        return J, g
+
+
 def _descend(
-    obj: _Objective, name: str, u0: np.ndarray, *, deadline, say, label, max_iter=MAX_ITER
+    obj: _Objective,
+    name: str,
+    u0: np.ndarray,
+    *,
+    deadline,
+    say,
+    label,
+    max_iter=MAX_ITER,
+    J_start: float = math.nan,
+    estimate: float = 0.0,
 ) -> _Descent:
-    """L-BFGS-B from ``u0``; with the speed penalty raised until the limit holds."""
+    """L-BFGS-B from ``u0``; with the speed penalty raised until the limit holds.
+
+    Stops before an evaluation that would end past ``deadline`` (``estimate``:
+    seconds of the first), keeping the cheapest point met; from ``J_start``
+    (the start's screened ``J_Δ``) when there was no time for any.
+    """
     clock = Stopwatch()
     pr = obj.problem
     x = obj.from_u(u0)
-    J0, _ = obj.value_and_grad(x)
+    fun = _Guarded(obj, deadline, estimate)
     penalised = obj.mode == "hull" and pr.u_max is not None
-    if penalised:
-        obj.weight = 10.0 * max(abs(J0), 1.0) / (pr.u_max**4 * pr.duration)
     state = {"k": 0, "last": 0.0}
+    message = "stopped by the time limit before its first evaluation"
 
     def callback(intermediate_result):
         state["k"] += 1
@@ -240,24 +283,35 @@ def _descend(
             state["last"] = now
             say(f"{label}iter {state['k']:5d}  J_Δ = {intermediate_result.fun:.10g}")
 
-    result = None
-    for _ in range(PENALTY_ROUNDS if penalised else 1):
-        result = minimize(
-            obj.value_and_grad,
-            x,
-            jac=True,
-            method="L-BFGS-B",
-            bounds=obj.bounds,
-            callback=callback,
-            options={"maxiter": max_iter, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12},
-        )
-        x = result.x
-        if deadline is not None and time.perf_counter() > deadline:
-            break
-        if obj.speed_excess(x) <= 1e-10:
-            break
-        obj.weight *= 100.0
-    J, g = obj.value_and_grad(x)
+    try:
+        with threadpool_limits(1):  # L-BFGS-B's small BLAS calls: threads only contend
+            if penalised:
+                J0, _ = fun(x)
+                obj.weight = 10.0 * max(abs(J0), 1.0) / (pr.u_max**4 * pr.duration)
+            for _ in range(PENALTY_ROUNDS if penalised else 1):
+                result = minimize(
+                    fun,
+                    x,
+                    jac=True,
+                    method="L-BFGS-B",
+                    bounds=obj.bounds,
+                    callback=callback,
+                    options={"maxiter": max_iter, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12},
+                )
+                x, message = result.x, str(result.message)
+                if deadline is not None and time.perf_counter() > deadline:
+                    break
+                if obj.speed_excess(x) <= 1e-10:
+                    break
+                obj.weight *= 100.0
+                fun.best = None  # a new penalty: earlier values are not comparable
+    except _DeadlineError:
+        message = "stopped by the time limit (the next evaluation would not end in time)"
+    if fun.best is None:  # no evaluation at all: the start as it was screened
+        u = obj.to_u(x)
+        return _Descent(name, u, J_start, math.inf, state["k"], False, message, clock.elapsed,
+                        _hull_excess(pr, obj.dc, u))
+    J, x, g = fun.best
     if penalised:  # J_Δ itself, without the penalty
         weight, obj.weight = obj.weight, 0.0
         J, _ = obj.value_and_grad(x)
@@ -272,7 +326,7 @@ def _descend(
         gnorm=gnorm,
         iterations=state["k"],
         converged=bool(converged),
-        message=str(result.message),
+        message=message,
         seconds=clock.elapsed,
         hull_excess=_hull_excess(pr, obj.dc, u),
     )
@@ -331,6 +385,51 @@ def local_optima(
                  "end_position": r.get("end_position"), "measure": f"J_Δ on {steps} steps"}
             )
     return optima
+
+
+def _screen_chunk(n: int, N: int) -> int:
+    """Starts costed per batched pass: about ``SCREEN_WORK`` step-entries of Σ per pass."""
+    return int(np.clip(SCREEN_WORK // max(N * n * n, 1), 1, 64))
+
+
+def _screen(
+    dc, cands: list[tuple[str, np.ndarray]], budget: Budget
+) -> tuple[np.ndarray, float]:
+    """``J_Δ`` of every start, in batches (``vmap``) of one compiled size; NaN where not costed.
+
+    Screening stops once a quarter of the time limit is used (the first batch
+    always runs), so that descents keep most of it. Also returns the seconds
+    one start's pass took (the slowest batch's, per start).
+    """
+    n, N = dc.problem.n, dc.grid.N
+    chunk = min(_screen_chunk(n, N), len(cands))
+    U = np.stack([u for _, u in cands])
+    out = np.full(len(cands), np.nan)
+    per_start = 0.0
+    for a in range(0, len(cands), chunk):
+        if a and budget.limit is not None and budget.elapsed > 0.25 * budget.limit:
+            break
+        part = U[a : a + chunk]
+        if part.shape[0] < chunk:  # pad to the compiled batch size
+            part = np.concatenate([part, np.repeat(part[-1:], chunk - part.shape[0], axis=0)])
+        start = time.perf_counter()
+        out[a : a + chunk] = dc.batch_value(part)[: min(chunk, len(cands) - a)]
+        per_start = max(per_start, (time.perf_counter() - start) / chunk)
+    return out, per_start
+
+
+def _check_memory(problem: Problem, grid) -> None:
+    """Refuse, before allocating, a grid whose reverse pass would not fit in memory."""
+    n, N = problem.n, grid.N
+    sigma = 8.0 * n * n
+    # checkpoints (one Σ per block) and one block's residuals, a few copies each, and
+    # a screening batch of Σs
+    needed = 6 * sigma * (grid.blocks + grid.block) + 4 * sigma * _screen_chunk(n, N) + 64e6
+    check_memory(
+        needed,
+        f"the gradient method's reverse pass (n = {n}, {N} steps)",
+        "fewer bases or a shorter horizon",
+    )
 
 
 def _resample(u: np.ndarray, t_old: np.ndarray, t_new: np.ndarray) -> np.ndarray:
@@ -404,11 +503,15 @@ def solve_gradient(
     grid = make_grid(N)
     dc = DiscreteCost(problem, grid)
     obj = _Objective(dc, problem)
+    _check_memory(problem, grid)
     cands = _start_controls(problem, dc.t, starts, seed)
-    U = np.stack([u for _, u in cands])
-    say(f"gradient: {len(cands)} starts costed on {grid.N} steps (Δt = {dc.dt:.3g} s)")
-    screened = dc.batch_value(U)
+    say(f"gradient: {len(cands)} starts to cost on {grid.N} steps (Δt = {dc.dt:.3g} s)")
+    screened, per_start = _screen(dc, cands, budget)
+    if np.isnan(screened).any():
+        say(f"gradient: {int(np.sum(~np.isnan(screened)))} of {len(cands)} starts costed "
+            "(screening stopped at a quarter of the time limit)")
     order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))
+    order = order[~np.isnan(screened[order])]
     paths = np.stack([dc.positions(u) for _, u in cands])
     picked = _diverse(order, paths, max(1, keep), DIVERSITY * problem.domain.size)
     records: list[dict[str, Any]] = [
@@ -422,14 +525,18 @@ def solve_gradient(
             break
         say(f"gradient: start {name!r} (J_Δ = {screened[i]:.8g})")
         d = _descend(
-            obj, name, u0, deadline=deadline, say=say, label=f"{name}: ", max_iter=SCREEN_ITER
+            obj, name, u0, deadline=deadline, say=say, label=f"{name}: ", max_iter=SCREEN_ITER,
+            J_start=float(screened[i]), estimate=3.0 * per_start,
         )
         descents.append((int(i), d))
         _record_descent(records[i], d, dc)
     i, best = min(descents, key=lambda item: item[1].J)
     if not best.converged and not (deadline is not None and time.perf_counter() > deadline):
         say(f"gradient: start {best.name!r} on to convergence (J_Δ = {best.J:.10g})")
-        more = _descend(obj, best.name, best.u, deadline=deadline, say=say, label=f"{best.name}: ")
+        more = _descend(
+            obj, best.name, best.u, deadline=deadline, say=say, label=f"{best.name}: ",
+            J_start=best.J,
+        )
         more.iterations += best.iterations
         more.seconds += best.seconds
         best = more
@@ -452,7 +559,10 @@ def solve_gradient(
         dc = DiscreteCost(problem, grid)
         obj = _Objective(dc, problem)
         u0 = _resample(levels[-1].descent.u, t_old, dc.t)
-        d = _descend(obj, best.name, u0, deadline=deadline, say=say, label=f"{grid.N} steps: ")
+        d = _descend(
+            obj, best.name, u0, deadline=deadline, say=say, label=f"{grid.N} steps: ",
+            J_start=dc.value(u0),
+        )
         try:
             level = _level(problem, dc, d, budget)
         except OutOfTimeError:
@@ -560,7 +670,9 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
             f"the gradient did not vanish (‖∇J_Δ‖ = {d.gnorm:.2e}, "
             f"{verification['gradient_relative']:.1e} of |J|; L-BFGS: {d.message})"
         )
-    if not refined:
+    if not refined and len(levels) == 1:
+        failures.append(f"Δt not refined (one grid only, {last.N} steps)")
+    elif not refined:
         failures.append(
             f"refinement did not settle (J moved {change:.1e} relative on the last halving "
             f"of Δt, > tol = {tol:g})"

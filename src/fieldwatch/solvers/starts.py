@@ -7,7 +7,8 @@ cheapest few are descended. They carry the ideas of the baseline patrols
 
 - ``stay``: the robot held at p0;
 - ``line-i``: a smooth flight (smoothstep, at rest at both ends) to centre i
-  (straight at the speed limit where that is the faster);
+  (straight at the speed limit where that is the faster), for the
+  ``PER_CENTRE_MAX`` centres with most of ``tr(MΣ0)``;
 - ``spot-k``: the same to each point of a grid over the domain (best-spot);
 - ``circle-…``: circles round the centres' centroid and round each centre,
   of several radii and periods, entered smoothly from p0;
@@ -32,6 +33,10 @@ from ..problem import Problem
 SPOT_GRID = 6
 #: seeded random closed loops
 RANDOM_LOOPS = 24
+#: flights and circles to at most this many centres (those with most of tr(MΣ0))
+PER_CENTRE_MAX = 16
+#: 2-opt improves tours of at most this many centres
+TWO_OPT_MAX = 60
 #: fraction of the domain's diagonal flown per second by the reference speed
 REFERENCE_SPEED = 0.1
 
@@ -129,7 +134,8 @@ class _Builder:
 def shortest_order(points: np.ndarray, start: np.ndarray) -> np.ndarray:
     """Indices of ``points`` in a short closed tour beginning nearest ``start``.
 
-    Exhaustive for up to 7 points, nearest neighbour with 2-opt above.
+    Exhaustive for up to 7 points; above, nearest neighbour improved by 2-opt
+    (up to ``TWO_OPT_MAX`` points, a bounded number of passes).
     """
     from itertools import permutations
 
@@ -143,22 +149,37 @@ def shortest_order(points: np.ndarray, start: np.ndarray) -> np.ndarray:
 
     if k <= 7:
         return np.array(min(((first, *perm) for perm in permutations(rest)), key=length))
+    D = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
     order = [first]
-    left = set(rest)
-    while left:
-        last = points[order[-1]]
-        nxt = min(left, key=lambda i: float(np.linalg.norm(points[i] - last)))
+    left = np.ones(k, dtype=bool)
+    left[first] = False
+    for _ in range(k - 1):
+        dist = np.where(left, D[order[-1]], np.inf)
+        nxt = int(np.argmin(dist))
         order.append(nxt)
-        left.remove(nxt)
-    improved = True
-    while improved:  # 2-opt
+        left[nxt] = False
+    if k > TWO_OPT_MAX:
+        return np.array(order)
+    tour = np.array(order)
+    for _ in range(20):  # 2-opt passes, each O(k²) with the length change in O(1)
         improved = False
         for i in range(1, k - 1):
+            a, b = tour[i - 1], tour[i]
             for j in range(i + 1, k):
-                cand = order[:i] + order[i : j + 1][::-1] + order[j + 1 :]
-                if length(cand) < length(order) - 1e-12:
-                    order, improved = cand, True
-    return np.array(order)
+                c, d = tour[j], tour[(j + 1) % k]
+                if D[a, c] + D[b, d] < D[a, b] + D[c, d] - 1e-12:
+                    tour[i : j + 1] = tour[i : j + 1][::-1]
+                    a, b = tour[i - 1], tour[i]
+                    improved = True
+        if not improved:
+            break
+    return tour
+
+
+def important_centres(problem: Problem, count: int) -> np.ndarray:
+    """Indices of the ``count`` centres with the largest share of ``tr(MΣ0)`` (``M_ii Σ0_ii``)."""
+    share = np.diag(np.asarray(problem.M)) * np.diag(np.asarray(problem.Sigma0))
+    return np.sort(np.argsort(-share, kind="stable")[:count])
 
 
 def start_library(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[str, np.ndarray]]:
@@ -179,8 +200,9 @@ def start_library(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[
     pr = problem
     centres = np.asarray(pr.basis.centres, dtype=float)
     b.add("stay", np.zeros((t.size, 2)))
-    for i, q in enumerate(centres):
-        b.flight(f"line-{i}", q)
+    chosen = important_centres(pr, PER_CENTRE_MAX)
+    for i in chosen:
+        b.flight(f"line-{i}", centres[i])
     gx = np.linspace(b.lo[0], b.hi[0], SPOT_GRID + 2)[1:-1]
     gy = np.linspace(b.lo[1], b.hi[1], SPOT_GRID + 2)[1:-1]
     for k, q in enumerate(np.array([[x, y] for x in gx for y in gy])):
@@ -191,8 +213,8 @@ def start_library(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[
     for r_name, r in (("small", 0.3 * max(spread, sigma)), ("wide", 1.0 * max(spread, sigma))):
         for period in (1.5, 5.0):
             b.circle(f"circle-{r_name}-{period:g}s", centroid, r, period)
-    for i, q in enumerate(centres):
-        b.circle(f"circle-at-{i}", q, 0.5 * sigma, 3.0)
+    for i in chosen:
+        b.circle(f"circle-at-{i}", centres[i], 0.5 * sigma, 3.0)
     if len(centres) >= 2:
         order = shortest_order(centres, b.p0)
         for factor in (0.5, 1.0, 2.0):
