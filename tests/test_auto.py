@@ -22,6 +22,13 @@ def gradient_a(paper_a):
     return gradient.solve_gradient(paper_a.problem)
 
 
+@pytest.fixture(autouse=True)
+def no_baselines(request, monkeypatch):
+    """The fakes below stand in for the gradient stage alone: no baseline patrols first."""
+    if "real_baselines" not in request.keywords:
+        monkeypatch.setattr("fieldwatch.solvers.auto.BASELINE_STARTS", ())
+
+
 def _fake_gradient(answer, seen, seconds):
     def fake(problem, **kwargs):
         seen["gradient"] = kwargs
@@ -113,3 +120,28 @@ def test_large_and_constrained_problems_are_not_polished(monkeypatch, paper_a, g
     sol = solve_auto(paper_a.problem)
     assert sol.diagnostics["path"].startswith("gradient (n = 1 > 0")
     assert POLISH_MAX_N >= 9  # the 3×3 grid is polished
+
+
+@pytest.mark.real_baselines
+def test_baselines_start_the_gradient_and_bound_the_answer(paper_b):
+    from fieldwatch.baselines import run_baseline
+
+    sol = solve_auto(paper_b.problem)
+    assert sol.success, sol.message
+    names = {c["candidate"] for c in sol.diagnostics["candidates"]}
+    assert {"baseline best-spot", "baseline greedy", "baseline random-loops"} <= names
+    bounds = sol.diagnostics["baselines"]
+    assert bounds["greedy"] == pytest.approx(run_baseline(paper_b.problem, "greedy").cost, rel=1e-6)
+    assert sol.cost <= min(bounds.values())
+
+
+@pytest.mark.real_baselines
+def test_a_cheaper_baseline_is_returned_unverified(monkeypatch, paper_a, gradient_a):
+    from fieldwatch.baselines import run_baseline
+
+    worse = dataclasses.replace(gradient_a, cost=gradient_a.cost * 1.05)
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(worse, {}, 0.0))
+    monkeypatch.setattr("fieldwatch.solvers.auto.BASELINE_STARTS", ("best-spot",))
+    sol = solve_auto(paper_a.problem)
+    assert not sol.success and "baseline 'best-spot'" in sol.message
+    assert sol.cost == pytest.approx(run_baseline(paper_a.problem, "best-spot").cost, rel=1e-6)

@@ -56,6 +56,7 @@ from .errors import InputError
 from .kalman import discretize
 from .problem import Problem
 from .riccati import Evaluation, evaluate
+from .riccati_scalable import evaluate_scalable
 from .solution import Solution
 from .solvers.common import Stopwatch
 from .trajectory import Path, path_from_samples
@@ -501,6 +502,11 @@ def best_speed(
 # --------------------------------------------------------------------------- baselines
 
 
+#: Radau (its (m+1)² Jacobian, m = n(n+1)/2) re-costs the chosen path up to this n, the
+#: scalable evaluator above (as the gradient method's judge)
+RADAU_MAX_N = 12
+
+
 def _stay_path(problem: Problem) -> Path:
     t = _samples(problem)
     return path_from_samples(t, np.tile(problem.p0, (t.size, 1)), np.zeros((t.size, 2)))
@@ -516,7 +522,8 @@ def _finish(
     rtol: float | None,
 ) -> Solution:
     """Cost the chosen path with the evaluator (at its default accuracy unless ``rtol``)."""
-    ev: Evaluation = evaluate(problem, path) if rtol is None else evaluate(problem, path, rtol=rtol)
+    judge = evaluate if problem.n <= RADAU_MAX_N else evaluate_scalable
+    ev: Evaluation = judge(problem, path) if rtol is None else judge(problem, path, rtol=rtol)
     if rtol is not None:
         diag = {**diag, "evaluator_rtol": rtol}
     speed = np.linalg.norm(ev.u, axis=1)

@@ -1,5 +1,9 @@
 """``--method auto`` (the default): the gradient method for the basin, the indirect to polish.
 
+0. where the problem is small, the baseline patrols ``BASELINE_STARTS``
+   (:mod:`fieldwatch.baselines`): their paths join the gradient method's
+   starts, and the answer must be at or below their J (if one is cheaper, it
+   is returned, labelled not verified);
 1. :func:`~fieldwatch.solvers.gradient.solve_gradient`: L-BFGS on the
    controls with the exact adjoint gradient, from the plain starts, on grids
    refined until the evaluator's J settles. Its cost per step grows like n²
@@ -23,11 +27,22 @@ import dataclasses
 from ..budget import Budget
 from ..problem import Problem
 from ..solution import Solution
-from .common import COST_RTOL, STATUS_TIME_LIMIT, Progress, Stopwatch, no_progress
+from ..trajectory import path_from_samples
+from .common import COST_RTOL, STATUS_TIME_LIMIT, VERIFY_RTOL, Progress, Stopwatch, no_progress
+
+#: status of a result that is not verified (as the other methods')
+STATUS_NOT_VERIFIED = 2
 
 #: the PMP polish runs up to this many bases: its BVP has n(n+1) + 4 unknowns per
 #: mesh node and an n⁴ Jacobian block
 POLISH_MAX_N = 10
+#: the baseline patrols whose paths also start the gradient method, when the problem
+#: is small enough for them to be cheap (n ≤ BASELINE_MAX_N, horizon ≤ BASELINE_MAX_DURATION)
+BASELINE_STARTS = ("best-spot", "greedy", "random-loops", "loop")
+BASELINE_MAX_N = 25
+BASELINE_MAX_DURATION = 60.0
+#: they may use at most this fraction of the time limit
+BASELINE_TIME_SHARE = 0.25
 #: before a polish, the gradient method's refinement stops when J moves less than
 #: this (the polish, not the grid, then gives the last digits)
 TOL_BEFORE_POLISH = 1e-4
@@ -69,13 +84,21 @@ def solve_auto(
     progress = progress or no_progress
     clock = Stopwatch()
     budget = Budget.of(time_limit)
+    baselines = _baselines(problem, budget, progress)
     progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
     options = dict(gradient_options or {})
     options.setdefault("time_limit", budget)
+    options.setdefault(
+        "extra_starts",
+        [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u)) for b in baselines],
+    )
     if not problem.has_constraints and problem.n <= POLISH_MAX_N:
         options.setdefault("tol", TOL_BEFORE_POLISH)
     first = gradient.solve_gradient(problem, progress=progress, **options)
-    diagnostics: dict = {"gradient": _stage_record(first)}
+    diagnostics: dict = {
+        "gradient": _stage_record(first),
+        "baselines": {b.method: b.cost for b in baselines},
+    }
 
     def finish(sol: Solution, path: str, message: str) -> Solution:
         diagnostics["path"] = path
@@ -93,6 +116,15 @@ def solve_auto(
         )
 
     diagnostics["polish"] = None
+    cheaper = [b for b in baselines if not b.cost >= first.cost]  # NaN J: any baseline
+    if cheaper:  # a start descended to it, so only discretisation error or a cut can do this
+        b = min(cheaper, key=lambda b: b.cost)
+        return finish(
+            dataclasses.replace(b, success=False, status=STATUS_NOT_VERIFIED),
+            f"baseline {b.method} (cheaper than the gradient answer)",
+            f"best found, optimality not verified: the baseline {b.method!r} (J = "
+            f"{b.cost:.10g}) is cheaper than the gradient method's answer ({first.message})",
+        )
     if not first.cost == first.cost:  # NaN: no re-costed trajectory to polish
         return finish(first, "gradient (not re-costed)", first.message)
     if problem.has_constraints:
@@ -134,6 +166,24 @@ def solve_auto(
     else:
         why = "the polish did not converge"
     return finish(first, "gradient (polish rejected)", f"{first.message}; {why}")
+
+
+def _baselines(problem: Problem, budget: Budget, progress: Progress) -> list[Solution]:
+    """The baseline patrols of ``BASELINE_STARTS`` that fit the problem and the time."""
+    from ..baselines import run_baseline
+
+    if problem.n > BASELINE_MAX_N or problem.duration > BASELINE_MAX_DURATION:
+        return []
+    out = []
+    for name in BASELINE_STARTS:
+        if budget.limit is not None and budget.elapsed > BASELINE_TIME_SHARE * budget.limit:
+            break
+        progress(f"auto: baseline {name} (a start, and a bound the answer must meet)")
+        try:
+            out.append(run_baseline(problem, name, rtol=VERIFY_RTOL))
+        except (RuntimeError, ValueError) as exc:  # a baseline is a start, not a requirement
+            progress(f"auto: baseline {name} failed ({type(exc).__name__}: {exc})")
+    return out
 
 
 def _stage_record(sol: Solution) -> dict:

@@ -449,6 +449,7 @@ def solve_gradient(
     time_limit: float | None = None,
     progress: Progress | None = None,
     starts: list | None = None,
+    extra_starts: list | None = None,
     keep: int = DEFAULT_KEEP,
     seed: int = 0,
     steps: int | None = None,
@@ -470,6 +471,8 @@ def solve_gradient(
     starts : list of (name, Path), optional
         Starting paths; default the start library
         (:func:`fieldwatch.solvers.starts.start_library`).
+    extra_starts : list of (name, Path), optional
+        Paths added to those (e.g. the baseline patrols'), screened with them.
     keep : int
         Starts descended on the coarsest grid: the cheapest by ``J_Δ`` whose
         paths differ.
@@ -505,6 +508,7 @@ def solve_gradient(
     obj = _Objective(dc, problem)
     _check_memory(problem, grid)
     cands = _start_controls(problem, dc.t, starts, seed)
+    cands += [(name, np.asarray(path.u(dc.t), dtype=float)) for name, path in extra_starts or []]
     say(f"gradient: {len(cands)} starts to cost on {grid.N} steps (Δt = {dc.dt:.3g} s)")
     screened, per_start = _screen(dc, cands, budget)
     if np.isnan(screened).any():
