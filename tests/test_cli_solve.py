@@ -411,6 +411,7 @@ def test_the_optima_are_printed_after_the_summary(tmp_path, monkeypatch, capsys)
     assert json.loads((out / "solution.json").read_text())["diagnostics"]["optima"] == OPTIMA
 
 
+@pytest.mark.slow
 def test_a_time_limit_that_cuts_the_gradient_solve_writes_its_best(tmp_path, capsys, paper_b):
     """A real cut: 8 s of paper-b's gradient solve stretched to tf = 1000 s.
 

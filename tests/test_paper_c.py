@@ -18,6 +18,8 @@ from fieldwatch.riccati import evaluate
 from fieldwatch.solvers.direct import solve_direct
 from fieldwatch.trajectory import path_from_callables
 
+pytestmark = pytest.mark.slow  # minutes: the 200 s solve and its baselines
+
 
 @pytest.fixture(scope="module")
 def sol_c(paper_c):

@@ -70,6 +70,18 @@ class Stopwatch:
         return time.perf_counter() - self.start
 
 
+def check_speed_limit(
+    problem: Problem, speed: np.ndarray, figures: dict, failures: list, *, rtol: float
+) -> None:
+    """Record ``speed_limit_excess`` (relative) and a failure when it exceeds ``rtol``."""
+    if problem.u_max is None:
+        return
+    excess = float(speed.max() / problem.u_max - 1.0)
+    figures["speed_limit_excess"] = excess
+    if excess > rtol:
+        failures.append(f"speed {speed.max():.6g} exceeds u_max = {problem.u_max:g}")
+
+
 def verify_trajectory(
     problem: Problem,
     t: np.ndarray,
@@ -129,11 +141,7 @@ def verify_trajectory(
         )
     if not ev.min_eig_Sigma > 0:
         failures.append("Sigma is not positive definite")
-    if problem.u_max is not None:
-        excess = float(speed.max() / problem.u_max - 1.0)
-        figures["speed_limit_excess"] = excess
-        if excess > 1e-6:
-            failures.append(f"speed {speed.max():.6g} exceeds u_max = {problem.u_max:g}")
+    check_speed_limit(problem, speed, figures, failures, rtol=1e-6)
     if problem.stay_in_domain:
         inside = problem.domain.contains(ev.p, tol=1e-6 * problem.domain.size)
         figures["outside_domain_samples"] = int(np.sum(~inside))

@@ -46,7 +46,14 @@ from ..problem import Problem
 from ..riccati import evaluate
 from ..riccati_scalable import evaluate_scalable
 from ..solution import Solution
-from .common import STATUS_TIME_LIMIT, VERIFY_RTOL, Progress, Stopwatch, no_progress
+from .common import (
+    STATUS_TIME_LIMIT,
+    VERIFY_RTOL,
+    Progress,
+    Stopwatch,
+    check_speed_limit,
+    no_progress,
+)
 from .starts import start_library
 
 #: status codes of the returned Solution (as for the other methods; STATUS_TIME_LIMIT = 3)
@@ -312,9 +319,14 @@ def _descend(
         return _Descent(name, u, J_start, math.inf, state["k"], False, message, clock.elapsed,
                         _hull_excess(pr, obj.dc, u))
     J, x, g = fun.best
-    if penalised:  # J_Δ itself, without the penalty
+    if penalised:
+        # Any speed excess left is removed exactly by shrinking the path towards p0:
+        # u → λu moves each control point to p0 + λ(b − p0), inside the (convex) domain.
+        excess = obj.speed_excess(x)
+        if excess > 0:
+            x = obj.from_u(obj.to_u(x) / ((1.0 + excess) * (1.0 + 1e-12)))
         weight, obj.weight = obj.weight, 0.0
-        J, _ = obj.value_and_grad(x)
+        J, _ = obj.value_and_grad(x)  # J_Δ itself, without the penalty
         obj.weight = weight
     gnorm = obj.first_order(x, g)
     converged = gnorm <= FIRST_ORDER_RTOL * max(abs(J), 1.0)
@@ -683,11 +695,7 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
         )
     if not ev.min_eig_Sigma > 0:
         failures.append("Sigma is not positive definite")
-    if problem.u_max is not None:
-        excess = float(speed.max() / problem.u_max - 1.0)
-        verification["speed_limit_excess"] = excess
-        if excess > 1e-9:
-            failures.append(f"speed {speed.max():.6g} exceeds u_max = {problem.u_max:g}")
+    check_speed_limit(problem, speed, verification, failures, rtol=1e-9)
     if problem.stay_in_domain:
         verification["hull_outside_domain"] = d.hull_excess
         if d.hull_excess > 1e-9 * problem.domain.size:
