@@ -202,3 +202,18 @@ def test_progress_has_iteration_lines(paper_a):
     solve_gradient(paper_a.problem.replace(tf=3.0), progress=lines.append)
     assert any(" iter " in s and "J_Δ" in s for s in lines)
     assert any(s.startswith("gradient: ") for s in lines)
+
+
+def test_a_too_coarse_grid_is_refined_until_the_answer_verifies(paper_b):
+    """20 steps: J_Δ is off by far more than any cost check allows; the answer is kept and
+    refined (Δt halved) until it verifies, at the optimum, not discarded."""
+    from fieldwatch.solvers.indirect import solve_indirect
+
+    sol = solve_gradient(paper_b.problem, steps=20)
+    assert sol.success, sol.message
+    levels = sol.diagnostics["levels"]
+    # 20 steps: J_Δ 4e-3 off the evaluator's J (the direct method's check asks 1e-6)
+    assert levels[0]["steps"] == 20 and abs(levels[0]["discretisation_error"]) > 1e-3
+    assert len(levels) >= 2 and sol.verification["steps"] > 20
+    ref = solve_indirect(paper_b.problem, guess=paper_b.guess)
+    assert sol.cost == pytest.approx(ref.cost, rel=1e-5)
