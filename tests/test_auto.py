@@ -145,3 +145,27 @@ def test_a_cheaper_baseline_is_returned_unverified(monkeypatch, paper_a, gradien
     sol = solve_auto(paper_a.problem)
     assert not sol.success and "baseline 'best-spot'" in sol.message
     assert sol.cost == pytest.approx(run_baseline(paper_a.problem, "best-spot").cost, rel=1e-6)
+
+
+def test_the_top_level_solve_takes_a_problem_a_scenario_or_a_name(paper_a, monkeypatch):
+    import fieldwatch as fw
+    from fieldwatch.errors import InputError
+
+    seen = []
+
+    def fake(scenario, **kwargs):
+        seen.append((scenario.problem.name, kwargs["method"], kwargs.get("time_limit")))
+        return "result"
+
+    monkeypatch.setattr("fieldwatch.solvers.solve", fake)
+    assert fw.solve(paper_a.problem, time_limit=5) == "result"
+    assert fw.solve(paper_a, method="gradient") == "result"
+    assert fw.solve("paper-b") == "result"
+    assert seen == [
+        ("paper-a", "auto", 5),
+        ("paper-a", "gradient", None),
+        ("paper-b", "auto", None),
+    ]
+    monkeypatch.undo()
+    with pytest.raises(InputError, match="method"):
+        fw.solve(paper_a.problem, method="newton")
