@@ -576,8 +576,7 @@ def solve_gradient(
         obj = _Objective(dc, problem)
         u0 = _resample(levels[-1].descent.u, t_old, dc.t)
         d = _descend(
-            obj, best.name, u0, deadline=deadline, say=say, label=f"{grid.N} steps: ",
-            J_start=dc.value(u0),
+            obj, best.name, u0, deadline=deadline, say=say, label=f"{grid.N} steps: "
         )
         try:
             level = _level(problem, dc, d, budget)
