@@ -59,6 +59,10 @@ def solve_auto(
 ) -> Solution:
     """The gradient method for the basin, then the indirect method to polish it.
 
+    Where the problem is small, the baseline patrols ``BASELINE_STARTS`` run
+    first: their paths join the gradient method's starts, and an answer
+    costlier than one of them gives way to it (returned not verified).
+
     Parameters
     ----------
     problem : Problem
@@ -77,7 +81,7 @@ def solve_auto(
     Solution
         ``method="auto"``; ``diagnostics["path"]`` says which stage's answer
         it is, ``diagnostics["gradient"]`` and ``diagnostics["polish"]`` hold
-        both stages' records.
+        both stages' records, ``diagnostics["baselines"]`` the baselines' J.
     """
     from . import gradient, indirect
 
