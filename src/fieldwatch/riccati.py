@@ -172,20 +172,12 @@ def evaluate(
         The integration would need more memory than the machine has
         (:func:`memory_estimate`); raised before allocating (a ``RuntimeError``).
     """
-    rtol = as_float(rtol, "rtol", positive=True)
-    atol = None if atol is None else as_float(atol, "atol", positive=True)
-    start_tol = as_float(start_tol, "start_tol", nonneg=True)
-    if t_eval is not None:
-        t_eval = _check_t_eval(problem, t_eval, start_tol)
-    if not isinstance(path, Path):
-        path = path_from_samples(path, p, u)
-    elif p is not None or u is not None:
-        raise TypeError("pass samples (t, p[, u]) or a Path, not both")
-    _check_span(problem, path, start_tol)
+    run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
+    path = run.path
 
     n = problem.n
     m = packed_size(n)
-    outputs = (path.knots if t_eval is None else t_eval).size + 1
+    outputs = run.outputs
     check_memory(
         memory_estimate(n, outputs),
         f"the evaluator's Riccati integration (n = {n}: {m + 1:,} states, a dense "
@@ -194,7 +186,6 @@ def evaluate(
     )
     A, Q, R, M = problem.A, problem.Q, problem.R, problem.M
     w = trace_weights(M)
-    running = problem.cost == "running"
     reached = [problem.t0]  # the latest time integrated, for a time-limit message
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
@@ -212,16 +203,7 @@ def evaluate(
         J[m, :m] = w
         return J
 
-    t_out = path.knots if t_eval is None else as_array(t_eval, "t_eval").reshape(-1)
-    t_out = np.unique(np.clip(t_out, problem.t0, problem.tf))  # ends just outside: merged
-    ends_at_tf = t_out.size > 0 and t_out[-1] == problem.tf
-    t_int = t_out if ends_at_tf else np.append(t_out, problem.tf)
-    scale = max(
-        float(np.max(np.abs(problem.Sigma0))),
-        float(np.max(np.abs(Q))) / max(float(np.max(np.abs(A))), 1e-3),
-    )
-    atol = rtol * scale if atol is None else atol
-    max_step = float(min(problem.duration / 20, 4.0 * np.median(np.diff(path.knots))))
+    t_out, t_int, atol = run.t_out, run.t_int, run.atol
     y0 = np.concatenate([pack(problem.Sigma0), [0.0]])
     try:
         sol = solve_ivp(
@@ -231,9 +213,9 @@ def evaluate(
             method="Radau",
             t_eval=t_int,
             jac=until(jac, deadline),
-            rtol=rtol,
+            rtol=run.rtol,
             atol=np.concatenate([np.full(m, atol), [atol * max(problem.duration, 1.0)]]),
-            max_step=max_step,
+            max_step=run.max_step,
         )
     except OutOfTimeError:
         raise OutOfTimeError(
@@ -257,14 +239,7 @@ def evaluate(
             f"Riccati integration lost positive definiteness of Sigma "
             f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
         )
-    control = problem.control_weight * path.control_energy()
-    estimation = integral if running else 0.0
-    terminal = 0.0 if running else trace_tf
-    if not np.isfinite(control + estimation + terminal):
-        raise NonFiniteError(
-            f"the cost overflowed: control {control:.6g} + estimation {estimation:.6g} "
-            f"+ terminal {terminal:.6g} is not finite"
-        )
+    control, estimation, terminal = cost_parts(problem, path, integral, trace_tf)
     return Evaluation(
         cost=control + estimation + terminal,
         control_cost=control,
@@ -278,6 +253,97 @@ def evaluate(
         min_eig_Sigma=eig_min,
         nfev=int(sol.nfev),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """What an evaluator checks and derives before integrating (:func:`prepare`).
+
+    Attributes
+    ----------
+    path : Path
+    t_out : ndarray
+        Output times, in ``[t0, tf]`` (times just outside clipped and merged).
+    t_int : ndarray
+        ``t_out``, ending at ``tf``: the times the integration reports.
+    rtol, atol : float
+        Tolerances; ``atol`` defaults to ``rtol`` times the scale of Σ0 and Q/|A|.
+    max_step : float
+        At most a twentieth of the horizon and four knot spacings of the path.
+    outputs : int
+        Output times counted for a memory estimate (the given ones, and tf).
+    """
+
+    path: Path
+    t_out: np.ndarray
+    t_int: np.ndarray
+    rtol: float
+    atol: float
+    max_step: float
+    outputs: int
+
+
+def prepare(
+    problem: Problem, path: Path | Any, p: Any, u: Any, *, t_eval, rtol, atol, start_tol
+) -> Setup:
+    """Validate an evaluator's arguments and derive its output times and tolerances.
+
+    Shared by :func:`evaluate` and :func:`fieldwatch.riccati_scalable.evaluate_scalable`,
+    whose parameters these are.
+    """
+    rtol = as_float(rtol, "rtol", positive=True)
+    atol = None if atol is None else as_float(atol, "atol", positive=True)
+    start_tol = as_float(start_tol, "start_tol", nonneg=True)
+    if t_eval is not None:
+        t_eval = _check_t_eval(problem, t_eval, start_tol)
+    if not isinstance(path, Path):
+        path = path_from_samples(path, p, u)
+    elif p is not None or u is not None:
+        raise TypeError("pass samples (t, p[, u]) or a Path, not both")
+    _check_span(problem, path, start_tol)
+    t_out = path.knots if t_eval is None else as_array(t_eval, "t_eval").reshape(-1)
+    outputs = t_out.size + 1
+    t_out = np.unique(np.clip(t_out, problem.t0, problem.tf))  # ends just outside: merged
+    ends_at_tf = t_out.size > 0 and t_out[-1] == problem.tf
+    t_int = t_out if ends_at_tf else np.append(t_out, problem.tf)
+    scale = max(
+        float(np.max(np.abs(problem.Sigma0))),
+        float(np.max(np.abs(problem.Q))) / max(float(np.max(np.abs(problem.A))), 1e-3),
+    )
+    return Setup(
+        path=path,
+        t_out=t_out,
+        t_int=t_int,
+        rtol=rtol,
+        atol=rtol * scale if atol is None else atol,
+        max_step=float(min(problem.duration / 20, 4.0 * np.median(np.diff(path.knots)))),
+        outputs=outputs,
+    )
+
+
+def cost_parts(
+    problem: Problem, path: Path, integral: float, trace_tf: float
+) -> tuple[float, float, float]:
+    """Control, estimation and terminal cost of (4)/(5), checked finite.
+
+    ``integral`` is ``∫ tr(MΣ) dt`` and ``trace_tf`` is ``tr(MΣ(tf))``; the
+    control cost is ``w_u ∫ ½‖u‖² dt`` of ``path``.
+
+    Raises
+    ------
+    NonFiniteError
+        Their sum overflowed.
+    """
+    running = problem.cost == "running"
+    control = problem.control_weight * path.control_energy()
+    estimation = float(integral) if running else 0.0
+    terminal = 0.0 if running else float(trace_tf)
+    if not np.isfinite(control + estimation + terminal):
+        raise NonFiniteError(
+            f"the cost overflowed: control {control:.6g} + estimation {estimation:.6g} "
+            f"+ terminal {terminal:.6g} is not finite"
+        )
+    return control, estimation, terminal
 
 
 def memory_estimate(n: int, outputs: int) -> float:

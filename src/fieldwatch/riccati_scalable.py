@@ -61,17 +61,22 @@ from typing import Any
 import numpy as np
 from scipy.integrate import DOP853
 
+from .budget import OutOfTimeError
 from .errors import NonFiniteError, invalid
-from .problem import Problem, as_array, as_float
-from .riccati import Evaluation, _check_span, _check_t_eval
-from .trajectory import Path, path_from_samples
+from .problem import Problem
+from .riccati import Evaluation, cost_parts, prepare
+from .trajectory import Path
 
 #: stability boundary of DOP853 on the negative real axis is about 6.4
 _STABLE_H_RHO = 6.0
 
 
-class DeadlineError(RuntimeError):
-    """The evaluator's ``deadline`` passed before the integration ended."""
+class DeadlineError(OutOfTimeError):
+    """The evaluator's ``deadline`` passed before the integration ended.
+
+    An :class:`~fieldwatch.budget.OutOfTimeError`, as the judge's: whoever
+    handles a time limit in one evaluator handles it in both.
+    """
 
 
 def evaluate_scalable(
@@ -133,18 +138,10 @@ def evaluate_scalable(
     NonFiniteError
         Σ or the cost overflowed (a ``RuntimeError``).
     """
-    rtol = as_float(rtol, "rtol", positive=True)
-    atol = None if atol is None else as_float(atol, "atol", positive=True)
-    start_tol = as_float(start_tol, "start_tol", nonneg=True)
-    if t_eval is not None:
-        t_eval = _check_t_eval(problem, t_eval, start_tol)
+    run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
     if max_steps is not None and (isinstance(max_steps, bool) or not int(max_steps) >= 1):
         raise invalid("max_steps", f"must be a positive integer or None; got {max_steps!r}")
-    if not isinstance(path, Path):
-        path = path_from_samples(path, p, u)
-    elif p is not None or u is not None:
-        raise TypeError("pass samples (t, p[, u]) or a Path, not both")
-    _check_span(problem, path, start_tol)
+    path = run.path
 
     n = problem.n
     nn = n * n
@@ -152,7 +149,6 @@ def evaluate_scalable(
     a_diag = np.diag(A).copy()
     diagonal_A = not np.any(A - np.diag(a_diag))
     norm_A = float(np.max(np.abs(a_diag))) if diagonal_A else float(np.linalg.norm(A, 2))
-    running = problem.cost == "running"
     t0, tf = problem.t0, problem.tf
     rho_max = [0.0]  # largest stiffness bound seen
 
@@ -177,19 +173,10 @@ def evaluate_scalable(
             rho_max[0] = rho
         return dy
 
-    t_out = path.knots if t_eval is None else as_array(t_eval, "t_eval").reshape(-1)
-    t_out = np.unique(np.clip(t_out, t0, tf))  # ends just outside: merged
-    ends_at_tf = t_out.size > 0 and t_out[-1] == tf
-    t_int = t_out if ends_at_tf else np.append(t_out, tf)
-    scale = max(
-        float(np.max(np.abs(problem.Sigma0))),
-        float(np.max(np.abs(Q))) / max(float(np.max(np.abs(A))), 1e-3),
-    )
-    atol = rtol * scale if atol is None else atol
-    max_step = float(min(problem.duration / 20, 4.0 * np.median(np.diff(path.knots))))
+    t_out, t_int, atol = run.t_out, run.t_int, run.atol
     y0 = np.concatenate([problem.Sigma0.reshape(-1), [0.0]])
     atol_vec = np.concatenate([np.full(nn, atol), [atol * max(problem.duration, 1.0)]])
-    solver = DOP853(rhs, t0, y0, tf, rtol=rtol, atol=atol_vec, max_step=max_step)
+    solver = DOP853(rhs, t0, y0, tf, rtol=run.rtol, atol=atol_vec, max_step=run.max_step)
     with np.errstate(over="ignore", invalid="ignore"):  # rejected trial stages may overflow
         Y = _march(solver, t_int, max_steps, rho_max)
     if not np.all(np.isfinite(Y)):
@@ -208,9 +195,9 @@ def evaluate_scalable(
         )
     Sigma = Sigma_all[:k]
     trace = np.einsum("ij,kij->k", M, Sigma)
-    control = problem.control_weight * path.control_energy()
-    estimation = float(Y[-1, nn]) if running else 0.0
-    terminal = 0.0 if running else float(np.vdot(M, Sigma_all[-1]))
+    control, estimation, terminal = cost_parts(
+        problem, path, Y[-1, nn], np.vdot(M, Sigma_all[-1])
+    )
     return Evaluation(
         cost=control + estimation + terminal,
         control_cost=control,
