@@ -434,9 +434,15 @@ def _check_memory(problem: Problem, grid) -> None:
     """Refuse, before allocating, a grid whose reverse pass would not fit in memory."""
     n, N = problem.n, grid.N
     sigma = 8.0 * n * n
-    # checkpoints (one Σ per block) and one block's residuals, a few copies each, and
-    # a screening batch of Σs
-    needed = 6 * sigma * (grid.blocks + grid.block) + 4 * sigma * _screen_chunk(n, N) + 64e6
+    # checkpoints (one Σ per block) and one block's residuals, a few copies each, a
+    # screening batch of Σs, and the answer's Σ at every node (the evaluator's states,
+    # their symmetrised copy, the Solution's)
+    needed = (
+        6 * sigma * (grid.blocks + grid.block)
+        + 4 * sigma * _screen_chunk(n, N)
+        + 3 * sigma * (N + 1)
+        + 64e6
+    )
     check_memory(
         needed,
         f"the gradient method's reverse pass (n = {n}, {N} steps)",
@@ -643,7 +649,7 @@ def _unrecosted(problem: Problem, dc, d: _Descent, records, why: str, clock) -> 
         t=dc.t,
         p=p,
         u=d.u,
-        Sigma=np.full((dc.t.size, problem.n, problem.n), nan),
+        Sigma=np.broadcast_to(nan, (dc.t.size, problem.n, problem.n)),  # a view: no memory
         trace_MSigma=np.full(dc.t.size, nan),
         cost=nan,
         control_cost=nan,
@@ -725,10 +731,7 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
         u=ev.u,
         Sigma=ev.Sigma,
         trace_MSigma=ev.trace_MSigma,
-        cost=ev.cost,
-        control_cost=ev.control_cost,
-        estimation_cost=ev.estimation_cost,
-        terminal_cost=ev.terminal_cost,
+        **ev.parts(),
         verification=verification,
         diagnostics={
             "candidates": records,
