@@ -142,6 +142,7 @@ class _Objective:
         self.N = dc.grid.N
         self.scale = math.sqrt(dc.dt * problem.control_weight)
         self.weight = 0.0  # speed penalty weight (domain and speed limit together)
+        self.seconds = 0.0  # the slowest evaluation so far (see _Guarded)
         s, dt, K = self.scale, dc.dt, dc.grid.N + 1
         u_max = problem.u_max
         self.mode = (
@@ -236,20 +237,22 @@ class _Guarded:
     """``obj.value_and_grad`` that refuses to start an evaluation it cannot finish in time.
 
     It keeps the cheapest point evaluated (L-BFGS-B's line search only accepts
-    decrease, so that is also its current iterate) and the slowest evaluation's
-    duration, the estimate of the next one.
+    decrease, so that is also its current iterate). The estimate of the next
+    evaluation is the slowest one so far on this grid (``obj.seconds``, kept
+    across descents), at least ``estimate``.
     """
 
     def __init__(self, obj: _Objective, deadline: float | None, estimate: float):
-        self.obj, self.deadline, self.seconds = obj, deadline, estimate
+        self.obj, self.deadline = obj, deadline
+        obj.seconds = max(obj.seconds, estimate)
         self.best: tuple[float, np.ndarray, np.ndarray] | None = None
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         start = time.perf_counter()
-        if self.deadline is not None and start + self.seconds > self.deadline:
+        if self.deadline is not None and start + self.obj.seconds > self.deadline:
             raise _DeadlineError
         J, g = self.obj.value_and_grad(x)
-        self.seconds = max(self.seconds, time.perf_counter() - start)
+        self.obj.seconds = max(self.obj.seconds, time.perf_counter() - start)
         if self.best is None or J < self.best[0]:
             self.best = (J, np.array(x), g)
         return J, g
