@@ -16,8 +16,8 @@ import argparse
 import json
 import time
 
-from fieldwatch.scenario import load_scenario
-from fieldwatch.solvers.direct import solve_direct
+from fieldwatch.app.scenario import load_scenario
+from fieldwatch.methods.direct import solve_direct
 
 
 def main(argv: list[str] | None = None) -> int:

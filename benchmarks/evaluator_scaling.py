@@ -24,11 +24,11 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from fieldwatch.field import Domain, RBFBasis  # noqa: E402
-from fieldwatch.problem import Problem  # noqa: E402
-from fieldwatch.riccati import evaluate  # noqa: E402
-from fieldwatch.riccati_scalable import evaluate_scalable  # noqa: E402
-from fieldwatch.trajectory import path_from_callables  # noqa: E402
+from fieldwatch.model.field import Domain, RBFBasis  # noqa: E402
+from fieldwatch.model.problem import Problem  # noqa: E402
+from fieldwatch.model.riccati import evaluate  # noqa: E402
+from fieldwatch.model.riccati_scalable import evaluate_scalable  # noqa: E402
+from fieldwatch.model.trajectory import path_from_callables  # noqa: E402
 
 
 def grid_problem(side: int, dense: bool, seed: int = 0) -> Problem:

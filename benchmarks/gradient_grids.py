@@ -7,7 +7,7 @@
 
 Cases: the basis grids n = 9, 25, 49, 100 at tf = 20 (``benchmarks/scenarios/grid-*.toml``)
 and n = 25 at tf = 100 (``grid-5x5-tf100.toml``). Each run of
-:func:`fieldwatch.solvers.gradient.solve_gradient` (default settings) happens in a fresh
+:func:`fieldwatch.methods.gradient.solve_gradient` (default settings) happens in a fresh
 Python process, so its peak memory (``ru_maxrss``) is its own; inside it the solve is
 instrumented, not changed:
 
@@ -17,13 +17,13 @@ instrumented, not changed:
   solve's other times exclude it;
 - **screening**: ``DiscreteCost.batch_value`` (the starts costed at once);
 - **descent**: ``_descend`` (L-BFGS-B), and within it ``_Objective.value_and_grad``;
-- **evaluator**: ``judge`` (Radau for n ≤ 12, :func:`fieldwatch.riccati_scalable.
+- **evaluator**: ``judge`` (Radau for n ≤ 12, :func:`fieldwatch.model.riccati_scalable.
   evaluate_scalable` above), which re-costs each level's answer.
 
-J of every baseline patrol (:mod:`fieldwatch.baselines`, as ``fieldwatch compare`` runs them)
-is measured in its own process with a time budget; for n > 12 its final cost is the scalable
-evaluator's (the baselines call the judge, Radau, which cannot run there), the same evaluator
-that costs the gradient method's answer.
+J of every baseline patrol (:mod:`fieldwatch.methods.baselines`, as ``fieldwatch compare``
+runs them) is measured in its own process with a time budget; for n > 12 its final cost is
+the scalable evaluator's (the baselines call the judge, Radau, which cannot run there), the
+same evaluator that costs the gradient method's answer.
 
 The machine is shared: with each run the script records ``os.getloadavg()`` and the CPU that
 other processes used during it (``/proc/stat`` less the child's own CPU time); a run during
@@ -232,9 +232,9 @@ def child_gradient(case: str) -> dict[str, Any]:
     import jax.monitoring
     import numpy as np
 
-    import fieldwatch.solvers.gradient as grad
-    import fieldwatch.solvers.gradient_cost as grad_cost
-    from fieldwatch.scenario import load_scenario
+    import fieldwatch.methods.gradient as grad
+    import fieldwatch.methods.gradient_cost as grad_cost
+    from fieldwatch.app.scenario import load_scenario
 
     imported = time.perf_counter() - t_start
     start = time.perf_counter()
@@ -342,10 +342,10 @@ def child_gradient(case: str) -> dict[str, Any]:
 
 def child_baseline(case: str, name: str) -> dict[str, Any]:
     """One baseline's J; for n > 12 its final cost by the scalable evaluator."""
-    import fieldwatch.baselines as bl
-    from fieldwatch.riccati_scalable import evaluate_scalable
-    from fieldwatch.scenario import load_scenario
-    from fieldwatch.solvers.gradient import RADAU_MAX_N
+    import fieldwatch.methods.baselines as bl
+    from fieldwatch.app.scenario import load_scenario
+    from fieldwatch.methods.gradient import RADAU_MAX_N
+    from fieldwatch.model.riccati_scalable import evaluate_scalable
 
     problem = load_scenario(str(scenario_path(case))).problem
     scalable = problem.n > RADAU_MAX_N
@@ -661,7 +661,8 @@ def report(doc: dict[str, Any]) -> str:
             "",
             "## J of the baseline patrols",
             "",
-            "Each baseline (`fieldwatch.baselines`, as `fieldwatch compare` runs them) in its own "
+            "Each baseline (`fieldwatch.methods.baselines`, as `fieldwatch compare` runs them) "
+            "in its own "
             "process with a time budget (default "
             f"{doc['baseline_budget']:g} s); for n > 12 its final cost is "
             "`evaluate_scalable`'s (the baselines' own judge, Radau, cannot run there). "

@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from fieldwatch.scenario import load_scenario  # noqa: E402
+from fieldwatch.app.scenario import load_scenario  # noqa: E402
 from test_output_safety import fake_solution  # noqa: E402
 from test_signals import check_interrupted_run, interrupt_solve  # noqa: E402
 

@@ -5,12 +5,12 @@
     python benchmarks/random_scenarios.py --only 5 17        # just these seeds
     python benchmarks/random_scenarios.py --from-json        # RANDOM.md again from RANDOM.json
 
-Scenarios are :func:`fieldwatch.random_scenarios.random_scenario` (seed). Each seed runs in
+Scenarios are :func:`fieldwatch.app.random_scenarios.random_scenario` (seed). Each seed runs in
 its own fresh Python process (one at a time: the machine is shared), which
 
-1. solves with ``fieldwatch.solvers.solve(scenario, method="auto", time_limit=...)`` (the
+1. solves with ``fieldwatch.methods.solve(scenario, method="auto", time_limit=...)`` (the
    default method; its J is the evaluator's, at ``VERIFY_RTOL``), then
-2. runs every baseline of :data:`fieldwatch.baselines.BASELINES` as ``fieldwatch compare``
+2. runs every baseline of :data:`fieldwatch.methods.baselines.BASELINES` as ``fieldwatch compare``
    does (``run_baseline``), but with the evaluator at the same tolerance, ``VERIFY_RTOL``,
    so that every J of a row comes from the same evaluator at the same accuracy.
 
@@ -73,10 +73,10 @@ def child(seed: int, time_limit: float, out: Path) -> None:
     """One seed: the solve, then every baseline; the record rewritten after each step."""
     import numpy as np
 
-    from fieldwatch.baselines import BASELINES, run_baseline
-    from fieldwatch.random_scenarios import random_scenario
-    from fieldwatch.solvers import solve
-    from fieldwatch.solvers.common import VERIFY_RTOL
+    from fieldwatch.app.random_scenarios import random_scenario
+    from fieldwatch.app.solve import solve_scenario as solve
+    from fieldwatch.methods.baselines import BASELINES, run_baseline
+    from fieldwatch.methods.verify import VERIFY_RTOL
 
     sc = random_scenario(seed)
     pr = sc.problem
@@ -340,8 +340,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.from_json:
         write_md(json.loads(OUT_JSON.read_text()))
         return 0
-    from fieldwatch.baselines import BASELINES
-    from fieldwatch.solvers.common import VERIFY_RTOL
+    from fieldwatch.methods.baselines import BASELINES
+    from fieldwatch.methods.verify import VERIFY_RTOL
 
     seeds = args.only if args.only else list(range(args.seeds))
     # the solve's limit, its compile and slack, and the six baselines (bounded by design)

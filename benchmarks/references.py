@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
 
-from fieldwatch.problem import Problem
-from fieldwatch.scenario import Guess
-from fieldwatch.solvers.common import verify_trajectory
+from fieldwatch.methods.guess import Guess
+from fieldwatch.methods.verify import verify_trajectory
+from fieldwatch.model.problem import Problem
 
 #: trapezoidal references: a cost re-computed by the evaluator within this of the NLP's own
 #: counts as verified (the transcription's own error is O(h²), far above the solvers' 1e-6)

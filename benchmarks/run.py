@@ -7,15 +7,15 @@ For each scenario (the paper's cases A, B, C and two larger ones,
 ``benchmarks/scenarios/grid-3x3.toml`` and ``grid-5x5.toml``) it measures the
 time to a verified solution and its J for
 
-- every fieldwatch method in ``fieldwatch.solvers.METHODS`` (through
-  ``fieldwatch.solvers.solve``, which verifies its own answer);
+- every fieldwatch method in ``fieldwatch.methods.METHODS`` (through
+  ``fieldwatch.methods.solve``, which verifies its own answer);
 - reference (a), the paper's method as a user would write it: ``solve_bvp`` on
   eq. (16), finite-difference Jacobians, the paper's guess and mesh
   (``references.paper_bvp``);
 - reference (b), a plain trapezoidal CasADi/IPOPT transcription started from
   the robot held at p0 (``references.trapezoid_nlp``);
 
-and, once per scenario, J of every baseline patrol (``fieldwatch.baselines``).
+and, once per scenario, J of every baseline patrol (``fieldwatch.methods.baselines``).
 
 Every run happens in a forked child of this process (same interpreter, same
 imported libraries), timed inside the child around the call alone, so that a
@@ -63,15 +63,16 @@ import casadi  # noqa: E402  (imported before forking, so no child pays for it)
 import references  # noqa: E402
 import scipy  # noqa: E402
 
-import fieldwatch.solvers as solvers  # noqa: E402
+import fieldwatch.methods as solvers  # noqa: E402
 
 # every solver module imported before forking, so that every run uses the code of the commit
 # recorded at the start, even if the working tree changes while the benchmark runs
-import fieldwatch.solvers.auto  # noqa: E402, F401
-import fieldwatch.solvers.direct  # noqa: E402, F401
-import fieldwatch.solvers.indirect  # noqa: E402, F401
-from fieldwatch.baselines import BASELINES, run_baseline  # noqa: E402
-from fieldwatch.scenario import load_scenario  # noqa: E402
+import fieldwatch.methods.auto  # noqa: E402, F401
+import fieldwatch.methods.direct  # noqa: E402, F401
+import fieldwatch.methods.indirect  # noqa: E402, F401
+from fieldwatch.app.scenario import load_scenario  # noqa: E402
+from fieldwatch.app.solve import solve_scenario  # noqa: E402
+from fieldwatch.methods.baselines import BASELINES, run_baseline  # noqa: E402
 
 SCENARIOS = {
     "paper-a": "paper-a",
@@ -220,11 +221,11 @@ def _execute(
     start = time.perf_counter()
     if kind == "fieldwatch":
         options = {}
-        if "time_limit" in inspect.signature(solvers.solve).parameters:
+        if "time_limit" in inspect.signature(solve_scenario).parameters:
             # the solver's own limit, so that it returns its best verified answer in the budget
             limit = FIELDWATCH_LIMIT * budget
             options["time_limit"] = limit if time_limit is None else min(time_limit, limit)
-        sol = solvers.solve(scenario, method=name, **options)
+        sol = solve_scenario(scenario, method=name, **options)
         seconds = time.perf_counter() - start
         out = {
             "outcome": "verified" if sol.success else "not converged",
@@ -482,7 +483,8 @@ def report(
     lines += [
         "## Time to a verified solution, and its J",
         "",
-        "J is always the evaluator's (`fieldwatch.riccati.evaluate` on the returned trajectory). "
+        "J is always the evaluator's (`fieldwatch.model.riccati.evaluate` on the returned "
+        "trajectory). "
         "ΔJ is J minus the best verified fieldwatch J on the scenario. The speed ratio is the "
         "reference's time over the fieldwatch method's (above 1: fieldwatch is faster).",
         "",
@@ -552,7 +554,8 @@ def report(
             "",
             "## Baseline patrols (one run each)",
             "",
-            "J of each baseline of `fieldwatch.baselines`; the last column says whether the best "
+            "J of each baseline of `fieldwatch.methods.baselines`; the last column says whether "
+            "the best "
             "verified solver J (fieldwatch or reference) is at or below every baseline's.",
             "",
             "| scenario | " + " | ".join(names) + " | best solver J | solver ≤ all baselines |",
@@ -631,7 +634,7 @@ def report(
         "",
         "## The set-ups",
         "",
-        "- **fieldwatch methods**: `fieldwatch.solvers.solve(scenario, method=m)` with default "
+        "- **fieldwatch methods**: `fieldwatch.solve(scenario, method=m)` with default "
         "settings and no hand-set guess (the scenario's `[guess]` is one candidate among its "
         "own), and `time_limit` = "
         f"{FIELDWATCH_LIMIT:g} × the budget unless the budgets table sets another (it then "
@@ -668,7 +671,7 @@ def main(argv: list[str] | None = None) -> int:
         "--methods",
         nargs="+",
         default=None,
-        help="fieldwatch methods (default: all of fieldwatch.solvers.METHODS)",
+        help="fieldwatch methods (default: all of fieldwatch.methods.METHODS)",
     )
     parser.add_argument("--no-references", action="store_true")
     parser.add_argument("--no-baselines", action="store_true")
@@ -731,7 +734,7 @@ def main(argv: list[str] | None = None) -> int:
         notes.append(
             f"fieldwatch methods available in this run: {', '.join(solvers.METHODS)}. "
             f"{' and '.join(missing)} {'is' if len(missing) == 1 else 'are'} not yet wired into "
-            "`fieldwatch.solvers.solve`; re-run `python benchmarks/run.py` once "
+            "`fieldwatch.methods.solve`; re-run `python benchmarks/run.py` once "
             f"{'it is' if len(missing) == 1 else 'they are'} to add "
             f"{'its' if len(missing) == 1 else 'their'} rows."
         )

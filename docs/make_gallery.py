@@ -28,8 +28,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+from fieldwatch.app.plot import load_run, plot_uncertainty_panels  # noqa: E402
 from fieldwatch.errors import InputError  # noqa: E402
-from fieldwatch.plot import load_run, plot_uncertainty_panels  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 CASES = ("paper-a", "paper-b", "paper-c")
@@ -42,7 +42,7 @@ def solve_case(case: str, run_dir: Path, timeout: float) -> str | None:
     cmd = [
         sys.executable,
         "-c",
-        "import sys; from fieldwatch.cli import main; sys.exit(main())",
+        "import sys; from fieldwatch.app.cli import main; sys.exit(main())",
         "solve",
         case,
         "--out",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from fieldwatch.scenario import load_scenario
+from fieldwatch.app.scenario import load_scenario
 
 
 @pytest.fixture(scope="session")
@@ -25,6 +25,6 @@ def paper_c():
 @pytest.fixture(scope="session")
 def paper_c_orbit(paper_c):
     """paper-c's periodic loop of least average cost (about 20 s)."""
-    from fieldwatch.solvers.periodic import solve_periodic
+    from fieldwatch.methods.periodic import solve_periodic
 
     return solve_periodic(paper_c.problem, radii=(0.4,), periods=(1.5,))

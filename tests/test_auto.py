@@ -12,9 +12,9 @@ import time
 
 import pytest
 
-from fieldwatch.solvers import gradient, indirect
-from fieldwatch.solvers.auto import POLISH_MAX_N, solve_auto
-from fieldwatch.solvers.common import STATUS_TIME_LIMIT
+from fieldwatch.methods import gradient, indirect
+from fieldwatch.methods.auto import POLISH_MAX_N, solve_auto
+from fieldwatch.methods.verify import STATUS_TIME_LIMIT
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def gradient_a(paper_a):
 def no_baselines(request, monkeypatch):
     """The fakes below stand in for the gradient stage alone: no baseline patrols first."""
     if "real_baselines" not in request.keywords:
-        monkeypatch.setattr("fieldwatch.solvers.auto.BASELINE_STARTS", ())
+        monkeypatch.setattr("fieldwatch.methods.auto.BASELINE_STARTS", ())
 
 
 def _fake_gradient(answer, seen, seconds):
@@ -116,7 +116,7 @@ def test_large_and_constrained_problems_are_not_polished(monkeypatch, paper_a, g
     sol = solve_auto(paper_a.problem.replace(u_max=100.0))
     assert sol.diagnostics["path"] == "gradient (constraints: no PMP polish)"
     assert "first-order verified" in sol.message
-    monkeypatch.setattr("fieldwatch.solvers.auto.POLISH_MAX_N", 0)
+    monkeypatch.setattr("fieldwatch.methods.auto.POLISH_MAX_N", 0)
     sol = solve_auto(paper_a.problem)
     assert sol.diagnostics["path"].startswith("gradient (n = 1 > 0")
     assert POLISH_MAX_N >= 9  # the 3×3 grid is polished
@@ -124,7 +124,7 @@ def test_large_and_constrained_problems_are_not_polished(monkeypatch, paper_a, g
 
 @pytest.mark.real_baselines
 def test_baselines_start_the_gradient_and_bound_the_answer(paper_b):
-    from fieldwatch.baselines import run_baseline
+    from fieldwatch.methods.baselines import run_baseline
 
     sol = solve_auto(paper_b.problem)
     assert sol.success, sol.message
@@ -137,11 +137,11 @@ def test_baselines_start_the_gradient_and_bound_the_answer(paper_b):
 
 @pytest.mark.real_baselines
 def test_a_cheaper_baseline_is_returned_unverified(monkeypatch, paper_a, gradient_a):
-    from fieldwatch.baselines import run_baseline
+    from fieldwatch.methods.baselines import run_baseline
 
     worse = dataclasses.replace(gradient_a, cost=gradient_a.cost * 1.05)
     monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(worse, {}, 0.0))
-    monkeypatch.setattr("fieldwatch.solvers.auto.BASELINE_STARTS", ("best-spot",))
+    monkeypatch.setattr("fieldwatch.methods.auto.BASELINE_STARTS", ("best-spot",))
     sol = solve_auto(paper_a.problem)
     assert not sol.success and "baseline 'best-spot'" in sol.message
     assert sol.cost == pytest.approx(run_baseline(paper_a.problem, "best-spot").cost, rel=1e-6)
@@ -157,7 +157,7 @@ def test_the_top_level_solve_takes_a_problem_a_scenario_or_a_name(paper_a, monke
         seen.append((scenario.problem.name, kwargs["method"], kwargs.get("time_limit")))
         return "result"
 
-    monkeypatch.setattr("fieldwatch.solvers.solve", fake)
+    monkeypatch.setattr("fieldwatch.app.solve.solve_scenario", fake)
     assert fw.solve(paper_a.problem, time_limit=5) == "result"
     assert fw.solve(paper_a, method="gradient") == "result"
     assert fw.solve("paper-b") == "result"

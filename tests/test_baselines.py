@@ -13,13 +13,13 @@ import json
 import numpy as np
 import pytest
 
-from fieldwatch import baselines as bl
-from fieldwatch.cli import main
+from fieldwatch.app.cli import main
+from fieldwatch.app.solve import solve_scenario as solve
 from fieldwatch.errors import InputError
-from fieldwatch.riccati import evaluate
-from fieldwatch.solution import Solution
-from fieldwatch.solvers import solve
-from fieldwatch.trajectory import path_from_samples
+from fieldwatch.methods import baselines as bl
+from fieldwatch.methods.result import Solution
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.trajectory import path_from_samples
 
 #: tolerance of the re-costs in these tests (the baselines report the default, 1e-11)
 CHECK_RTOL = 1e-9
@@ -230,7 +230,8 @@ def test_compare_table_and_plot(capsys, tmp_path):
 
 
 def test_compare_records_failing_solvers_as_rows(monkeypatch, capsys):
-    import fieldwatch.solvers as solvers
+    import fieldwatch.app.compare as compare_module
+    import fieldwatch.app.solve as solving
 
     def fake_solve(scenario, *, method, **kw):
         if method == "raises":
@@ -238,8 +239,8 @@ def test_compare_records_failing_solvers_as_rows(monkeypatch, capsys):
         sol = bl.stay(scenario.problem, rtol=1e-6)
         return Solution(**{**sol.__dict__, "method": method, "success": False, "message": "nope"})
 
-    monkeypatch.setattr(solvers, "METHODS", ("raises", "unverified"))
-    monkeypatch.setattr(solvers, "solve", fake_solve)
+    monkeypatch.setattr(compare_module, "solver_methods", lambda: ("raises", "unverified"))
+    monkeypatch.setattr(solving, "solve_scenario", fake_solve)
     code = main(["compare", "paper-a", "--methods", "stay", "raises", "unverified", "--json"])
     out, err = capsys.readouterr()
     assert code == 0
@@ -275,7 +276,8 @@ def test_compare_usage_error_exits_2(capsys):
 
 
 def test_compare_passes_its_time_limit_to_every_solver_method(monkeypatch, capsys):
-    import fieldwatch.solvers as solvers
+    import fieldwatch.app.compare as compare_module
+    import fieldwatch.app.solve as solving
 
     seen = {}
 
@@ -283,8 +285,8 @@ def test_compare_passes_its_time_limit_to_every_solver_method(monkeypatch, capsy
         seen[method] = time_limit
         return bl.stay(scenario.problem, rtol=1e-6)
 
-    monkeypatch.setattr(solvers, "METHODS", ("first", "second"))
-    monkeypatch.setattr(solvers, "solve", fake_solve)
+    monkeypatch.setattr(compare_module, "solver_methods", lambda: ("first", "second"))
+    monkeypatch.setattr(solving, "solve_scenario", fake_solve)
     argv = ["compare", "paper-a", "--methods", "stay", "first", "second", "--json", "--quiet"]
     assert main([*argv, "--time-limit", "7.5"]) == 0
     assert seen == {"first": 7.5, "second": 7.5}

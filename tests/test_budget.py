@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from fieldwatch import budget as B  # noqa: N812
+from fieldwatch.app.scenario import load_scenario
+from fieldwatch.app.solve import solve_scenario as solve
 from fieldwatch.budget import Budget, OutOfTimeError, TooLargeError
-from fieldwatch.riccati import evaluate
-from fieldwatch.scenario import load_scenario
-from fieldwatch.solvers import collocation as Co  # noqa: N812
-from fieldwatch.solvers import direct as D  # noqa: N812
-from fieldwatch.solvers import solve
-from fieldwatch.solvers.indirect import solve_indirect
+from fieldwatch.methods import collocation as Co  # noqa: N812
+from fieldwatch.methods import direct as D  # noqa: N812
+from fieldwatch.methods.indirect import solve_indirect
+from fieldwatch.model.riccati import evaluate
 
 PAPER_A = load_scenario("paper-a")
 STILL_GUESS = """
@@ -31,7 +31,7 @@ p = [8.0, 10.0]
 
 
 def _toml(name: str, base: str, **subs: str) -> str:
-    from fieldwatch.scenario import scenario_to_toml
+    from fieldwatch.app.scenario import scenario_to_toml
 
     text = scenario_to_toml(load_scenario(base))
     lines = []
@@ -289,7 +289,7 @@ def test_direct_says_when_its_last_iterate_could_not_be_re_costed(monkeypatch):
 
 
 def test_cli_direct_refuses_500_centres_in_one_line(grid500, tmp_path, capsys):
-    from fieldwatch.cli import main
+    from fieldwatch.app.cli import main
 
     start = time.perf_counter()
     args = ["solve", grid500, "--method", "direct", "--time-limit", "30", "--quiet"]
@@ -302,7 +302,7 @@ def test_cli_direct_refuses_500_centres_in_one_line(grid500, tmp_path, capsys):
 @pytest.mark.slow
 def test_cli_auto_on_500_centres_ends_within_its_time_limit(grid500, tmp_path, capsys):
     """The gradient method runs at n = 500 (O(n²) per step) but not in 20 s: one line, exit 1."""
-    from fieldwatch.cli import main
+    from fieldwatch.app.cli import main
 
     start = time.perf_counter()
     code = main(["solve", grid500, "--time-limit", "20", "--quiet", "--out", str(tmp_path / "r")])

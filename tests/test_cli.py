@@ -14,11 +14,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fieldwatch import __version__, toml_io
-from fieldwatch.cli import main
-from fieldwatch.riccati import evaluate
-from fieldwatch.scenario import load_scenario, parse_scenario, scenario_to_dict
-from fieldwatch.trajectory import path_from_samples
+from fieldwatch import __version__
+from fieldwatch.app import toml_io
+from fieldwatch.app.cli import main
+from fieldwatch.app.scenario import load_scenario, parse_scenario, scenario_to_dict
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.trajectory import path_from_samples
 
 
 def _run(capsys, *argv):
@@ -245,7 +246,7 @@ def test_evaluate_json_of_an_overflowing_trajectory_fails_in_one_line(capsys, tm
 
 
 def test_json_is_written_with_finite_numbers_only():
-    from fieldwatch.cli import _json
+    from fieldwatch.app.cli import _json
     from fieldwatch.errors import NonFiniteError
 
     assert json.loads(_json({"J": 1.5})) == {"J": 1.5}

@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from fieldwatch.cli import main
-from fieldwatch.riccati import evaluate
-from fieldwatch.scenario import load_scenario, scenario_to_toml
-from fieldwatch.solution import load_solution
+from fieldwatch.app.cli import main
+from fieldwatch.app.scenario import load_scenario, scenario_to_toml
+from fieldwatch.methods.result import load_solution
+from fieldwatch.model.riccati import evaluate
 
 
 def test_solve_paper_a_writes_a_verified_run(tmp_path, capsys):
@@ -112,7 +112,7 @@ def _feed(printer, clock_values):
 
 
 def test_ipopt_iterations_share_one_updating_line_on_a_terminal():
-    from fieldwatch.cli import _ProgressPrinter
+    from fieldwatch.app.cli import _ProgressPrinter
 
     stream = _Stream(tty=True)
     _feed(_ProgressPrinter(False, stream), [0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
@@ -126,7 +126,7 @@ def test_ipopt_iterations_share_one_updating_line_on_a_terminal():
 
 
 def test_ipopt_iterations_are_thinned_in_a_log_and_quiet_prints_nothing():
-    from fieldwatch.cli import ITERATION_LINE_EVERY, _ProgressPrinter
+    from fieldwatch.app.cli import ITERATION_LINE_EVERY, _ProgressPrinter
 
     stream = _Stream(tty=False)
     step = 0.4 * ITERATION_LINE_EVERY
@@ -143,8 +143,8 @@ def test_ipopt_iterations_are_thinned_in_a_log_and_quiet_prints_nothing():
 
 def test_the_printer_knows_the_direct_solvers_iteration_messages(paper_a):
     """The messages the real direct solver sends: iterations match, the others do not."""
-    from fieldwatch.cli import _ITERATION
-    from fieldwatch.solvers.direct import solve_direct
+    from fieldwatch.app.cli import _ITERATION
+    from fieldwatch.methods.direct import solve_direct
 
     messages = []
     solve_direct(paper_a.problem, starts=["line-0"], progress=messages.append)
@@ -161,8 +161,8 @@ def _fake(problem, **changes):
     """A small solution of ``problem`` (a straight flight, re-costed by the evaluator)."""
     import dataclasses
 
-    from fieldwatch.solution import Solution
-    from fieldwatch.trajectory import path_from_samples
+    from fieldwatch.methods.result import Solution
+    from fieldwatch.model.trajectory import path_from_samples
 
     t = np.linspace(problem.t0, problem.tf, 21)
     p = problem.p0 + np.outer(t - problem.t0, [0.5, 0.25])
@@ -225,9 +225,11 @@ UNVERIFIED_FIRST_ORDER = {
 
 def _use_solver(monkeypatch, make):
     """``fieldwatch solve`` gets ``make(problem)`` instead of solving."""
-    import fieldwatch.solvers
+    import fieldwatch.app.solve
 
-    monkeypatch.setattr(fieldwatch.solvers, "solve", lambda scenario, **kw: make(scenario.problem))
+    monkeypatch.setattr(
+        fieldwatch.app.solve, "solve_scenario", lambda scenario, **kw: make(scenario.problem)
+    )
 
 
 def test_a_best_found_unverified_answer_is_written_and_plotted_exit_1(
@@ -311,7 +313,7 @@ def test_no_recosted_trajectory_writes_nothing(tmp_path, monkeypatch, capsys, ch
 
 
 def test_the_summary_says_which_verification_and_prints_its_figures(tmp_path, paper_a):
-    from fieldwatch.cli import solve_summary
+    from fieldwatch.app.cli import solve_summary
 
     pr = paper_a.problem
     pmp = {
@@ -379,7 +381,7 @@ OPTIMA = [
 
 
 def test_optima_lines():
-    from fieldwatch.cli import OPTIMA_SHOWN, STARTS_SHOWN, optima_lines
+    from fieldwatch.app.cli import OPTIMA_SHOWN, STARTS_SHOWN, optima_lines
 
     assert optima_lines({}) == [] and optima_lines({"optima": []}) == []
     assert optima_lines(None) == [] and optima_lines({"candidates": GRADIENT_CANDIDATES}) == []
@@ -420,8 +422,8 @@ def test_a_time_limit_that_cuts_the_gradient_solve_writes_its_best(tmp_path, cap
     takes about 8 s on a quiet machine, so tf = 1000 s (10,000 steps) is cut
     well before it ends.
     """
-    from fieldwatch.baselines import stay
     from fieldwatch.budget import Budget
+    from fieldwatch.methods.baselines import stay
 
     text = scenario_to_toml(paper_b).replace("tf = 10.0", "tf = 1000.0")
     assert "tf = 1000.0" in text

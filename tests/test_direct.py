@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from fieldwatch.field import Domain, RBFBasis
-from fieldwatch.pmp import NecessaryConditions
-from fieldwatch.problem import Problem
-from fieldwatch.solvers import direct as D  # noqa: N812
-from fieldwatch.solvers.direct import solve_direct
-from fieldwatch.solvers.indirect import sweep_guess
-from fieldwatch.trajectory import path_from_samples
+from fieldwatch.methods import direct as D  # noqa: N812
+from fieldwatch.methods.direct import solve_direct
+from fieldwatch.methods.indirect import sweep_guess
+from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.pmp import NecessaryConditions
+from fieldwatch.model.problem import Problem
+from fieldwatch.model.trajectory import path_from_samples
 
 PAPER_A_J = 2791.4712  # indirect solver: fly to (20, 25), arrive after ~4.5 s
 PAPER_A_STAY_J = 2855.97  # the stationary point "robot held at p0"
@@ -169,7 +169,7 @@ def test_direct_and_indirect_agree_on_cost_path_and_costates(sol_a, paper_a):
     """The two methods, independent transcriptions of the same problem, meet at one optimum."""
     from scipy.interpolate import CubicSpline
 
-    from fieldwatch.solvers.indirect import solve_indirect
+    from fieldwatch.methods.indirect import solve_indirect
 
     ind = solve_indirect(paper_a.problem)
     assert ind.success, ind.message
@@ -264,7 +264,7 @@ def test_information_form_gives_the_same_answer(paper_a, sol_a):
 
 
 def test_solution_saves_and_reloads(sol_a, tmp_path):
-    from fieldwatch.solution import load_solution
+    from fieldwatch.methods.result import load_solution
 
     back = load_solution(sol_a.save(tmp_path / "run"))
     assert back.cost == sol_a.cost and back.method == "direct"
@@ -323,7 +323,7 @@ def test_time_limit_lists_the_starts_not_tried(paper_b):
 def test_deadline_stops_ipopt(paper_a):
     import time
 
-    from fieldwatch.solvers import collocation as Co  # noqa: N812
+    from fieldwatch.methods import collocation as Co  # noqa: N812
 
     pr = paper_a.problem
     sch = Co.radau_scheme(3)

@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import dblquad
 
 from fieldwatch.errors import InputError
-from fieldwatch.field import Domain, RBFBasis, gram_quadrature, pointwise_variance
+from fieldwatch.model.field import Domain, RBFBasis, gram_quadrature, pointwise_variance
 
 SQUARE = Domain(x=(0.0, 35.0), y=(0.0, 35.0))
 WIDE = Domain(x=(10.0, 50.0), y=(0.0, 35.0))

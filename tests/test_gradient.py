@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fieldwatch.field import Domain, RBFBasis
-from fieldwatch.problem import Problem
-from fieldwatch.riccati import evaluate
-from fieldwatch.solvers.gradient import solve_gradient
-from fieldwatch.solvers.gradient_cost import DiscreteCost, make_grid
-from fieldwatch.trajectory import path_from_samples
+from fieldwatch.methods.gradient import solve_gradient
+from fieldwatch.methods.gradient_cost import DiscreteCost, make_grid
+from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.problem import Problem
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.trajectory import path_from_samples
 
 
 def _coupled(cost: str = "running") -> Problem:
@@ -118,7 +118,7 @@ def test_sigma_stays_positive_definite_under_extreme_parameters():
 
 
 def test_solves_paper_b_to_the_indirect_optimum(paper_b):
-    from fieldwatch.solvers.indirect import solve_indirect
+    from fieldwatch.methods.indirect import solve_indirect
 
     sol = solve_gradient(paper_b.problem)
     assert sol.success, sol.message
@@ -207,7 +207,7 @@ def test_progress_has_iteration_lines(paper_a):
 def test_a_too_coarse_grid_is_refined_until_the_answer_verifies(paper_b):
     """20 steps: J_Δ is off by far more than any cost check allows; the answer is kept and
     refined (Δt halved) until it verifies, at the optimum, not discarded."""
-    from fieldwatch.solvers.indirect import solve_indirect
+    from fieldwatch.methods.indirect import solve_indirect
 
     sol = solve_gradient(paper_b.problem, steps=20)
     assert sol.success, sol.message

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from fieldwatch.app.scenario import Scenario, load_scenario
+from fieldwatch.app.solve import solve_scenario as solve
 from fieldwatch.errors import InputError, SolverError
-from fieldwatch.field import Domain, RBFBasis
-from fieldwatch.problem import Problem
-from fieldwatch.riccati import evaluate
-from fieldwatch.scenario import Scenario, load_scenario
-from fieldwatch.solvers import solve
-from fieldwatch.solvers.indirect import Candidate, solve_indirect, transfer_path
+from fieldwatch.methods.indirect import Candidate, solve_indirect, transfer_path
+from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.problem import Problem
+from fieldwatch.model.riccati import evaluate
 
 
 def check_verified(sol, problem=None):
@@ -175,8 +175,8 @@ def test_time_limit_stops_a_running_solve_bvp():
 
 def test_a_failing_candidate_is_recorded_and_the_search_goes_on(monkeypatch):
     """Issue 11: candidate 1's verified answer was thrown away when candidate 2 raised."""
-    from fieldwatch.solvers import indirect
-    from fieldwatch.solvers.indirect import plain_candidates
+    from fieldwatch.methods import indirect
+    from fieldwatch.methods.indirect import plain_candidates
 
     problem = load_scenario("paper-a").problem
     straight, stay = plain_candidates(problem)[1], plain_candidates(problem)[0]
@@ -201,7 +201,7 @@ def test_a_failing_candidate_is_recorded_and_the_search_goes_on(monkeypatch):
 
 
 def test_every_candidate_failing_names_each_one(monkeypatch):
-    from fieldwatch.solvers import indirect
+    from fieldwatch.methods import indirect
 
     def boom(pr, cand, *args, **kwargs):
         raise np.linalg.LinAlgError(f"singular at {cand.label}")
@@ -216,7 +216,7 @@ def test_every_candidate_failing_names_each_one(monkeypatch):
 
 def test_a_candidate_whose_verification_runs_out_of_time_is_recorded(monkeypatch):
     from fieldwatch.budget import OutOfTimeError
-    from fieldwatch.solvers import indirect
+    from fieldwatch.methods import indirect
 
     def late(*args, **kwargs):
         raise OutOfTimeError("the evaluator's Riccati integration stopped by the time limit")
@@ -231,7 +231,7 @@ def test_a_candidate_whose_verification_runs_out_of_time_is_recorded(monkeypatch
 
 
 def test_max_nodes_is_capped_to_what_fits_in_memory(monkeypatch):
-    from fieldwatch.solvers import indirect
+    from fieldwatch.methods import indirect
 
     problem = load_scenario("paper-a").problem  # 6 unknowns per node
     monkeypatch.setattr(indirect, "memory_limit", lambda: 150.0 * 36 * 1000)  # 1000 nodes fit

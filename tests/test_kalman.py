@@ -7,10 +7,11 @@ import pytest
 from scipy.integrate import quad_vec
 from scipy.linalg import expm, solve_continuous_lyapunov
 
-from fieldwatch.cli import main
+from fieldwatch.app.cli import main
+from fieldwatch.app.csv_io import read_readings_csv, write_readings_csv
 from fieldwatch.errors import InputError, NonFiniteError
-from fieldwatch.field import Domain, RBFBasis
-from fieldwatch.kalman import (
+from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.kalman import (
     VAN_LOAN_REACH,
     Readings,
     _van_loan,
@@ -18,10 +19,8 @@ from fieldwatch.kalman import (
     discretize,
     estimate,
     field_error,
-    read_readings_csv,
-    write_readings_csv,
 )
-from fieldwatch.problem import Problem
+from fieldwatch.model.problem import Problem
 
 
 def _scalar_problem(**kw) -> Problem:
@@ -336,7 +335,7 @@ def test_bad_estimate_input():
         estimate(pr, ok, gain_scale=0.0)
     with pytest.raises(InputError, match=r"x0_mean must have shape \(1,\)"):
         estimate(pr, ok, x0_mean=[0.0, 1.0])
-    with pytest.raises(InputError, match="readings must be a fieldwatch.kalman.Readings"):
+    with pytest.raises(InputError, match="readings must be a fieldwatch.model.kalman.Readings"):
         estimate(pr, {"t": [1.5]})
     with pytest.raises(InputError, match="times must be >= t0 = 1.0"):
         estimate(pr, ok).at([0.0])

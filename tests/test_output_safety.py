@@ -18,14 +18,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import fieldwatch.solvers
+import fieldwatch.app.solve
 from fieldwatch import rundir
-from fieldwatch.cli import main
+from fieldwatch.app.cli import main
+from fieldwatch.app.scenario import load_scenario, scenario_to_toml
 from fieldwatch.errors import InputError
-from fieldwatch.riccati import evaluate
-from fieldwatch.scenario import load_scenario, scenario_to_toml
-from fieldwatch.solution import Solution, load_solution
-from fieldwatch.trajectory import path_from_samples
+from fieldwatch.methods.result import Solution, load_solution
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.trajectory import path_from_samples
 
 RUN_NAMES = [".fieldwatch-run", "scenario.toml", "solution.json", "solution.npz", "trajectory.csv"]
 
@@ -76,7 +76,7 @@ def fake_solver(monkeypatch) -> list[str]:
         calls.append(scenario.name)
         return fake_solution(scenario.problem)
 
-    monkeypatch.setattr(fieldwatch.solvers, "solve", solve)
+    monkeypatch.setattr(fieldwatch.app.solve, "solve_scenario", solve)
     return calls
 
 
@@ -404,8 +404,8 @@ def test_fuzzed_out_paths_never_delete_anything(tmp_path_factory, paper_a, out):
     cwd = os.getcwd()
     os.chdir(work)
     calls = []
-    original = fieldwatch.solvers.solve
-    fieldwatch.solvers.solve = lambda scenario, **kw: (
+    original = fieldwatch.app.solve.solve_scenario
+    fieldwatch.app.solve.solve_scenario = lambda scenario, **kw: (
         calls.append(1) or fake_solution(scenario.problem)
     )
     try:
@@ -416,7 +416,7 @@ def test_fuzzed_out_paths_never_delete_anything(tmp_path_factory, paper_a, out):
         with redirect_stderr(err), redirect_stdout(StringIO()):
             status = main(["solve", "paper-a", "--quiet", f"--out={out}"])
     finally:
-        fieldwatch.solvers.solve = original
+        fieldwatch.app.solve.solve_scenario = original
         os.chdir(cwd)
     after = snapshot(root)
     lines = err.getvalue().strip().splitlines()

@@ -5,7 +5,7 @@ solve, the 200 s NLP, and the evaluator's re-costing of the answer). The
 polish by the indirect method (another two minutes, and 113k BVP nodes) is
 measured in ``benchmarks/``; here the direct answer is checked against
 independent truth: the evaluator, the costs of simpler paths, and the
-periodic loop that :mod:`fieldwatch.solvers.periodic` finds on its own.
+periodic loop that :mod:`fieldwatch.methods.periodic` finds on its own.
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fieldwatch.baselines import BASELINES, run_baseline
-from fieldwatch.riccati import evaluate
-from fieldwatch.solvers.direct import solve_direct
-from fieldwatch.trajectory import path_from_callables
+from fieldwatch.methods.baselines import BASELINES, run_baseline
+from fieldwatch.methods.direct import solve_direct
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.trajectory import path_from_callables
 
 pytestmark = pytest.mark.slow  # minutes: the 200 s solve and its baselines
 

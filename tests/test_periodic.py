@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_continuous_are
 
+from fieldwatch.app.scenario import load_scenario
 from fieldwatch.errors import InputError
-from fieldwatch.riccati import evaluate
-from fieldwatch.scenario import load_scenario
-from fieldwatch.solvers.periodic import solve_periodic
-from fieldwatch.trajectory import path_from_callables
+from fieldwatch.methods.periodic import solve_periodic
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.trajectory import path_from_callables
 
 
 @pytest.fixture(scope="module")

@@ -17,11 +17,8 @@ from matplotlib import animation  # noqa: E402
 from matplotlib.colors import to_rgba  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from fieldwatch.cli import main  # noqa: E402
-from fieldwatch.errors import InputError  # noqa: E402
-from fieldwatch.field import pointwise_variance  # noqa: E402
-from fieldwatch.kalman import estimate  # noqa: E402
-from fieldwatch.plot import (  # noqa: E402
+from fieldwatch.app.cli import main  # noqa: E402
+from fieldwatch.app.plot import (  # noqa: E402
     MAX_FRAMES,
     Run,
     animate,
@@ -40,7 +37,10 @@ from fieldwatch.plot import (  # noqa: E402
     sample_field,
     uncertainty,
 )
-from fieldwatch.simulate import simulate  # noqa: E402
+from fieldwatch.errors import InputError  # noqa: E402
+from fieldwatch.model.field import pointwise_variance  # noqa: E402
+from fieldwatch.model.kalman import estimate  # noqa: E402
+from fieldwatch.model.simulation import simulate  # noqa: E402
 
 GALLERY_SCRIPT = Path(__file__).resolve().parents[1] / "docs" / "make_gallery.py"
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from fieldwatch.pmp import Layout, NecessaryConditions
-from fieldwatch.scenario import load_scenario
-from fieldwatch.symmetric import basis_matrices, pack, unpack
+from fieldwatch.app.scenario import load_scenario
+from fieldwatch.model.pmp import Layout, NecessaryConditions
+from fieldwatch.model.symmetric import basis_matrices, pack, unpack
 
 
 def random_state(problem, k, seed):

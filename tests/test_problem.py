@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from fieldwatch.errors import InputError
-from fieldwatch.field import Domain, RBFBasis
-from fieldwatch.problem import Problem, as_array, as_float, as_matrix, as_vector
+from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.problem import Problem, as_array, as_float, as_matrix, as_vector
 
 
 def _kwargs(**changes):
@@ -178,7 +178,7 @@ def test_huge_matrices_do_not_overflow_into_acceptance():
 
 def test_limits_are_what_the_docstring_says_and_the_edges_are_accepted():
     """Values just inside the limits load; the paper's scales are far inside."""
-    from fieldwatch.problem import LIMIT, RESOLUTION, SIGMA_RANGE
+    from fieldwatch.model.problem import LIMIT, RESOLUTION, SIGMA_RANGE
 
     assert (LIMIT, SIGMA_RANGE, RESOLUTION) == (1e100, (1e-6, 1e6), 1e-9)
     doc = Problem.__doc__

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fieldwatch.app.random_scenarios import random_problem, random_scenario
+from fieldwatch.app.scenario import parse_scenario, scenario_to_toml
 from fieldwatch.errors import InputError
-from fieldwatch.problem import Problem
-from fieldwatch.random_scenarios import random_problem, random_scenario
-from fieldwatch.scenario import parse_scenario, scenario_to_toml
+from fieldwatch.model.problem import Problem
 
 SEEDS = range(100)
 ARRAYS = ("A", "Q", "R", "Sigma0", "p0", "t0", "tf", "control_weight", "estimation_weight")
@@ -75,7 +75,7 @@ def test_mix_of_features(problems):
 def test_costs_of_order_1e2_to_1e4(problems):
     """The estimation weight makes the never-measured cost J0 ~ logU(300, 30000); staying
     at p0 (readings lower Σ) costs less."""
-    from fieldwatch.baselines import screen_costs
+    from fieldwatch.methods.baselines import screen_costs
 
     far = 1e6  # no basis function reaches here: C = 0, no readings
     for pr in problems:

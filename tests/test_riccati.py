@@ -8,11 +8,11 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov
 
 from fieldwatch.errors import InputError, NonFiniteError
-from fieldwatch.field import Domain, RBFBasis
-from fieldwatch.problem import Problem
-from fieldwatch.riccati import evaluate, riccati_jacobian, riccati_rhs
-from fieldwatch.symmetric import pack, packed_size, unpack
-from fieldwatch.trajectory import path_from_callables, path_from_samples
+from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.problem import Problem
+from fieldwatch.model.riccati import evaluate, riccati_jacobian, riccati_rhs
+from fieldwatch.model.symmetric import pack, packed_size, unpack
+from fieldwatch.model.trajectory import path_from_callables, path_from_samples
 
 
 def _still(problem, p=None):
@@ -296,7 +296,7 @@ def test_outputs(paper_b):
     pr = paper_b.problem.replace(tf=2.0)
     t = np.linspace(0, 2.0, 7)
     p = pr.p0 + np.outer(t, [3.0, -1.0])
-    ev = evaluate(pr, t, p)  # samples instead of a Path
+    ev = evaluate(pr, t, p)  # samples instead of a Trajectory
     ev2 = evaluate(pr, path_from_samples(t, p))
     assert ev.cost == ev2.cost
     np.testing.assert_array_equal(ev.t, t)
@@ -385,7 +385,7 @@ def test_an_overflowing_cost_is_a_non_finite_error(paper_b):
     assert 1e195 < evaluate(pr, t, p).cost < 1e203
     fast = path_from_callables(
         lambda s: np.tile(pr.p0, (len(s), 1)), lambda s: np.full((len(s), 2), 1e200), pr.t0, pr.tf
-    )  # a Path whose u is not its ṗ: ∫ ½‖u‖² overflows
+    )  # a Trajectory whose u is not its ṗ: ∫ ½‖u‖² overflows
     with pytest.raises(NonFiniteError, match="control energy .* overflows"):
         evaluate(pr, fast)
     assert issubclass(NonFiniteError, RuntimeError)  # the CLI's exit 1

@@ -8,11 +8,11 @@ from pathlib import Path as FilePath
 import numpy as np
 import pytest
 
+from fieldwatch.app.scenario import load_scenario
 from fieldwatch.errors import InputError
-from fieldwatch.riccati import evaluate
-from fieldwatch.riccati_scalable import DeadlineError, evaluate_scalable
-from fieldwatch.scenario import load_scenario
-from fieldwatch.trajectory import path_from_callables, path_from_samples
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.riccati_scalable import DeadlineError, evaluate_scalable
+from fieldwatch.model.trajectory import path_from_callables, path_from_samples
 
 GRID_3X3 = FilePath(__file__).parents[1] / "benchmarks" / "scenarios" / "grid-3x3.toml"
 

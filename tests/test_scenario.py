@@ -10,9 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fieldwatch import toml_io
-from fieldwatch.errors import ScenarioError
-from fieldwatch.scenario import (
+from fieldwatch.app import toml_io
+from fieldwatch.app.scenario import (
     Ellipse,
     Guess,
     builtin_names,
@@ -21,6 +20,7 @@ from fieldwatch.scenario import (
     scenario_to_dict,
     scenario_to_toml,
 )
+from fieldwatch.errors import ScenarioError
 
 BUILTINS = ["paper-a", "paper-b", "paper-c"]
 
@@ -413,7 +413,7 @@ def test_deeply_nested_toml_is_a_malformed_file_not_a_numerical_failure(text, tm
         parse_scenario(text, source="deep.toml")
     f = tmp_path / "deep.toml"
     f.write_text(text)
-    from fieldwatch.cli import main
+    from fieldwatch.app.cli import main
 
     assert main(["show", str(f)]) == 2
     err = capsys.readouterr().err

@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 from fieldwatch import interrupts, rundir
-from fieldwatch.cli import main
-from fieldwatch.solution import load_solution
+from fieldwatch.app.cli import main
+from fieldwatch.methods.result import load_solution
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_output_safety import fake_solution, fake_solver, hidden  # noqa: E402
@@ -98,7 +98,7 @@ def test_deferred_holds_a_signal_to_its_end():
 
 def test_sigint_inside_ipopt_ends_the_whole_direct_solve(paper_a):
     """Before: the start was reported as finished, the other starts ran, exit 0."""
-    from fieldwatch.solvers import solve
+    from fieldwatch.app.solve import solve_scenario as solve
 
     seen = []
 
@@ -114,7 +114,7 @@ def test_sigint_inside_ipopt_ends_the_whole_direct_solve(paper_a):
 
 
 def test_sigterm_in_the_evaluator_ends_the_solve(paper_a):
-    from fieldwatch.solvers import solve
+    from fieldwatch.app.solve import solve_scenario as solve
 
     seen = []
 
@@ -210,7 +210,7 @@ def test_a_failed_swap_puts_the_old_run_back(old_run, paper_a, monkeypatch):
 
 # --------------------------------------------------------------------------- subprocess
 
-ENTRY = "from fieldwatch.cli import entry; entry()"
+ENTRY = "from fieldwatch.app.cli import entry; entry()"
 
 #: the same command with its save slowed down and announced, so that a signal can be
 #: sent while the run is written ("[test] saving") or swapped in ("[test] renaming")

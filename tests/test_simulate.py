@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 from scipy.special import ndtri
 
-from fieldwatch.cli import main
+from fieldwatch.app.cli import main
+from fieldwatch.app.csv_io import read_readings_csv, write_readings_csv
+from fieldwatch.app.scenario import scenario_to_toml
+from fieldwatch.app.simulate import write_outputs
 from fieldwatch.errors import InputError, NonFiniteError
-from fieldwatch.kalman import estimate, read_readings_csv, write_readings_csv
-from fieldwatch.riccati import evaluate
-from fieldwatch.scenario import scenario_to_toml
-from fieldwatch.simulate import (
+from fieldwatch.methods.result import Solution
+from fieldwatch.model.kalman import estimate
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.simulation import (
     _Progress,
     default_dt,
     filter_covariance,
@@ -22,10 +25,8 @@ from fieldwatch.simulate import (
     simulate,
     summary,
     time_grid,
-    write_outputs,
 )
-from fieldwatch.solution import Solution
-from fieldwatch.trajectory import path_from_samples
+from fieldwatch.model.trajectory import path_from_samples
 
 
 def _patrol(problem, knots: int = 201):
@@ -255,7 +256,7 @@ def test_bad_paths(paper_b):
     short = path_from_samples([0.0, 5.0], [pr.p0, pr.p0])
     with pytest.raises(InputError, match=r"path must span the horizon \[t0, tf\] = \[0.0, 10.0\]"):
         simulate(pr, short)
-    with pytest.raises(InputError, match="path must be a fieldwatch.Path or None; got list"):
+    with pytest.raises(InputError, match="path must be a fieldwatch.Trajectory or None; got list"):
         simulate(pr, [[0, 0]])
     elsewhere = path_from_samples([0.0, 10.0], [[30.0, 20.0], [30.0, 20.0]])
     with pytest.raises(InputError, match=r"trajectory must start at p0 = \[25.0, 25.0\]"):
@@ -366,7 +367,7 @@ def test_cli_bad_run_directories(tmp_path, capsys):
 
 
 def scenario_to_toml_builtin(name: str) -> str:
-    from fieldwatch.scenario import load_scenario
+    from fieldwatch.app.scenario import load_scenario
 
     return scenario_to_toml(load_scenario(name))
 
@@ -377,7 +378,7 @@ def scenario_to_toml_builtin(name: str) -> str:
 def test_a_grid_too_fine_for_memory_is_refused_before_allocating(paper_b, monkeypatch):
     import time
 
-    import fieldwatch.simulate as simulate_module
+    import fieldwatch.model.simulation as simulate_module
 
     pr = paper_b.problem
     monkeypatch.setattr(simulate_module, "machine_memory", lambda: 1e9)  # 0.5 GB allowed

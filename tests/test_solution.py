@@ -7,11 +7,12 @@ import json
 import numpy as np
 import pytest
 
+from fieldwatch.app.csv_io import read_trajectory_csv
+from fieldwatch.app.scenario import parse_scenario, scenario_to_dict, scenario_to_toml
 from fieldwatch.errors import InputError
-from fieldwatch.riccati import evaluate
-from fieldwatch.scenario import parse_scenario, scenario_to_dict, scenario_to_toml
-from fieldwatch.solution import ARRAY_NAMES, COST_KEYS, Solution, load_solution
-from fieldwatch.trajectory import path_from_samples, read_trajectory_csv
+from fieldwatch.methods.result import ARRAY_NAMES, COST_KEYS, Solution, load_solution
+from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.trajectory import path_from_samples
 
 
 def _solution(problem, *, costates=True, tag=0.0):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fieldwatch.symmetric import (
+from fieldwatch.model.symmetric import (
     duplication,
     pack,
     packed_size,

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fieldwatch import toml_io
+from fieldwatch.app import toml_io
 
 
 def test_format_value():

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from numpy.polynomial import Polynomial
 
+from fieldwatch.app.csv_io import read_trajectory_csv
 from fieldwatch.errors import InputError
-from fieldwatch.trajectory import path_from_callables, path_from_samples, read_trajectory_csv
+from fieldwatch.model.trajectory import path_from_callables, path_from_samples
 
 # a cubic path p(t) = (X(t), Y(t)): cubic splines reproduce it exactly
 X = Polynomial([1.0, 2.0, -0.5, 0.1])

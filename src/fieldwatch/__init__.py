@@ -2,39 +2,59 @@
 
 Implements and extends Lan & Schwager, "A Variational Approach to Trajectory
 Planning for Persistent Monitoring of Spatiotemporal Fields" (ACC 2014).
+
+Three rings, each importing only inward:
+
+- :mod:`fieldwatch.model`: the mathematics (field, problem, evaluator, conditions, filter);
+- :mod:`fieldwatch.methods`: the solvers and baselines behind one contract;
+- :mod:`fieldwatch.app`: scenario files, run directories, command line, pictures.
+
+Below them, shared by all: :mod:`.errors`, :mod:`.budget` (time and memory),
+:mod:`.interrupts` (signals) and :mod:`.rundir` (run directories written safely).
 """
 
 from .errors import InputError as InputError
 from .errors import ScenarioError as ScenarioError
 from .errors import SolverError as SolverError
-from .field import Domain as Domain
-from .field import RBFBasis as RBFBasis
-from .field import gram_quadrature as gram_quadrature
-from .field import pointwise_variance as pointwise_variance
-from .problem import Problem as Problem
-from .riccati import Evaluation as Evaluation
-from .riccati import evaluate as evaluate
-from .trajectory import Path as Path
-from .trajectory import path_from_callables as path_from_callables
-from .trajectory import path_from_samples as path_from_samples
+from .methods import REGISTRY as REGISTRY
+from .methods import Solution as Solution
+from .methods import Status as Status
+from .methods.result import load_solution as load_solution
+from .model.field import Domain as Domain
+from .model.field import RBFBasis as RBFBasis
+from .model.field import gram_quadrature as gram_quadrature
+from .model.field import pointwise_variance as pointwise_variance
+from .model.problem import Problem as Problem
+from .model.riccati import Evaluation as Evaluation
+from .model.riccati import evaluate as evaluate
+from .model.trajectory import Trajectory as Trajectory
+from .model.trajectory import path_from_callables as path_from_callables
+from .model.trajectory import path_from_samples as path_from_samples
 
 __version__ = "0.1.0"
 
 
-def solve(problem_or_scenario, method: str = "auto", **options):
-    """Solve a problem with a named method; returns a :class:`~fieldwatch.solution.Solution`.
+def solve(problem_or_scenario, method: str = "auto", **options) -> Solution:
+    """Solve a problem with a named method; returns a :class:`~fieldwatch.methods.result.Solution`.
 
     Parameters
     ----------
     problem_or_scenario : Problem, Scenario or str
-        A :class:`Problem`, a :class:`~fieldwatch.scenario.Scenario`, or a
+        A :class:`Problem`, a :class:`~fieldwatch.app.scenario.Scenario`, or a
         built-in name or scenario file (loaded with
-        :func:`~fieldwatch.scenario.load_scenario`).
+        :func:`~fieldwatch.app.scenario.load_scenario`). A scenario's own
+        ``[solver]`` and ``[guess]`` settings are used.
     method : str
-        One of :data:`fieldwatch.solvers.METHODS` (default ``"auto"``).
+        A name in :data:`fieldwatch.REGISTRY` (default ``"auto"``): a solver
+        or a baseline patrol.
     **options
-        ``tol``, ``max_nodes``, ``time_limit``, ``verbose``, ``progress``, as
-        :func:`fieldwatch.solvers.solve` takes them.
+        ``tol``, ``max_nodes``, ``time_limit``, ``verbose``, ``progress``
+        (:class:`fieldwatch.methods.Options`).
+
+    Raises
+    ------
+    InputError
+        Unknown method or option, a value out of range, or a bad scenario.
 
     Examples
     --------
@@ -44,8 +64,8 @@ def solve(problem_or_scenario, method: str = "auto", **options):
         sol.success, sol.message, sol.cost
         sol.save("runs/mine")
     """
-    from .scenario import Scenario, load_scenario
-    from .solvers import solve as solve_scenario
+    from .app.scenario import Scenario, load_scenario
+    from .app.solve import solve_scenario
 
     if isinstance(problem_or_scenario, Problem):
         scenario = Scenario(problem=problem_or_scenario)

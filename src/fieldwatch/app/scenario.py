@@ -1,0 +1,384 @@
+"""Scenario files (TOML): one file fully describes a problem, plus optional extras.
+
+A scenario file has these tables (``*`` = required)::
+
+    name = "paper-a"                 # optional, default: the file's stem
+    description = "..."              # optional
+    [domain]*      x = [x0, x1], y = [y0, y1]
+    [basis]*       centres = [[x, y], ...], sigma = σ_c, K = 1.0 (optional)
+    [dynamics]*    A = scalar or matrix, Q = scalar or matrix (SPD)
+    [sensor]*      R = noise intensity (> 0)
+    [initial]*     p0 = [x, y], Sigma0 = scalar or matrix (SPD)
+    [horizon]*     t0 = 0.0 (optional), tf
+    [cost]         kind = "running" | "terminal", control_weight, estimation_weight
+    [constraints]  u_max = speed limit, stay_in_domain = true | false
+    [guess]        p = [x, y] or { centre, radii, omega, phase }, lam, Sigma, Lam
+    [plot]         times = [t, ...]
+    [solver]       max_nodes, initial_nodes, tol
+
+A scalar where a matrix is expected means ``s·I``. Unknown keys, missing
+keys, wrong shapes and invalid values raise :class:`~fieldwatch.errors.ScenarioError`
+naming the key and the value. The built-in scenarios ``paper-a``, ``paper-b``
+and ``paper-c`` are the paper's three cases (``docs/model.md``).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, ScenarioError, invalid
+from ..methods.guess import Ellipse, Guess
+from ..model.field import Domain, RBFBasis
+from ..model.problem import LIMIT, Problem, as_array, as_float, as_matrix, as_vector
+from ..rundir import check_run_name
+from . import toml_io
+
+BUILTIN_PACKAGE = "fieldwatch.scenarios"
+
+# scenario key of each Problem parameter, for re-wording the problem's own errors
+_PROBLEM_KEYS = {
+    "A": "dynamics.A",
+    "Q": "dynamics.Q",
+    "R": "sensor.R",
+    "Sigma0": "initial.Sigma0",
+    "p0": "initial.p0",
+    "t0": "horizon.t0",
+    "tf": "horizon.tf",
+    "cost": "cost.kind",
+    "control_weight": "cost.control_weight",
+    "estimation_weight": "cost.estimation_weight",
+    "u_max": "constraints.u_max",
+    "stay_in_domain": "constraints.stay_in_domain",
+    "name": "name",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A problem plus what a scenario file may add around it.
+
+    Attributes
+    ----------
+    problem : Problem
+    description : str
+    guess : Guess, optional
+        The scenario's own initial guess (the paper's, for the built-ins).
+    plot_times : tuple of float
+        Times of the panel figures (the paper's, for the built-ins).
+    solver : dict
+        Solver settings (``max_nodes``, ``initial_nodes``, ``tol``).
+    """
+
+    problem: Problem
+    description: str = ""
+    guess: Guess | None = None
+    plot_times: tuple[float, ...] = ()
+    solver: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.problem.name
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios."""
+    files = resources.files(BUILTIN_PACKAGE).iterdir()
+    return sorted(f.name[: -len(".toml")] for f in files if f.name.endswith(".toml"))
+
+
+def load_scenario(ref: str | FilePath) -> Scenario:
+    """A built-in scenario by name, or a scenario file by path.
+
+    Raises
+    ------
+    ScenarioError
+        No such built-in or file, or the file is malformed.
+    """
+    ref_str = str(ref)
+    if ref_str in builtin_names():
+        text = resources.files(BUILTIN_PACKAGE).joinpath(f"{ref_str}.toml").read_text("utf-8")
+        return parse_scenario(text, source=ref_str, default_name=ref_str)
+    path = FilePath(ref_str)
+    if not path.is_file():
+        raise ScenarioError(
+            f"scenario {ref_str!r}: no built-in scenario or file of that name "
+            f"(built-ins: {', '.join(builtin_names())})"
+        )
+    try:
+        text = path.read_text("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"scenario {ref_str!r}: cannot read the file: {exc}") from None
+    return parse_scenario(text, source=ref_str, default_name=path.stem)
+
+
+def parse_scenario(
+    text: str, source: str = "<scenario>", default_name: str = "scenario"
+) -> Scenario:
+    """A scenario from TOML text. Errors name ``source`` and the key."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and tables recursively
+        raise ScenarioError(f"{source}: malformed: arrays or tables nested too deeply") from None
+    try:
+        return _build(doc, default_name)
+    except RecursionError:  # a nested value checked element by element
+        raise ScenarioError(f"{source}: malformed: a value is nested too deeply") from None
+    except InputError as exc:
+        key = _PROBLEM_KEYS.get(exc.param, exc.param) if exc.param else None
+        where = f"{key} " if key else ""
+        raise ScenarioError(
+            f"{source}: {where}{exc.detail}", param=key, detail=exc.detail
+        ) from None
+
+
+_SECTIONS: dict[str, tuple[bool, set[str], set[str]]] = {
+    # name: (required, required keys, optional keys)
+    "domain": (True, {"x", "y"}, set()),
+    "basis": (True, {"centres", "sigma"}, {"K"}),
+    "dynamics": (True, {"A", "Q"}, set()),
+    "sensor": (True, {"R"}, set()),
+    "initial": (True, {"p0", "Sigma0"}, set()),
+    "horizon": (True, {"tf"}, {"t0"}),
+    "cost": (False, set(), {"kind", "control_weight", "estimation_weight"}),
+    "constraints": (False, set(), {"u_max", "stay_in_domain"}),
+    "guess": (False, {"p"}, {"lam", "Sigma", "Lam"}),
+    "plot": (False, set(), {"times"}),
+    "solver": (False, set(), {"max_nodes", "initial_nodes", "tol"}),
+}
+_TOP_KEYS = {"name", "description"}
+
+
+def _key(key: str) -> str:
+    """A key as TOML writes it: quoted and escaped unless bare, so messages stay on one line."""
+    return toml_io._bare_key(key)
+
+
+def _check_keys(doc: Mapping[str, Any]) -> None:
+    for key, value in doc.items():
+        if key in _TOP_KEYS:
+            if not isinstance(value, str):
+                raise invalid(key, f"must be a string; got {value!r}")
+            continue
+        if key not in _SECTIONS:
+            known = sorted(_TOP_KEYS | set(_SECTIONS))
+            raise invalid(_key(key), f"is not a known key (known: {', '.join(known)})")
+        if not isinstance(value, Mapping):
+            raise invalid(key, f"must be a table [{key}]; got {value!r}")
+    for section, (required, req_keys, opt_keys) in _SECTIONS.items():
+        if section not in doc:
+            if required:
+                raise invalid(section, "is missing: the table is required")
+            continue
+        table = doc[section]
+        for key in table:
+            if key not in req_keys | opt_keys:
+                known = ", ".join(sorted(req_keys | opt_keys))
+                raise invalid(
+                    f"{section}.{_key(key)}", f"is not a known key of [{section}] ({known})"
+                )
+        for key in sorted(req_keys):
+            if key not in table:
+                raise invalid(f"{section}.{key}", "is missing: the key is required")
+
+
+def _as_int(value: Any, param: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise invalid(param, f"must be a whole number; got {value!r}")
+    if value < minimum:
+        raise invalid(param, f"must be >= {minimum}; got {value!r}")
+    return value
+
+
+_SOLVER_KEYS: dict[str, Callable[[Any, str], Any]] = {
+    "max_nodes": lambda v, k: _as_int(v, k, 10),
+    "initial_nodes": lambda v, k: _as_int(v, k, 3),
+    "tol": lambda v, k: as_float(v, k, positive=True),
+}
+
+
+def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
+    _check_keys(doc)
+    d, b = doc["domain"], doc["basis"]
+    domain = Domain(x=_pair(d["x"], "domain.x"), y=_pair(d["y"], "domain.y"))
+    centres = as_array(b["centres"], "basis.centres")
+    basis = RBFBasis(centres=centres, sigma=b["sigma"], K=b.get("K", 1.0))
+    cost = doc.get("cost", {})
+    kind = cost.get("kind", "running")
+    if not isinstance(kind, str):
+        raise invalid("cost.kind", f"must be a string; got {kind!r}")
+    constraints = doc.get("constraints", {})
+    problem = Problem(
+        domain=domain,
+        basis=basis,
+        A=doc["dynamics"]["A"],
+        Q=doc["dynamics"]["Q"],
+        R=doc["sensor"]["R"],
+        Sigma0=doc["initial"]["Sigma0"],
+        p0=doc["initial"]["p0"],
+        t0=doc["horizon"].get("t0", 0.0),
+        tf=doc["horizon"]["tf"],
+        cost=kind,
+        control_weight=cost.get("control_weight", 1.0),
+        estimation_weight=cost.get("estimation_weight", 1.0),
+        u_max=constraints.get("u_max"),
+        stay_in_domain=constraints.get("stay_in_domain", False),
+        name=check_run_name(doc.get("name", default_name)),  # it names runs/<name>
+    )
+    guess = _build_guess(doc["guess"], problem.n) if "guess" in doc else None
+    plot_times: tuple[float, ...] = ()
+    if "times" in doc.get("plot", {}):
+        times = as_array(doc["plot"]["times"], "plot.times")
+        if times.ndim != 1:
+            raise invalid("plot.times", f"must be a list of times; got {times.tolist()}")
+        outside = times[(times < problem.t0) | (times > problem.tf)]
+        if outside.size:
+            raise invalid(
+                "plot.times",
+                f"must lie in [t0, tf] = [{problem.t0}, {problem.tf}]; got {outside.tolist()}",
+            )
+        plot_times = tuple(float(x) for x in times)
+    solver = {k: _SOLVER_KEYS[k](v, f"solver.{k}") for k, v in doc.get("solver", {}).items()}
+    return Scenario(
+        problem=problem,
+        description=doc.get("description", ""),
+        guess=guess,
+        plot_times=plot_times,
+        solver=solver,
+    )
+
+
+def _pair(value: Any, param: str) -> tuple[float, float]:
+    a = as_vector(value, 2, param)
+    return float(a[0]), float(a[1])
+
+
+def _build_guess(g: Mapping[str, Any], n: int) -> Guess:
+    p = g["p"]
+    if isinstance(p, Mapping):
+        allowed = {"centre", "radii", "omega", "phase"}
+        for key in p:
+            if key not in allowed:
+                raise invalid(
+                    f"guess.p.{_key(key)}", f"is not a known key ({', '.join(sorted(allowed))})"
+                )
+        for key in ("centre", "radii"):
+            if key not in p:
+                raise invalid(f"guess.p.{key}", "is missing: an ellipse needs centre and radii")
+        path: Any = Ellipse(
+            centre=as_vector(p["centre"], 2, "guess.p.centre"),
+            radii=as_vector(p["radii"], 2, "guess.p.radii"),
+            omega=as_float(p.get("omega", 1.0), "guess.p.omega"),
+            phase=as_float(p.get("phase", 0.0), "guess.p.phase"),
+        )
+    else:
+        path = as_vector(p, 2, "guess.p")
+    lam = as_vector(g["lam"], 2, "guess.lam") if "lam" in g else None
+    mats = {}
+    for key in ("Sigma", "Lam"):
+        if key in g:
+            S = as_matrix(g[key], n, f"guess.{key}")
+            if not np.allclose(S, S.T, rtol=1e-10, atol=0):
+                raise invalid(f"guess.{key}", f"must be symmetric; got {S.tolist()}")
+            mats[key] = S
+    parts = {"guess.lam": lam, **{f"guess.{k}": v for k, v in mats.items()}}
+    if isinstance(path, Ellipse):
+        parts.update({"guess.p.centre": path.centre, "guess.p.radii": path.radii})
+        parts.update({"guess.p.omega": path.omega, "guess.p.phase": path.phase})
+    else:
+        parts["guess.p"] = path
+    for param, value in parts.items():  # the model's range (Problem's LIMIT)
+        if value is not None and float(np.max(np.abs(value))) > LIMIT:
+            raise invalid(param, f"is too large: entries up to {LIMIT:g} in magnitude; got {value}")
+    return Guess(p=path, lam=lam, **mats)
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _matrix_value(S: np.ndarray) -> Any:
+    """A scalar when ``S = s·I``, else the nested list."""
+    S = np.asarray(S)
+    s = float(S[0, 0])
+    if np.array_equal(S, s * np.eye(S.shape[0])):
+        return s
+    return S.tolist()
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """The scenario as the nested dict a scenario file holds."""
+    pr = scenario.problem
+    doc: dict[str, Any] = {"name": pr.name}
+    if scenario.description:
+        doc["description"] = scenario.description
+    doc["domain"] = {"x": list(pr.domain.x), "y": list(pr.domain.y)}
+    doc["basis"] = {"centres": pr.basis.centres.tolist(), "sigma": pr.basis.sigma, "K": pr.basis.K}
+    doc["dynamics"] = {"A": _matrix_value(pr.A), "Q": _matrix_value(pr.Q)}
+    doc["sensor"] = {"R": pr.R}
+    doc["initial"] = {"p0": pr.p0.tolist(), "Sigma0": _matrix_value(pr.Sigma0)}
+    doc["horizon"] = {"t0": pr.t0, "tf": pr.tf}
+    doc["cost"] = {
+        "kind": pr.cost,
+        "control_weight": pr.control_weight,
+        "estimation_weight": pr.estimation_weight,
+    }
+    if pr.has_constraints:
+        cons: dict[str, Any] = {"stay_in_domain": bool(pr.stay_in_domain)}
+        if pr.u_max is not None:
+            cons["u_max"] = pr.u_max
+        doc["constraints"] = cons
+    g = scenario.guess
+    if g is not None:
+        if isinstance(g.p, Ellipse):
+            p: Any = {
+                "centre": g.p.centre.tolist(),
+                "radii": g.p.radii.tolist(),
+                "omega": g.p.omega,
+                "phase": g.p.phase,
+            }
+        else:
+            p = np.asarray(g.p).tolist()
+        guess: dict[str, Any] = {"p": p}
+        if g.lam is not None:
+            guess["lam"] = g.lam.tolist()
+        if g.Sigma is not None:
+            guess["Sigma"] = _matrix_value(g.Sigma)
+        if g.Lam is not None:
+            guess["Lam"] = _matrix_value(g.Lam)
+        doc["guess"] = guess
+    if scenario.plot_times:
+        doc["plot"] = {"times": list(scenario.plot_times)}
+    if scenario.solver:
+        doc["solver"] = dict(scenario.solver)
+    return doc
+
+
+_COMMENTS = {
+    "domain": "rectangle Q = [x0, x1] x [y0, y1]",
+    "basis": "Gaussian RBFs c_i(q) = K exp(-|q - q_i|^2 / (2 sigma^2)), eq. (1)",
+    "dynamics": "weights: dx/dt = A x + w, w ~ N(0, Q); a scalar s means s*I",
+    "sensor": "y = C(p) x + v, v ~ N(0, R)",
+    "initial": "robot start p0 and covariance Sigma(t0)",
+    "horizon": "t0 < tf",
+    "cost": 'kind = "running" (eq. 4) or "terminal" (eq. 5); M = estimation_weight * int C^T C',
+    "constraints": "not in the paper: speed limit |u| <= u_max, keep the robot in the domain",
+    "guess": "optional initial guess for the indirect solver (constant, or p as an ellipse)",
+    "plot": "times of the panel figures",
+    "solver": "solver settings",
+}
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The scenario as a TOML file a user can copy and edit (reads back identically)."""
+    return toml_io.dumps(scenario_to_dict(scenario), comments=_COMMENTS)

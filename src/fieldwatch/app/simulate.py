@@ -1,0 +1,156 @@
+"""``fieldwatch simulate`` and ``fieldwatch estimate``: what to run along, and the files written.
+
+The engine is :mod:`fieldwatch.model.simulation` (Monte Carlo of Theorem 1)
+and :func:`fieldwatch.model.kalman.estimate`; this module resolves the
+command's target (a run directory, or a scenario and a trajectory CSV) and
+writes its JSON, CSV and pictures.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+
+from ..errors import NonFiniteError, invalid
+from ..model.kalman import Estimate
+from ..model.problem import as_array
+from ..model.simulation import Simulation, flatten_numbers
+from ..model.trajectory import Trajectory, path_from_samples
+from .csv_io import read_trajectory_csv, write_readings_csv
+from .scenario import Scenario, load_scenario
+
+# --------------------------------------------------------------------------- the command line
+
+
+def resolve_target(
+    ref: str, trajectory: str | None = None
+) -> tuple[Scenario, Trajectory | None, str]:
+    """What ``fieldwatch simulate`` runs along: ``(scenario, path, label)``.
+
+    ``ref`` is a run directory (written by :meth:`fieldwatch.methods.result.Solution.save`:
+    its ``scenario.toml`` and trajectory are used), or a scenario name or file;
+    then ``trajectory`` is a CSV (``t,x,y[,ux,uy]``), or None for the robot
+    held at ``p0`` (path None).
+
+    Raises
+    ------
+    InputError
+        Missing or malformed files, or a trajectory given with a run directory.
+    """
+    from pathlib import Path as FilePath
+
+    from .runs import load_run
+
+    if FilePath(ref).is_dir():
+        if trajectory is not None:
+            raise invalid(
+                "--trajectory", f"cannot be combined with a run directory ({ref}): it has its own"
+            )
+        run = load_run(ref)
+        status = "verified" if run.solution.success else "NOT verified"
+        label = f"run directory {ref} ({run.solution.method}, {status})"
+        return run.scenario, run.path, f"{run.name}: along the solved trajectory of {label}"
+    scenario = load_scenario(ref)
+    if trajectory is not None:
+        t, p, u = read_trajectory_csv(trajectory)
+        return scenario, path_from_samples(t, p, u), f"{scenario.name}: along {trajectory}"
+    p0 = scenario.problem.p0.tolist()
+    return scenario, None, f"{scenario.name}: robot held at p0 = {p0}"
+
+
+def plot_times(scenario: Scenario, times: Any = None, end: float | None = None) -> np.ndarray:
+    """Times of the field panels: ``times``, else the scenario's, else 4 evenly spaced ones.
+
+    All must lie in ``[t0, end]`` (``end`` defaults to ``tf``).
+    """
+    pr = scenario.problem
+    end = pr.tf if end is None else end
+    if times is not None:
+        tau = as_array(list(times), "--times").reshape(-1)
+        bad = tau[(tau < pr.t0) | (tau > end)]
+        if tau.size == 0 or bad.size:
+            raise invalid("--times", f"must lie in [{pr.t0}, {end:g}]; got {tau.tolist()}")
+        return tau
+    own = np.array([t for t in scenario.plot_times if pr.t0 <= t <= end])
+    return own if own.size else np.linspace(pr.t0, end, 5)[1:]
+
+
+def write_outputs(out_dir, scenario: Scenario, sim: Simulation, times: Any, report: dict) -> list:
+    """Write ``error.png``, ``field.png``, ``simulation.csv``, ``readings.csv`` and
+    ``summary.json`` into ``out_dir``; returns the paths."""
+    from pathlib import Path as FilePath
+
+    from .plot.simulation import plot_error, plot_fields
+
+    # every number checked before any file is written
+    try:
+        text = json.dumps({"scenario": scenario.name, **report}, indent=2, allow_nan=False)
+    except ValueError:
+        bad = [k for k, v in flatten_numbers(report) if not np.isfinite(v)]
+        raise NonFiniteError(f"the simulation's summary is not finite: {', '.join(bad)}") from None
+    for name, a in (("P", sim.P), ("the measured error", sim.mean_error), ("x", sim.x)):
+        if not np.all(np.isfinite(a)):
+            raise NonFiniteError(f"the simulation overflowed: {name} is not finite")
+    out = FilePath(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise invalid("--out", f"cannot create {str(out)!r}: {exc}") from None
+    files = []
+    ax = plot_error(sim)
+    ax.figure.savefig(out / "error.png", dpi=120)
+    files.append(out / "error.png")
+    if sim.x.shape[1]:
+        plot_fields(scenario.problem, sim, times).savefig(out / "field.png", dpi=100)
+        files.append(out / "field.png")
+        write_readings_csv(out / "readings.csv", sim.sample(0))
+        files.append(out / "readings.csv")
+    lo, hi = sim.band(report["level"])
+    names = ["t", "predicted", "filter", "measured_mean", "band_low", "band_high", "standard_error"]
+    cols = [sim.t, sim.predicted, sim.filter_error, sim.mean_error, lo, hi, sim.standard_error]
+    if sim.predicted is None:  # no column rather than a column of NaN
+        del names[1], cols[1]
+    np.savetxt(
+        out / "simulation.csv",
+        np.column_stack(cols),
+        delimiter=",",
+        header=",".join(names),
+        comments="",
+        fmt="%.10g",
+    )
+    files.append(out / "simulation.csv")
+    (out / "summary.json").write_text(text + "\n", encoding="utf-8")
+    files.append(out / "summary.json")
+    return files
+
+
+def write_estimate_outputs(out_dir, scenario: Scenario, est: Estimate, times: Any) -> list:
+    """Write ``estimate.csv`` (``t,x,y,xhat_1..xhat_n,expected_error``) and ``field.png``.
+
+    ``expected_error`` is ``tr(M P)`` with ``M = ∫CᵀC``, the filter's own
+    expectation of ``∫_Q (φ̂ − φ)² dq`` (Theorem 1). Returns the paths.
+    """
+    from pathlib import Path as FilePath
+
+    from .plot.simulation import plot_estimate
+
+    out = FilePath(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise invalid("--out", f"cannot create {str(out)!r}: {exc}") from None
+    pr = scenario.problem
+    expected = np.einsum("ij,kji->k", pr.gram, est.P)
+    names = ",".join(f"xhat_{i + 1}" for i in range(pr.n))
+    np.savetxt(
+        out / "estimate.csv",
+        np.column_stack([est.t, est.p, est.xhat, expected]),
+        delimiter=",",
+        header=f"t,x,y,{names},expected_error",
+        comments="",
+        fmt="%.17g",
+    )
+    plot_estimate(pr, est, times).savefig(out / "field.png", dpi=100)
+    return [out / "estimate.csv", out / "field.png"]

@@ -1,0 +1,224 @@
+"""``--method auto`` (the default): the gradient method for the basin, the indirect to polish.
+
+0. where the problem is small, the baseline patrols ``BASELINE_STARTS``
+   (:mod:`fieldwatch.methods.baselines`): their paths join the gradient method's
+   starts, and the answer must be at or below their J (if one is cheaper, it
+   is returned, labelled not verified);
+1. :func:`~fieldwatch.methods.gradient.solve_gradient`: L-BFGS on the
+   controls with the exact adjoint gradient, from the plain starts, on grids
+   refined until the evaluator's J settles. Its cost per step grows like n²
+   (diagonal A), so it runs at any size, and every accepted step lowers J;
+   its verification is first order (the gradient vanishes).
+2. Where the problem has no constraints and is small (``n ≤ POLISH_MAX_N``),
+   its answer starts :func:`~fieldwatch.methods.indirect.polish`, which
+   solves the necessary conditions (16) to solve_bvp's tolerance: a
+   PMP-verified answer (Hamiltonian constant, ``u = −λ``, ``u(tf) = 0``).
+
+The polished answer is returned when it verifies and costs no more than the
+gradient one (to 1e-6 relative); otherwise the gradient answer, saying why
+and which verification it has. The chosen path and every candidate of both
+stages are in the diagnostics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from ..budget import Budget
+from ..model.problem import Problem
+from ..model.trajectory import path_from_samples
+from .contract import Method, Options
+from .result import Solution
+from .verify import COST_RTOL, STATUS_TIME_LIMIT, VERIFY_RTOL, Progress, Stopwatch, no_progress
+
+#: status of a result that is not verified (as the other methods')
+STATUS_NOT_VERIFIED = 2
+
+#: the PMP polish runs up to this many bases: its BVP has n(n+1) + 4 unknowns per
+#: mesh node and an n⁴ Jacobian block
+POLISH_MAX_N = 10
+#: the baseline patrols whose paths also start the gradient method, when the problem
+#: is small enough for them to be cheap (n ≤ BASELINE_MAX_N, horizon ≤ BASELINE_MAX_DURATION)
+BASELINE_STARTS = ("best-spot", "greedy", "random-loops", "loop")
+BASELINE_MAX_N = 25
+BASELINE_MAX_DURATION = 60.0
+#: they may use at most this fraction of the time limit
+BASELINE_TIME_SHARE = 0.25
+#: before a polish, the gradient method's refinement stops when J moves less than
+#: this (the polish, not the grid, then gives the last digits)
+TOL_BEFORE_POLISH = 1e-4
+
+
+def solve_auto(
+    problem: Problem,
+    *,
+    tol: float = 1e-6,
+    max_nodes: int | None = None,
+    time_limit: float | Budget | None = None,
+    progress: Progress | None = None,
+    gradient_options: dict | None = None,
+) -> Solution:
+    """The gradient method for the basin, then the indirect method to polish it.
+
+    Where the problem is small, the baseline patrols ``BASELINE_STARTS`` run
+    first: their paths join the gradient method's starts, and an answer
+    costlier than one of them gives way to it (returned not verified).
+
+    Parameters
+    ----------
+    problem : Problem
+    tol, max_nodes
+        For the indirect polish (solve_bvp).
+    time_limit : float or Budget, optional
+        Seconds for both stages together (one :class:`~fieldwatch.budget.Budget`,
+        shared): the gradient method gets all of it, the polish what is left (a
+        running solve_bvp is stopped when it is up).
+    progress : callable, optional
+    gradient_options : dict, optional
+        Keyword arguments for :func:`~fieldwatch.methods.gradient.solve_gradient`.
+
+    Returns
+    -------
+    Solution
+        ``method="auto"``; ``diagnostics["path"]`` says which stage's answer
+        it is, ``diagnostics["gradient"]`` and ``diagnostics["polish"]`` hold
+        both stages' records, ``diagnostics["baselines"]`` the baselines' J.
+    """
+    from . import gradient, indirect
+
+    progress = progress or no_progress
+    clock = Stopwatch()
+    budget = Budget.of(time_limit)
+    baselines = _baselines(problem, budget, progress)
+    progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
+    options = dict(gradient_options or {})
+    options.setdefault("time_limit", budget)
+    options.setdefault(
+        "extra_starts",
+        [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u)) for b in baselines],
+    )
+    if not problem.has_constraints and problem.n <= POLISH_MAX_N:
+        options.setdefault("tol", TOL_BEFORE_POLISH)
+    first = gradient.solve_gradient(problem, progress=progress, **options)
+    diagnostics: dict = {
+        "gradient": _stage_record(first),
+        "baselines": {b.method: b.cost for b in baselines},
+    }
+
+    def finish(sol: Solution, path: str, message: str) -> Solution:
+        diagnostics["path"] = path
+        # the basin search's candidates, as every method lists them
+        diagnostics["candidates"] = first.diagnostics.get("candidates", [])
+        diagnostics["chosen"] = first.diagnostics.get("chosen")
+        diagnostics["levels"] = first.diagnostics.get("levels", [])
+        diagnostics["optima"] = first.diagnostics.get("optima", [])
+        return dataclasses.replace(
+            sol,
+            method="auto",
+            message=message,
+            diagnostics=diagnostics,
+            wall_time=clock.elapsed,
+        )
+
+    diagnostics["polish"] = None
+    cheaper = [b for b in baselines if not b.cost >= first.cost]  # NaN J: any baseline
+    if cheaper:  # a start descended to it, so only discretisation error or a cut can do this
+        b = min(cheaper, key=lambda b: b.cost)
+        return finish(
+            dataclasses.replace(b, success=False, status=STATUS_NOT_VERIFIED),
+            f"baseline {b.method} (cheaper than the gradient answer)",
+            f"best found, optimality not verified: the baseline {b.method!r} (J = "
+            f"{b.cost:.10g}) is cheaper than the gradient method's answer ({first.message})",
+        )
+    if not first.cost == first.cost:  # NaN: no re-costed trajectory to polish
+        return finish(first, "gradient (not re-costed)", first.message)
+    if problem.has_constraints:
+        return finish(
+            first,
+            "gradient (constraints: no PMP polish)",
+            f"{first.message}; not polished: eq. (16) is for the unconstrained problem",
+        )
+    if problem.n > POLISH_MAX_N:
+        return finish(
+            first,
+            f"gradient (n = {problem.n} > {POLISH_MAX_N}: no PMP polish)",
+            f"{first.message}; not polished: n = {problem.n} bases is beyond the "
+            f"indirect method's size (n ≤ {POLISH_MAX_N})",
+        )
+    if budget.expired():
+        return finish(
+            first,
+            "gradient (time limit: no polish)",
+            f"{first.message}; not polished: the time limit of {budget.limit:g} s was used up",
+        )
+    progress("auto: polishing the gradient answer with the indirect method (solve_bvp)")
+    polished = indirect.polish(
+        problem, first, tol=tol, max_nodes=max_nodes, time_limit=budget, progress=progress
+    )
+    diagnostics["polish"] = _stage_record(polished)
+    if polished.success and polished.cost <= first.cost * (1 + COST_RTOL):
+        rel = abs(polished.cost - first.cost) / abs(first.cost)
+        return finish(
+            polished,
+            "gradient -> indirect polish",
+            f"PMP-verified: gradient J = {first.cost:.10g} polished to J = "
+            f"{polished.cost:.10g} ({rel:.1e} relative)",
+        )
+    if polished.success:
+        why = f"the polish found a costlier point (J = {polished.cost:.10g})"
+    elif polished.status == STATUS_TIME_LIMIT:
+        why = f"the polish was stopped by the time limit of {budget.limit:g} s"
+    else:
+        why = "the polish did not converge"
+    return finish(first, "gradient (polish rejected)", f"{first.message}; {why}")
+
+
+def _baselines(problem: Problem, budget: Budget, progress: Progress) -> list[Solution]:
+    """The baseline patrols of ``BASELINE_STARTS`` that fit the problem and the time."""
+    from .baselines import run_baseline
+
+    if problem.n > BASELINE_MAX_N or problem.duration > BASELINE_MAX_DURATION:
+        return []
+    out = []
+    for name in BASELINE_STARTS:
+        if budget.limit is not None and budget.elapsed > BASELINE_TIME_SHARE * budget.limit:
+            break
+        progress(f"auto: baseline {name} (a start, and a bound the answer must meet)")
+        try:
+            out.append(run_baseline(problem, name, rtol=VERIFY_RTOL))
+        except (RuntimeError, ValueError) as exc:  # a baseline is a start, not a requirement
+            progress(f"auto: baseline {name} failed ({type(exc).__name__}: {exc})")
+    return out
+
+
+def _stage_record(sol: Solution) -> dict:
+    return {
+        "method": sol.method,
+        "success": bool(sol.success),
+        "message": sol.message,
+        "cost": sol.cost,
+        "wall_time": sol.wall_time,
+        "verification": sol.verification,
+        "candidates": sol.diagnostics.get("candidates", []),
+    }
+
+
+def _run(problem: Problem, options: Options) -> Solution:
+    return solve_auto(
+        problem,
+        tol=options.get("tol", 1e-6),
+        max_nodes=options.max_nodes,
+        time_limit=options.time_limit,
+        progress=options.progress,
+    )
+
+
+METHODS = {
+    "auto": Method(
+        name="auto",
+        kind="solver",
+        summary="the default: the gradient method from many starts, polished by the indirect",
+        needs=("tol", "max_nodes", "time_limit", "progress"),
+        run=_run,
+    )
+}

@@ -1,0 +1,906 @@
+"""Baseline patrols: simple trajectories for any scenario, costed by the same evaluator.
+
+Each baseline builds one trajectory for a problem and returns it as a
+:class:`~fieldwatch.methods.result.Solution` whose cost is the evaluator's
+(:func:`fieldwatch.model.riccati.evaluate`, at its default accuracy):
+
+========================  ==================================================================
+``stay``                  the robot never moves from ``p0``
+``best-spot``             fly straight to one spot (rest to rest) and stay; spot and flight
+                          duration searched
+``loop``                  a closed loop through the basis centres (shortest order) at the
+                          constant speed that minimises J
+``lawnmower``             a boustrophedon sweep of the domain at the best constant speed
+``greedy``                feedback that lowers the rate of ``tr(MΣ)`` fastest, priced by the
+                          control effort (:func:`greedy`)
+``random-loops``          random search over closed loops (seeded), in the spirit of Lan &
+                          Schwager's sampling-based periodic planners
+========================  ==================================================================
+
+How the searches stay cheap. The evaluator integrates eq. (6) adaptively to
+``rtol = 1e-11``, which costs 0.5–2 s per path on cases A and B and up to
+minutes on case C (tf = 200, K = 30); a search of hundreds of candidates
+cannot afford it. Candidates are instead **screened** in batches by
+:func:`screen_costs`: the discrete Kalman covariance of readings averaged
+over equal steps, a Strang splitting of the Riccati equation (6) that is
+second order in the step and positive definite for any step (the prediction
+is the exact flow of ``Σ̇ = AΣ + ΣAᵀ + Q``, the update the exact flow of
+``Σ̇ = −ΣCᵀR⁻¹CΣ`` with ``C`` frozen). A first ranking of many candidates
+uses a coarse grid, the local refinement a fine one (:func:`screen_steps`;
+about 1e-5 relative on cases A and B, 1e-4–1e-3 on case C), and only the
+winner is **re-costed** by the evaluator: that is the reported cost. Every
+search screens a fixed number of candidates on a grid of bounded size, so
+each baseline's run time is bounded.
+
+Paths the robot flies are C¹ cubic Hermite splines through samples
+``(t_k, p_k, u_k)`` (:func:`fieldwatch.model.trajectory.path_from_samples`), so the
+returned samples define the evaluated trajectory exactly. Polygons are
+sampled on a regular grid plus a pair of knots either side of each corner,
+a tenth of the grid spacing away, where the path turns on a short cubic.
+Speed limits (``u_max``) cap every speed searched; ``stay_in_domain`` clips
+loop vertices into the domain. The problems' own costs are used unchanged.
+Every baseline takes ``rtol``, the evaluator's tolerance for the reported
+cost (default: the evaluator's own default).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.kalman import discretize
+from ..model.problem import Problem
+from ..model.riccati import Evaluation, evaluate
+from ..model.riccati_scalable import evaluate_scalable
+from ..model.trajectory import Trajectory, path_from_samples
+from .contract import Method, Options
+from .result import Solution
+from .verify import Stopwatch
+
+# --------------------------------------------------------------------------- screening
+
+
+def screen_steps(problem: Problem, distance: float = 0.0, *, fine: bool = True) -> int:
+    """Steps of the screening grid (between 2000 and 20000).
+
+    Enough that ``h · ρ <= 1/4`` (``fine``) or ``<= 1`` (coarse, for a first
+    ranking of many candidates) for the filter's fastest rate
+    ``ρ = ‖A‖ + K·sqrt(‖Q‖/R)`` (the closed-loop rate of a scalar filter
+    reading one basis function at its centre; case C has ``ρ ≈ 22``), and
+    that a robot travelling ``distance`` in all moves at most ``σ_c / 4`` per
+    step.
+    """
+    rate = np.linalg.norm(problem.A, 2) + problem.basis.K * np.sqrt(
+        np.linalg.norm(problem.Q, 2) / problem.R
+    )
+    n = max(
+        2000,
+        int(np.ceil((4 if fine else 1) * rate * problem.duration)),
+        int(np.ceil(4 * distance / problem.basis.sigma)),
+    )
+    return min(n, 20_000)
+
+
+Positions = Callable[[np.ndarray], np.ndarray]
+
+
+def screen_costs(
+    problem: Problem, positions: Positions, energy: np.ndarray, N: int, chunk: int = 512
+) -> np.ndarray:
+    """Approximate costs of a batch of paths on a uniform grid (discrete Kalman filter).
+
+    With ``N`` equal steps ``h = (tf − t0)/N``, each step is a half prediction,
+    the update by one reading averaged over the step at its midpoint, and a
+    half prediction (Strang splitting of eq. (6), second order in ``h``)::
+
+        Σ ← F Σ Fᵀ + Q_{h/2}                 F = e^{A h/2}   (exact, Van Loan)
+        Σ ← Σ − Σcᵀ c Σ / (R/h + c Σ cᵀ)      c = C(p(t_k + h/2))
+        Σ ← F Σ Fᵀ + Q_{h/2}
+
+    ``∫ tr(MΣ) dt`` is the trapezoidal sum over the step ends.
+
+    Parameters
+    ----------
+    problem : Problem
+    positions : callable
+        Times ``t`` of shape (K,) -> positions of the ``B`` paths, shape
+        (B, K, 2); called with the step midpoints ``t0 + (k + ½) h``, a chunk
+        of steps at a time.
+    energy : ndarray, shape (B,)
+        ``∫ ½‖u‖² dt`` of each path (unweighted).
+    N : int
+        Steps (:func:`screen_steps`).
+
+    Returns
+    -------
+    ndarray, shape (B,)
+        Approximate J (cost (4) or (5)); about ``1e-5`` relative on the paper's
+        cases with the steps of :func:`screen_steps`, ``1e-4`` on case C.
+    """
+    energy = np.atleast_1d(np.asarray(energy, dtype=float))
+    B, n, h = energy.size, problem.n, problem.duration / N
+    step = _Stepper(problem, h)
+    tm = _midpoints(problem, N)
+    Sigma = np.broadcast_to(problem.Sigma0, (B, n, n)).copy()
+    traces = np.empty((B, N + 1))
+    traces[:, 0] = np.einsum("ij,bji->b", problem.M, Sigma)
+    Sigma = step.half(Sigma)
+    for start in range(0, N, chunk):
+        C = problem.C(positions(tm[start : start + chunk]))  # (B, K, n)
+        for j in range(C.shape[1]):
+            k = start + j
+            Sigma = step.update(Sigma, C[:, j])
+            traces[:, k + 1] = step.trace_after_half(Sigma)
+            if k < N - 1:
+                Sigma = step.full(Sigma)
+    return _total(problem, traces, h, energy)
+
+
+def _total(problem: Problem, traces: np.ndarray, h: float, energy: np.ndarray) -> np.ndarray:
+    """``w_u · energy`` plus ``∫ tr(MΣ)`` (trapezoid) or ``tr(MΣ(tf))``."""
+    if problem.cost == "running":
+        est = h * (traces.sum(axis=1) - 0.5 * (traces[:, 0] + traces[:, -1]))
+    else:
+        est = traces[:, -1]
+    return problem.control_weight * np.asarray(energy, dtype=float) + est
+
+
+class _Stepper:
+    """Exact predictions over ``h/2`` and ``h``, and the reading update, batched over paths."""
+
+    def __init__(self, problem: Problem, h: float):
+        self.r = problem.R / h  # variance of a reading averaged over h
+        self.F2, self.Q2 = discretize(problem.A, problem.Q, h / 2)
+        self.F1, self.Q1 = discretize(problem.A, problem.Q, h)
+        # tr(M (F Σ Fᵀ + Q)) = tr(FᵀMF Σ) + tr(MQ): the trace half a step ahead without Σ
+        self.MF = (self.F2.T @ problem.M @ self.F2).T.ravel()
+        self.MQ = float(np.sum(problem.M * self.Q2))
+        diag = np.allclose(self.F1, np.diag(np.diag(self.F1)), rtol=0, atol=0)
+        self.f2 = np.outer(np.diag(self.F2), np.diag(self.F2)) if diag else None
+        self.f1 = np.outer(np.diag(self.F1), np.diag(self.F1)) if diag else None
+
+    def half(self, Sigma: np.ndarray) -> np.ndarray:
+        if self.f2 is not None:  # F diagonal: F Σ Fᵀ elementwise
+            return Sigma * self.f2 + self.Q2
+        return self.F2 @ Sigma @ self.F2.T + self.Q2
+
+    def full(self, Sigma: np.ndarray) -> np.ndarray:
+        if self.f1 is not None:
+            return Sigma * self.f1 + self.Q1
+        return self.F1 @ Sigma @ self.F1.T + self.Q1
+
+    def update(self, Sigma: np.ndarray, c: np.ndarray) -> np.ndarray:
+        Sc = np.einsum("bij,bj->bi", Sigma, c)  # Σ cᵀ
+        s = self.r + np.einsum("bi,bi->b", c, Sc)  # R/h + c Σ cᵀ
+        return Sigma - Sc[:, :, None] * Sc[:, None, :] / s[:, None, None]
+
+    def trace_after_half(self, Sigma: np.ndarray) -> np.ndarray:
+        return Sigma.reshape(Sigma.shape[0], -1) @ self.MF + self.MQ
+
+
+def _midpoints(problem: Problem, N: int) -> np.ndarray:
+    """Step midpoints of the uniform screening grid, shape (N,)."""
+    h = problem.duration / N
+    return problem.t0 + h * (np.arange(N) + 0.5)
+
+
+# --------------------------------------------------------------------------- paths
+
+
+def _samples(problem: Problem, distance: float = 0.0) -> np.ndarray:
+    """Sample times of a baseline path: spacing at most ``duration/1000`` and ``σ_c/4`` of
+    travel (at most 20001 samples), shape (K,)."""
+    k = max(1001, int(np.ceil(4 * distance / problem.basis.sigma)) + 1)
+    return np.linspace(problem.t0, problem.tf, min(k, 20001))
+
+
+def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic ``s = 3x² − 2x³`` on [0, 1] (rest to rest, least ``∫ s''²``) and ``ds/dx``."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x), 6 * x * (1 - x)
+
+
+def flight_energy(distance: np.ndarray, duration: np.ndarray) -> np.ndarray:
+    """``∫ ½‖u‖² dt`` of the cubic rest-to-rest flight: ``0.6 d² / T`` (1.2 × constant speed)."""
+    return 0.6 * np.asarray(distance) ** 2 / np.asarray(duration)
+
+
+def flight_positions(problem: Problem, q: np.ndarray, T: np.ndarray) -> Positions:
+    """Screening positions of cubic flights to spots ``q`` (B, 2) in times ``T`` (B,)."""
+    q, T = np.atleast_2d(q), np.atleast_1d(T)
+
+    def at(t: np.ndarray) -> np.ndarray:
+        s, _ = _smoothstep((t[None, :] - problem.t0) / T[:, None])
+        return problem.p0 + s[..., None] * (q - problem.p0)[:, None, :]
+
+    return at
+
+
+def flight_path(problem: Problem, target: np.ndarray, duration: float) -> Trajectory:
+    """Fly straight from ``p0`` to ``target`` in ``duration`` (cubic rest to rest), then stay.
+
+    The flight's end is a knot, so the Hermite spline is the cubic exactly.
+
+    Parameters
+    ----------
+    problem : Problem
+    target : array_like, shape (2,)
+    duration : float
+        Flight time, ``> 0``; beyond ``tf − t0`` the robot is still flying at ``tf``.
+    """
+    target = np.asarray(target, dtype=float)
+    d = target - problem.p0
+    t = _samples(problem)
+    if duration < problem.duration:
+        t = np.union1d(t, [problem.t0 + duration])
+    s, ds = _smoothstep((t - problem.t0) / duration)
+    return path_from_samples(t, problem.p0 + s[:, None] * d, (ds / duration)[:, None] * d)
+
+
+@dataclass(frozen=True, eq=False)
+class Loop:
+    """A closed polygon entered straight from ``start``, as a function of arc length.
+
+    Parameters
+    ----------
+    start : ndarray, shape (2,)
+        Where the robot starts (``p0``).
+    vertices : ndarray, shape (k, 2)
+        The polygon, traversed ``vertices[0] → vertices[1] → … → vertices[0] → …``.
+    """
+
+    start: np.ndarray
+    vertices: np.ndarray
+    _seg: np.ndarray = field(init=False, repr=False)
+    _cum: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.vertices, dtype=float).reshape(-1, 2)
+        pts = np.vstack([self.start, v, v[:1]])  # the approach segment, then one lap
+        seg = np.diff(pts, axis=0)
+        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "_seg", seg)
+        object.__setattr__(self, "_cum", cum)
+
+    @property
+    def approach(self) -> float:
+        """Length of the approach from ``start`` to ``vertices[0]``."""
+        return float(self._cum[1])
+
+    @property
+    def perimeter(self) -> float:
+        """Length of one lap."""
+        return float(self._cum[-1] - self._cum[1])
+
+    def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Point and unit tangent at arc lengths ``s >= 0``: shape (...) -> (..., 2), (..., 2)."""
+        s = np.asarray(s, dtype=float)
+        a, L = self.approach, self.perimeter
+        s = np.where(s < a, s, a + np.mod(s - a, L)) if L > 0 else np.minimum(s, a)
+        i = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
+        length = np.diff(self._cum)[i]
+        safe = np.where(length > 0, length, 1.0)
+        pos = np.vstack([self.start, self.vertices])[i]
+        return pos + ((s - self._cum[i]) / safe)[..., None] * self._seg[i], self._seg[i] / safe[
+            ..., None
+        ]
+
+    def corners(self, s_max: float) -> np.ndarray:
+        """Arc lengths in ``(0, s_max)`` at which the direction changes, shape (k,)."""
+        a, L = self.approach, self.perimeter
+        if L <= 0:
+            return np.empty(0)
+        lap = self._cum[1:-1] - a  # vertices within one lap, from vertices[0]
+        laps = np.arange(int(np.ceil(max(s_max - a, 0.0) / L)) + 1)
+        s = (a + laps[:, None] * L + lap[None, :]).ravel()
+        if a == 0:
+            s = s[s > 0]
+        return s[(s > 0) & (s < s_max)]
+
+    def positions(self, problem: Problem, speeds: np.ndarray) -> Positions:
+        """Screening positions at constant ``speeds`` (B,): ``t`` (K,) -> (B, K, 2)."""
+        speeds = np.atleast_1d(speeds)
+        return lambda t: self.at(np.multiply.outer(speeds, t - problem.t0))[0]
+
+
+def loop_path(problem: Problem, loop: Loop, speed: float) -> Trajectory:
+    """The robot flies ``loop`` at constant ``speed`` from ``t0`` to ``tf``.
+
+    The samples are a regular grid (:func:`_samples`) plus a pair of knots
+    ``ε`` either side of every corner (``ε`` a tenth of the grid spacing), so
+    that the Hermite spline is the polygon exactly except within ``ε`` of a
+    corner, where it turns on a short cubic.
+    """
+    v = float(speed)
+    grid = _samples(problem, v * problem.duration)
+    tc = problem.t0 + loop.corners(v * problem.duration) / v
+    eps = 0.1 * (grid[1] - grid[0])
+    if tc.size > 1:
+        eps = min(eps, 0.25 * float(np.min(np.diff(tc))))
+    if tc.size:
+        near = np.min(np.abs(grid[:, None] - tc[None, :]), axis=1) < 2 * eps
+        near[[0, -1]] = False
+        extra = np.concatenate([tc - eps, tc + eps])
+        grid = np.union1d(grid[~near], extra[(extra > problem.t0) & (extra < problem.tf)])
+    p, unit = loop.at(v * (grid - problem.t0))
+    return path_from_samples(grid, p, v * unit)
+
+
+def shortest_tour(points: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Order of ``points`` (shape (k, 2)) for the shortest closed tour, beginning at the point
+    nearest ``start``: exhaustive for ``k <= 8``, nearest neighbour beyond. Shape (k,)."""
+    k = len(points)
+    first = int(np.argmin(np.linalg.norm(points - start, axis=1)))
+    rest = [i for i in range(k) if i != first]
+    if k <= 8:
+        best, best_len = [first, *rest], np.inf
+        for perm in itertools.permutations(rest):
+            order = [first, *perm]
+            pts = points[order + [first]]
+            length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+            if length < best_len - 1e-12:
+                best, best_len = order, length
+        return np.array(best)
+    order = [first]
+    while rest:
+        j = min(rest, key=lambda i: float(np.linalg.norm(points[i] - points[order[-1]])))
+        order.append(j)
+        rest.remove(j)
+    return np.array(order)
+
+
+def _both_ways(start: np.ndarray, vertices: np.ndarray) -> list[Loop]:
+    """The loop through ``vertices`` in its order and reversed, both from ``vertices[0]``."""
+    loops = [Loop(start, vertices)]
+    if len(vertices) > 2:
+        loops.append(Loop(start, np.vstack([vertices[:1], vertices[:0:-1]])))
+    return loops
+
+
+def centre_loops(problem: Problem) -> list[Loop]:
+    """Loops through the basis centres in shortest order, both directions, from the centre
+    nearest ``p0``.
+
+    With one basis function the loop is a circle of radius ``σ_c`` around
+    its centre (a 24-gon), so that a constant speed still has a meaning.
+    """
+    c = problem.basis.centres
+    if len(c) == 1:
+        a = 2 * np.pi * np.arange(24) / 24
+        ring = c[0] + problem.basis.sigma * np.column_stack([np.cos(a), np.sin(a)])
+        first = int(np.argmin(np.linalg.norm(ring - problem.p0, axis=1)))
+        vertices = np.roll(ring, -first, axis=0)
+    else:
+        vertices = c[shortest_tour(c, problem.p0)]
+    return _both_ways(problem.p0, _clip(problem, vertices))
+
+
+def lawnmower_loop(problem: Problem, spacing: float | None = None) -> Loop:
+    """A boustrophedon over the domain and back along it, from the corner nearest ``p0``.
+
+    Lanes run along x, about ``spacing`` apart (default ``2σ_c``, the width of
+    one basis function's footprint), inset from the boundary by half the lane
+    spacing.
+    """
+    (x0, x1), (y0, y1) = problem.domain.x, problem.domain.y
+    spacing = 2 * problem.basis.sigma if spacing is None else float(spacing)
+    if not spacing > 0:
+        raise InputError(f"spacing must be > 0; got {spacing!r}", param="spacing")
+    lanes = max(1, int(round((y1 - y0) / spacing)))
+    dy = (y1 - y0) / lanes
+    inset = min(0.5 * dy, 0.25 * (x1 - x0))
+    xa, xb = x0 + inset, x1 - inset
+    pts = []
+    for k, y in enumerate(y0 + dy * (np.arange(lanes) + 0.5)):
+        row = [(xa, y), (xb, y)]
+        pts.extend(row if k % 2 == 0 else row[::-1])
+    pts = np.array(pts)
+    mirrored = pts * [-1, 1] + [xa + xb, 0]
+    pts = min(
+        (pts, pts[::-1], mirrored, mirrored[::-1]),
+        key=lambda q: float(np.linalg.norm(q[0] - problem.p0)),
+    )
+    return Loop(problem.p0, np.vstack([pts, pts[-2:0:-1]]))
+
+
+def _clip(problem: Problem, vertices: np.ndarray) -> np.ndarray:
+    if not problem.stay_in_domain:
+        return vertices
+    b = problem.domain.bounds
+    return np.clip(vertices, b[:, 0], b[:, 1])
+
+
+# --------------------------------------------------------------------------- searches
+
+
+def speed_ceiling(problem: Problem, stay_cost: float) -> float:
+    """Fastest constant speed worth trying: at ``v² = 2 J_stay / (w_u (tf − t0))`` the control
+    energy alone costs as much as never moving; capped by ``u_max``."""
+    v = float(np.sqrt(2 * stay_cost / (problem.control_weight * problem.duration)))
+    return v if problem.u_max is None else min(v, problem.u_max)
+
+
+def _stack(positions: list[Positions]) -> Positions:
+    return lambda t: np.concatenate([f(t) for f in positions], axis=0)
+
+
+@dataclass
+class SpeedSearch:
+    """Outcome of :func:`best_speed`.
+
+    Attributes
+    ----------
+    loop : Loop
+    speed : float
+    screened_cost : float
+        The screened J at ``speed``.
+    grid : list of float
+        The first, log-spaced speed grid.
+    screened : list of list of float
+        Its screened costs, one row per loop.
+    """
+
+    loop: Loop
+    speed: float
+    screened_cost: float
+    grid: list[float]
+    screened: list[list[float]]
+
+
+def best_speed(
+    problem: Problem,
+    loops: list[Loop],
+    *,
+    speeds: int = 16,
+    rounds: int = 4,
+    stay_cost: float | None = None,
+) -> SpeedSearch:
+    """The constant speed (and loop, of several) that minimises J: a 1-D search.
+
+    Speed 0 (never moving) and ``speeds − 1`` log-spaced speeds from
+    ``v_max/300`` to ``v_max`` (:func:`speed_ceiling`) are screened for every
+    loop (:func:`screen_costs`); then ``rounds`` times, 9 speeds spanning the
+    best speed's two neighbours (log-spaced, or evenly from 0) are screened
+    and the best kept. Each round narrows the bracket about fourfold: to
+    0.2 % after four rounds of a 16-point grid.
+    """
+    if stay_cost is None:
+        stay_cost = screen_costs(
+            problem,
+            lambda t: np.broadcast_to(problem.p0, (1, t.size, 2)),
+            [0.0],
+            screen_steps(problem),
+        )[0]
+    vmax = speed_ceiling(problem, stay_cost)
+    grid = np.concatenate([[0.0], np.geomspace(vmax / 300, vmax, speeds - 1)])
+    distance = vmax * problem.duration
+    energy = np.tile(0.5 * grid**2 * problem.duration, len(loops))
+    positions = _stack([lp.positions(problem, grid) for lp in loops])
+    costs = screen_costs(problem, positions, energy, screen_steps(problem, distance, fine=False))
+    screened = costs.reshape(len(loops), speeds)
+    i, j = np.unravel_index(int(np.argmin(screened)), screened.shape)
+    loop, v, best = loops[i], float(grid[j]), np.inf
+    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, speeds - 1)]
+    N = screen_steps(problem, distance)
+    for _ in range(rounds):
+        trial = np.linspace(lo, hi, 9) if lo == 0 else np.geomspace(lo, hi, 9)
+        c = screen_costs(
+            problem, loop.positions(problem, trial), 0.5 * trial**2 * problem.duration, N
+        )
+        k = int(np.argmin(c))
+        if c[k] < best:
+            v, best = float(trial[k]), float(c[k])
+        lo, hi = trial[max(k - 1, 0)], trial[min(k + 1, 8)]
+    return SpeedSearch(loop, v, best, grid.tolist(), screened.tolist())
+
+
+# --------------------------------------------------------------------------- baselines
+
+
+#: Radau (its (m+1)² Jacobian, m = n(n+1)/2) re-costs the chosen path up to this n, the
+#: scalable evaluator above (as the gradient method's judge)
+RADAU_MAX_N = 12
+
+
+def _stay_path(problem: Problem) -> Trajectory:
+    t = _samples(problem)
+    return path_from_samples(t, np.tile(problem.p0, (t.size, 1)), np.zeros((t.size, 2)))
+
+
+def _finish(
+    problem: Problem,
+    name: str,
+    path: Trajectory,
+    clock: Stopwatch,
+    message: str,
+    diag: dict,
+    rtol: float | None,
+) -> Solution:
+    """Cost the chosen path with the evaluator (at its default accuracy unless ``rtol``)."""
+    judge = evaluate if problem.n <= RADAU_MAX_N else evaluate_scalable
+    ev: Evaluation = judge(problem, path) if rtol is None else judge(problem, path, rtol=rtol)
+    if rtol is not None:
+        diag = {**diag, "evaluator_rtol": rtol}
+    speed = np.linalg.norm(ev.u, axis=1)
+    return Solution(
+        scenario=problem.name,
+        method=name,
+        success=True,
+        status=0,
+        message=message,
+        t=ev.t,
+        p=ev.p,
+        u=ev.u,
+        Sigma=ev.Sigma,
+        trace_MSigma=ev.trace_MSigma,
+        verification={
+            "cost_evaluator": ev.cost,
+            "min_eig_Sigma": ev.min_eig_Sigma,
+            "max_speed": float(speed.max()),
+            "u_tf_norm": float(speed[-1]),
+        },
+        diagnostics=diag,
+        wall_time=clock.elapsed,
+        **ev.parts(),
+    )
+
+
+def stay(problem: Problem, *, rtol: float | None = None) -> Solution:
+    """The robot never moves: ``p(t) = p0``, ``u = 0``."""
+    clock = Stopwatch()
+    return _finish(problem, "stay", _stay_path(problem), clock, "held at p0", {}, rtol)
+
+
+def best_spot(
+    problem: Problem,
+    *,
+    grid: int = 11,
+    durations: int = 6,
+    rounds: int = 3,
+    rtol: float | None = None,
+) -> Solution:
+    """Fly straight to the best single spot, rest to rest, and stay there.
+
+    The flight is the cubic ``p0 + (3x² − 2x³)(q − p0)``, ``x = (t − t0)/T``
+    (:func:`flight_path`; ``0.6 d²/T`` of control energy). The spot ``q`` and
+    the flight time ``T`` are searched: a ``grid × grid`` lattice of the
+    domain plus the basis centres, each with ``durations`` log-spaced flight
+    times from ``(tf − t0)/100`` to ``(tf − t0)/2`` (none faster than
+    ``u_max`` allows), all screened coarsely (:func:`screen_costs`); then ``rounds``
+    rounds of a local pattern search around the best (a 5 × 5 lattice of
+    spots, a lattice spacing wide, times 3 flight times a grid ratio apart,
+    both shrinking threefold each round).
+
+    Parameters
+    ----------
+    problem : Problem
+    grid, durations : int
+        Lattice points per axis and flight times per spot.
+    rounds : int
+        Rounds of the local search.
+    """
+    clock = Stopwatch()
+    b = problem.domain.bounds
+    X, Y = np.meshgrid(np.linspace(*b[0], grid), np.linspace(*b[1], grid))
+    spots = np.vstack([np.column_stack([X.ravel(), Y.ravel()]), problem.basis.centres])
+    Ts = np.geomspace(problem.duration / 100, problem.duration / 2, durations)
+
+    def screen(q: np.ndarray, T: np.ndarray, N: int):
+        if problem.stay_in_domain:
+            q = np.clip(q, b[:, 0], b[:, 1])
+        dist = np.linalg.norm(q - problem.p0, axis=1)
+        if problem.u_max is not None:  # the cubic's peak speed is 1.5 d / T
+            T = np.maximum(T, 1.5 * dist / problem.u_max)
+        energy = flight_energy(dist, T)
+        return q, T, screen_costs(problem, flight_positions(problem, q, T), energy, N)
+
+    coarse = screen_steps(problem, fine=False)
+    q, T, c = screen(np.repeat(spots, durations, axis=0), np.tile(Ts, len(spots)), coarse)
+    k = int(np.argmin(c))
+    best_q, best_T, best = q[k], T[k], np.inf
+    screened = len(c)
+    N = screen_steps(problem)
+    step = (b[:, 1] - b[:, 0]) / (grid - 1)
+    ratio = float(Ts[1] / Ts[0]) if durations > 1 else 2.0
+    offsets = np.linspace(-1, 1, 5)
+    dq0 = np.stack(np.meshgrid(offsets, offsets), axis=-1).reshape(-1, 2)
+    for _ in range(max(rounds, 1)):
+        fT = ratio ** np.linspace(-1, 1, 3)
+        q, T, c = screen(np.repeat(best_q + dq0 * step, 3, axis=0), np.tile(best_T * fT, 25), N)
+        screened += len(c)
+        k = int(np.argmin(c))
+        if c[k] < best:
+            best_q, best_T, best = q[k], T[k], c[k]
+        step, ratio = step / 3, ratio ** (1 / 3)
+    diag = {
+        "spot": best_q.tolist(),
+        "flight_time": float(best_T),
+        "screened_cost": float(best),
+        "screened_candidates": screened,
+        "screen_steps": N,
+    }
+    msg = f"flies to ({best_q[0]:.4g}, {best_q[1]:.4g}) in {best_T:.4g} and stays"
+    path = flight_path(problem, best_q, float(best_T))
+    return _finish(problem, "best-spot", path, clock, msg, diag, rtol)
+
+
+def _speed_baseline(
+    problem: Problem,
+    name: str,
+    loops: list[Loop],
+    what: str,
+    rtol: float | None,
+    **options: Any,
+) -> Solution:
+    clock = Stopwatch()
+    found = best_speed(problem, loops, **options)
+    lp = found.loop
+    laps = (
+        max(found.speed * problem.duration - lp.approach, 0.0) / lp.perimeter
+        if lp.perimeter
+        else 0.0
+    )
+    diag = {
+        "speed": found.speed,
+        "laps": laps,
+        "vertices": lp.vertices.tolist(),
+        "perimeter": lp.perimeter,
+        "screened_cost": found.screened_cost,
+        "speed_grid": found.grid,
+        "screened_costs": found.screened,
+    }
+    msg = f"{what} at constant speed {found.speed:.4g} ({laps:.3g} laps)"
+    if found.speed == 0:
+        msg = f"{what}: no constant speed beats never moving (speed 0)"
+    return _finish(problem, name, loop_path(problem, lp, found.speed), clock, msg, diag, rtol)
+
+
+def centre_loop(
+    problem: Problem, *, speeds: int = 16, rounds: int = 4, rtol: float | None = None
+) -> Solution:
+    """A closed loop through the basis centres (shortest order) at the best constant speed.
+
+    The robot flies straight from ``p0`` to the nearest centre and round the
+    loop (the better direction) at one constant speed until ``tf``; the speed
+    is found by :func:`best_speed`. With one basis function the loop is a
+    circle of radius ``σ_c`` around it (:func:`centre_loops`).
+    """
+    return _speed_baseline(
+        problem,
+        "loop",
+        centre_loops(problem),
+        "loop through the centres",
+        rtol,
+        speeds=speeds,
+        rounds=rounds,
+    )
+
+
+def lawnmower(
+    problem: Problem,
+    *,
+    spacing: float | None = None,
+    speeds: int = 16,
+    rounds: int = 4,
+    rtol: float | None = None,
+) -> Solution:
+    """A lawnmower sweep of the domain (:func:`lawnmower_loop`) at the best constant speed
+    (:func:`best_speed`), entered straight from ``p0``."""
+    return _speed_baseline(
+        problem,
+        "lawnmower",
+        [lawnmower_loop(problem, spacing)],
+        "lawnmower sweep",
+        rtol,
+        speeds=speeds,
+        rounds=rounds,
+    )
+
+
+def greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and screened costs of the greedy controller for each look-ahead ``τ``.
+
+    Parameters
+    ----------
+    problem : Problem
+    tau : ndarray, shape (B,)
+    N : int
+        Steps of length ``h = (tf − t0)/N``.
+
+    Returns
+    -------
+    p : ndarray, shape (B, N + 1, 2)
+        Positions at the step ends.
+    cost : ndarray, shape (B,)
+        The controller's own estimate of J (its filter is that of :func:`screen_costs`).
+    """
+    tau = np.atleast_1d(np.asarray(tau, dtype=float))
+    B, n, h = tau.size, problem.n, problem.duration / N
+    step = _Stepper(problem, h)
+    M, R, wu = problem.M, problem.R, problem.control_weight
+    Sigma = np.broadcast_to(problem.Sigma0, (B, n, n)).copy()
+    p = np.empty((B, N + 1, 2))
+    p[:, 0] = problem.p0
+    traces = np.empty((B, N + 1))
+    traces[:, 0] = np.einsum("ij,bji->b", M, Sigma)
+    energy = np.zeros(B)
+    for k in range(N):
+        pk = p[:, k]
+        C, dC = problem.basis.C(pk), problem.basis.dC_dp(pk)  # (B, n), (B, 2, n)
+        SMSC = np.einsum("bij,jk,bkl,bl->bi", Sigma, M, Sigma, C)  # Σ M Σ Cᵀ
+        u = (2.0 / R) * (tau / wu)[:, None] * np.einsum("ban,bn->ba", dC, SMSC)
+        if problem.u_max is not None:
+            speed = np.linalg.norm(u, axis=1, keepdims=True)
+            u = u * np.minimum(1.0, problem.u_max / np.maximum(speed, 1e-300))
+        energy += 0.5 * h * np.sum(u**2, axis=1)
+        Sigma = step.half(Sigma)
+        Sigma = step.update(Sigma, problem.C(pk + 0.5 * h * u))
+        traces[:, k + 1] = step.trace_after_half(Sigma)
+        Sigma = step.half(Sigma)
+        p[:, k + 1] = pk + h * u
+    return p, _total(problem, traces, h, energy)
+
+
+def greedy(problem: Problem, *, taus: int = 8, rtol: float | None = None) -> Solution:
+    """Greedy feedback: at each step move so as to lower the rate of ``tr(MΣ)`` fastest,
+    priced by the control effort.
+
+    Rule. With the instantaneous rate ``r(p, Σ) = tr(M Σ̇)`` (eq. (6)), whose
+    gradient in the robot's position is
+    ``∇_p r = −(2/R) (∂C/∂p) Σ M Σ Cᵀ``, the controller at each step of length
+    ``h`` flies
+
+    .. math:: u_k = \\arg\\min_u\\ \\tfrac{w_u}{2}\\|u\\|^2 + τ\\,∇_p r(p_k, Σ_k)\\cdot u
+                  = (2τ / (R w_u))\\,(∂C/∂p)\\,Σ_k M Σ_k C(p_k)^T :
+
+    the velocity that lowers the rate fastest, at the price the cost (4) puts
+    on control, a lower rate being counted for a look-ahead time ``τ``. (It is
+    eq. (16)'s ``u = −λ`` with ``λ`` frozen at one step of ``λ̇`` and ``Λ``
+    replaced by ``τM``.) The robot moves ``p_{k+1} = p_k + h u_k`` while its
+    own filter propagates Σ (the filter of :func:`screen_costs`); it flies the
+    cubic spline through the ``p_k`` (at most 4001 of them), which is what the
+    evaluator costs. ``u`` is capped at ``u_max`` if the problem sets one.
+    A robot that starts where no basis function reaches barely moves.
+
+    ``τ`` is the best by the controller's own cost estimate of ``taus``
+    log-spaced values from ``(tf − t0)/1000`` to ``tf − t0``.
+    """
+    clock = Stopwatch()
+    tau = problem.duration * np.geomspace(1e-3, 1.0, taus)
+    N = screen_steps(problem)
+    p, screened = greedy_rollout(problem, tau, N)
+    k = int(np.argmin(screened))
+    stride = int(np.ceil(N / 4000))
+    t = problem.t0 + (problem.duration / N) * np.arange(N + 1)
+    keep = np.unique(np.append(np.arange(0, N + 1, stride), N))
+    path = path_from_samples(t[keep], p[k, keep])
+    diag = {
+        "tau": float(tau[k]),
+        "tau_grid": tau.tolist(),
+        "screened_costs": screened.tolist(),
+        "steps": N,
+    }
+    end = p[k, -1]
+    msg = f"greedy feedback, look-ahead tau = {tau[k]:.4g}; ends at ({end[0]:.4g}, {end[1]:.4g})"
+    return _finish(problem, "greedy", path, clock, msg, diag, rtol)
+
+
+def random_loops(
+    problem: Problem,
+    *,
+    samples: int = 48,
+    rounds: int = 2,
+    speeds: int = 8,
+    seed: int = 0,
+    rtol: float | None = None,
+) -> Solution:
+    """Random search over closed loops (seeded).
+
+    In the spirit of Lan & Schwager's sampling-based planners of periodic
+    monitoring trajectories: draw closed loops at random, cost them, keep the
+    best. Round 1 draws ``samples`` loops of 3–6 vertices, uniform in a
+    square of random size (log-uniform from ``σ_c`` to the domain's
+    diagonal) at a random place in the domain, each toured in shortest order;
+    each later round draws ``samples`` perturbations of the best four loops so
+    far (every vertex moved by a normal step of a quarter of the loop's size,
+    halved each round). Vertices are kept in the domain. Every loop, both
+    directions, is screened coarsely at ``speeds`` log-spaced constant speeds
+    (:func:`screen_costs`); the winner's speed is then found by
+    :func:`best_speed`.
+    """
+    clock = Stopwatch()
+    rng = np.random.default_rng(seed)
+    b = problem.domain.bounds
+    lo, hi = b[:, 0], b[:, 1]
+    stay_cost = screen_costs(
+        problem, lambda t: np.broadcast_to(problem.p0, (1, t.size, 2)), [0.0], screen_steps(problem)
+    )[0]
+    vmax = speed_ceiling(problem, stay_cost)
+    grid = np.geomspace(vmax / 100, vmax, speeds)
+    N = screen_steps(problem, vmax * problem.duration, fine=False)
+    pool: list[tuple[float, np.ndarray]] = []  # (screened cost, vertices)
+    for r in range(rounds):
+        if r == 0:
+            draws = []
+            for _ in range(samples):
+                size = np.exp(rng.uniform(np.log(problem.basis.sigma), np.log(problem.domain.size)))
+                centre = rng.uniform(lo, hi)
+                pts = centre + size * rng.uniform(-0.5, 0.5, (rng.integers(3, 7), 2))
+                draws.append(np.clip(pts, lo, hi))
+        else:
+            best4 = [v for _, v in sorted(pool, key=lambda e: e[0])[:4]]
+            draws = []
+            for i in range(samples):
+                v = best4[i % len(best4)]
+                size = max(float(np.max(np.ptp(v, axis=0))), 1e-3 * problem.domain.size)
+                step = 0.25 * size / 2 ** (r - 1)
+                draws.append(np.clip(v + rng.normal(0.0, step, v.shape), lo, hi))
+        loops = [
+            lp
+            for pts in draws
+            for lp in _both_ways(problem.p0, pts[shortest_tour(pts, problem.p0)])
+        ]
+        energy = np.tile(0.5 * grid**2 * problem.duration, len(loops))
+        positions = _stack([lp.positions(problem, grid) for lp in loops])
+        costs = screen_costs(problem, positions, energy, N).reshape(len(loops), speeds)
+        pool.extend((float(c), lp.vertices) for c, lp in zip(costs.min(axis=1), loops, strict=True))
+    best_vertices = min(pool, key=lambda e: e[0])[1]
+    found = best_speed(problem, [Loop(problem.p0, best_vertices)], stay_cost=stay_cost)
+    diag = {
+        "seed": seed,
+        "loops_screened": len(pool),
+        "speed": found.speed,
+        "vertices": found.loop.vertices.tolist(),
+        "perimeter": found.loop.perimeter,
+        "screened_cost": found.screened_cost,
+    }
+    msg = (
+        f"best of {len(pool)} random loops ({len(best_vertices)} vertices, perimeter "
+        f"{found.loop.perimeter:.4g}) at constant speed {found.speed:.4g}"
+    )
+    path = loop_path(problem, found.loop, found.speed)
+    return _finish(problem, "random-loops", path, clock, msg, diag, rtol)
+
+
+#: the baselines by name, in the order reports list them
+BASELINES: dict[str, Callable[..., Solution]] = {
+    "stay": stay,
+    "best-spot": best_spot,
+    "loop": centre_loop,
+    "lawnmower": lawnmower,
+    "greedy": greedy,
+    "random-loops": random_loops,
+}
+
+
+def run_baseline(problem: Problem, name: str, **options: Any) -> Solution:
+    """Run one baseline by name (a key of :data:`BASELINES`).
+
+    Raises
+    ------
+    InputError
+        Unknown name.
+    """
+    if name not in BASELINES:
+        raise InputError(
+            f"baseline must be one of {list(BASELINES)}; got {name!r}", param="baseline"
+        )
+    return BASELINES[name](problem, **options)
+
+
+def _baseline_method(name: str, function: Callable[..., Solution]) -> Method:
+    def run(problem: Problem, options: Options) -> Solution:
+        return function(problem)
+
+    summary = (function.__doc__ or name).strip().splitlines()[0]
+    return Method(name=name, kind="baseline", summary=summary, needs=(), run=run)
+
+
+#: the baselines as methods of the contract (:mod:`fieldwatch.methods.contract`)
+METHODS = {name: _baseline_method(name, function) for name, function in BASELINES.items()}

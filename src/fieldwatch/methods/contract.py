@@ -1,0 +1,232 @@
+"""The contract every method keeps: what it is given, what it returns, how it says how it went.
+
+A method is a :class:`Method`: a name, a kind (``"solver"`` or
+``"baseline"``), a one-line summary, the :class:`Options` fields it reads
+(``needs``) and a ``run(problem, options)`` that returns a
+:class:`~fieldwatch.methods.result.Solution`. The registry
+(:data:`fieldwatch.methods.REGISTRY`) lists them by name; the command line,
+``compare`` and the benchmarks read it, so a new method is one module that
+defines ``METHODS`` and one registry line.
+
+Every result carries
+
+- a :class:`Status` (``Solution.status``): verified, not converged, not
+  verified, or stopped by the time limit;
+- its candidates (``diagnostics["candidates"]``) as :class:`CandidateRecord`
+  dictionaries with the same fields for every method, so that pictures and
+  reports read them without per-method fallbacks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, fields
+from enum import IntEnum
+from typing import TYPE_CHECKING, Any
+
+from ..budget import Budget
+from ..errors import InputError
+from ..model.problem import Problem
+from .guess import Guess
+
+if TYPE_CHECKING:
+    from .result import Solution
+
+#: where a method reports what it is doing: one short line at a time
+Progress = Callable[[str], None]
+
+
+class Status(IntEnum):
+    """``Solution.status``: how a solve ended (an integer in ``solution.json``)."""
+
+    #: the answer passed its verification (``success`` is True)
+    VERIFIED = 0
+    #: no start converged; the result holds the best trajectory found, if any
+    NOT_CONVERGED = 1
+    #: a trajectory converged or was found, but did not pass verification
+    NOT_VERIFIED = 2
+    #: the time limit stopped the solve; the result holds the best found so far
+    TIME_LIMIT = 3
+
+
+@dataclass(frozen=True)
+class Options:
+    """What a caller may set for any method; each method reads the fields it ``needs``.
+
+    Attributes
+    ----------
+    guess : Guess, optional
+        An initial guess in the paper's form (a scenario's ``[guess]``).
+    tol : float, optional
+        The method's own tolerance (default: the method's).
+    max_nodes, initial_nodes : int, optional
+        Mesh sizes of a collocation BVP (indirect method and polish).
+    time_limit : float or Budget, optional
+        Seconds (or a :class:`~fieldwatch.budget.Budget`) for everything from
+        the call on, verification included, within the budget's slack.
+    verbose : bool
+        Print the underlying solver's own log (IPOPT).
+    progress : callable, optional
+        Receives one line per step of the method.
+    """
+
+    guess: Guess | None = None
+    tol: float | None = None
+    max_nodes: int | None = None
+    initial_nodes: int | None = None
+    time_limit: float | Budget | None = None
+    verbose: bool = False
+    progress: Progress | None = None
+
+    def __post_init__(self) -> None:
+        for key in ("tol", "max_nodes", "initial_nodes", "time_limit"):
+            value = getattr(self, key)
+            if value is None or isinstance(value, Budget):
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise InputError(f"{key} must be a number > 0; got {value!r}", param=key)
+        for key in ("max_nodes", "initial_nodes"):
+            value = getattr(self, key)
+            if value is not None and int(value) != value:
+                raise InputError(f"{key} must be an integer; got {value!r}", param=key)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """The option, or ``default`` where it was left unset (None)."""
+        value = getattr(self, key)
+        return default if value is None else value
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method behind the contract.
+
+    Attributes
+    ----------
+    name : str
+        As the command line and ``compare`` name it (``--method NAME``).
+    kind : {"solver", "baseline"}
+        A solver searches for an optimum; a baseline is a simple patrol, costed.
+    summary : str
+        One line for ``--help`` and the README.
+    needs : tuple of str
+        The :class:`Options` fields ``run`` reads; the others are ignored.
+    run : callable
+        ``run(problem, options) -> Solution``.
+    """
+
+    name: str
+    kind: str
+    summary: str
+    needs: tuple[str, ...]
+    run: Callable[[Problem, Options], Solution]
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("solver", "baseline"):
+            raise ValueError(f"Method {self.name!r}: kind must be solver or baseline")
+        unknown = set(self.needs) - set(Options.names())
+        if unknown:
+            raise ValueError(f"Method {self.name!r}: needs unknown options {sorted(unknown)}")
+
+    def solve(self, problem: Problem, **options: Any) -> Solution:
+        """Run the method on ``problem`` with the given :class:`Options` fields.
+
+        Raises
+        ------
+        InputError
+            An option that no method takes, or a value out of range.
+        """
+        unknown = sorted(set(options) - set(Options.names()))
+        if unknown:
+            raise InputError(
+                f"unknown option {unknown[0]!r} (options: {', '.join(Options.names())})",
+                param=unknown[0],
+            )
+        return self.run(problem, Options(**options))
+
+
+# --------------------------------------------------------------------------- candidate records
+
+
+@dataclass
+class CandidateRecord:
+    """One start a method tried, as ``diagnostics["candidates"]`` lists it (every method).
+
+    Attributes
+    ----------
+    start : str
+        The start's name (``"stay"``, ``"line-2"``, ``"ellipse"``...).
+    outcome : str
+        ``"verified"``, ``"converged"`` (not verified), ``"not converged"``,
+        ``"failed"`` or ``"not tried"``.
+    cost : float or None
+        J of where the start ended (the evaluator's where it re-costed it,
+        else the method's own measure); None where it has none.
+    verified : bool
+        This candidate's answer passed verification.
+    seconds : float
+        Time spent on it.
+    start_cost : float or None
+        J of the start itself, where the method costed it.
+    iterations : int or None
+    end_position : list of float or None
+        Where the robot is at tf.
+    notes : list of str
+        Why it failed or was not tried, or other remarks.
+    extra : dict
+        Method-specific figures (IPOPT status, horizon, gradient norm...).
+    """
+
+    start: str
+    outcome: str
+    cost: float | None = None
+    verified: bool = False
+    seconds: float = 0.0
+    start_cost: float | None = None
+    iterations: int | None = None
+    end_position: list[float] | None = None
+    notes: list[str] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    OUTCOMES = ("verified", "converged", "not converged", "failed", "not tried")
+
+    def __post_init__(self) -> None:
+        if self.outcome not in self.OUTCOMES:
+            raise ValueError(f"outcome must be one of {self.OUTCOMES}; got {self.outcome!r}")
+        if self.cost is not None and not math.isfinite(self.cost):
+            self.cost = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> CandidateRecord:
+        """A record from ``solution.json``; runs saved before the contract are read too."""
+        if "outcome" in d:
+            known = {f.name for f in fields(cls)}
+            return cls(**{k: v for k, v in d.items() if k in known})
+        # before the contract: indirect/gradient named the start "candidate", direct "start"
+        start = str(d.get("candidate", d.get("start", "?")))
+        verified = bool(d.get("verified"))
+        cost = d.get("cost")
+        outcome = "verified" if verified else ("converged" if cost is not None else "failed")
+        return cls(
+            start=start,
+            outcome=outcome,
+            cost=None if cost is None else float(cost),
+            verified=verified,
+            seconds=float(d.get("seconds", d.get("time", 0.0)) or 0.0),
+            start_cost=d.get("start_cost"),
+            iterations=d.get("iterations"),
+            end_position=d.get("end_position"),
+            notes=list(d.get("failures", [])),
+        )
+
+
+def candidate_records(diagnostics: Mapping[str, Any] | None) -> list[CandidateRecord]:
+    """The candidates of a result's diagnostics, typed (old runs' records included)."""
+    return [CandidateRecord.from_dict(r) for r in (diagnostics or {}).get("candidates", [])]

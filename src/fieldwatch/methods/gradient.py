@@ -1,0 +1,767 @@
+"""``--method gradient``: reduced-space descent on the controls, exact adjoint gradient.
+
+The unknowns are only the robot's velocities on a time grid; Σ follows from
+them by the discrete Kalman filter of :mod:`.gradient_cost`, and the exact
+gradient of the discretised cost comes from one forward and one reverse
+(adjoint) pass in JAX. Per step that costs O(n²) (diagonal A) or O(n³) (dense
+A), against the n⁴ Jacobians of the full-space methods.
+
+1. **Starts**: the start library (:mod:`.starts`: stay, flights to each
+   centre and to a grid of spots, circles, tours through the centres, seeded
+   random loops), all costed at once on the coarsest grid (``vmap``); the best ``keep`` are
+   (whose paths differ) descended ``SCREEN_ITER`` iterations each, and the
+   cheapest of them on to convergence.
+2. **Descent**: L-BFGS (SciPy's ``L-BFGS-B``, whose line search only accepts
+   steps that lower J), in variables scaled so that the control cost is
+   ``½‖x‖²``. A speed limit is a box on the signed speed in polar
+   coordinates; ``stay_in_domain`` a box on the control points of the path,
+   a quadratic B-spline. Both hold on the whole path, not only at the nodes
+   (see :class:`_Objective`).
+3. **Refinement**: the best answer is carried to grids with Δt halved and
+   descended again, until the evaluator's J of the returned path moves less
+   than ``tol`` (relative). The discretisation error ``J_Δ − J`` of the final
+   grid is reported.
+
+The answer is re-costed by the evaluator (:func:`fieldwatch.model.riccati.evaluate`),
+independent of the discrete filter. Its verification is *first order*: the
+gradient of ``J_Δ`` (projected for the constraints) is small and the
+refinement has converged; ``--method auto`` polishes it into a PMP-verified
+one where the problem is small.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
+
+from ..budget import Budget, OutOfTimeError, check_memory
+from ..errors import invalid
+from ..model.problem import Problem
+from ..model.riccati import evaluate
+from ..model.riccati_scalable import evaluate_scalable
+from .contract import Method, Options
+from .result import Solution
+from .starts import start_library
+from .verify import (
+    STATUS_TIME_LIMIT,
+    VERIFY_RTOL,
+    Progress,
+    Stopwatch,
+    check_speed_limit,
+    no_progress,
+)
+
+#: status codes of the returned Solution (as for the other methods; STATUS_TIME_LIMIT = 3)
+STATUS_OK, STATUS_NOT_VERIFIED = 0, 2
+
+#: refinement stops when the evaluator's J moves less than this, relative
+DEFAULT_TOL = 1e-5
+#: the coarsest grid: this many steps per second of horizon, at least MIN_STEPS
+STEPS_PER_SECOND = 10.0
+MIN_STEPS = 200
+#: no grid finer than this many steps
+MAX_STEPS = 200_000
+#: first-order optimality: ‖∇J_Δ‖ (scaled variables) relative to |J| at most this
+FIRST_ORDER_RTOL = 1e-5
+#: the judge: Radau with its (m+1)² Jacobian (m = n(n+1)/2) up to this n, the scalable
+#: explicit evaluator (:mod:`fieldwatch.model.riccati_scalable`) above it
+RADAU_MAX_N = 12
+#: starts descended on the coarsest grid
+DEFAULT_KEEP = 6
+#: a screening batch holds about this many entries of Σ over its steps (time per pass)
+SCREEN_WORK = 200_000_000
+#: starts descended differ by this fraction of the domain's diagonal (RMS over the path)
+DIVERSITY = 0.02
+#: L-BFGS iterations per start and grid
+MAX_ITER = 3000
+#: every start descended gets this many iterations first; only the cheapest then
+#: goes on to convergence (successive halving: a long horizon's starts cost a minute each)
+SCREEN_ITER = 150
+#: the speed penalty's weight (speed limit and domain together) is raised this many times at most
+PENALTY_ROUNDS = 8
+
+
+@dataclass(eq=False)
+class _Descent:
+    """One start's descent on one grid."""
+
+    name: str
+    u: np.ndarray
+    J: float
+    gnorm: float
+    iterations: int
+    converged: bool
+    message: str
+    seconds: float
+    hull_excess: float = 0.0
+
+
+@dataclass(eq=False)
+class _Level:
+    """The best answer on one grid, re-costed by the evaluator."""
+
+    N: int
+    t: np.ndarray
+    descent: _Descent
+    evaluation: Any
+    record: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def J_eval(self) -> float:
+        return float(self.evaluation.cost)
+
+
+class _Objective:
+    """``J_Δ`` in the optimiser's variables ``x``, with the constraints as exact bounds.
+
+    - Free robot: ``x = s u`` with ``s = √(Δ w_u)``, so that the control cost
+      is about ``½‖x‖²``.
+    - Speed limit: polar coordinates with a signed speed,
+      ``u_k = σ_k (cos θ_k, sin θ_k)``, ``x = (s σ, θ)``; the limit is the box
+      ``|σ_k| ≤ u_max``. As u is linear between nodes,
+      ``‖u(t)‖ ≤ max(‖u_k‖, ‖u_{k+1}‖) ≤ u_max`` on the whole path.
+    - ``stay_in_domain``: the path is a uniform quadratic B-spline (C¹, knots
+      at the nodes) whose control points are ``b_k = p_k + Δ u_k / 2``
+      (``p_{k+1} = (b_k + b_{k+1})/2``); ``x = (b_0 … b_{N−1}, p_N)`` boxed in
+      the domain. Each piece lies in the convex hull of ``p_k, b_k, p_{k+1}``,
+      so the whole path provably stays inside. A speed limit on top is a
+      penalty, raised until it holds.
+    """
+
+    def __init__(self, dc, problem: Problem):
+        import jax
+        import jax.numpy as jnp
+
+        self.dc = dc
+        self.problem = problem
+        self.N = dc.grid.N
+        self.scale = math.sqrt(dc.dt * problem.control_weight)
+        self.weight = 0.0  # speed penalty weight (domain and speed limit together)
+        self.seconds = 0.0  # the slowest evaluation so far (see _Guarded)
+        s, dt, K = self.scale, dc.dt, dc.grid.N + 1
+        u_max = problem.u_max
+        self.mode = (
+            "hull" if problem.stay_in_domain else "polar" if u_max is not None else "free"
+        )
+        lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
+        if self.mode == "hull":
+            self.bounds = [(lo[j], hi[j]) for _ in range(K) for j in range(2)]
+        elif self.mode == "polar":
+            self.bounds = [(-u_max * s, u_max * s)] * K + [(None, None)] * K
+        else:
+            self.bounds = None
+
+        def to_u(x, xp=jnp):
+            if self.mode == "free":
+                return x.reshape(-1, 2) / s
+            if self.mode == "polar":
+                speed, angle = x[:K] / s, x[K:]
+                return speed[:, None] * xp.stack([xp.cos(angle), xp.sin(angle)], axis=1)
+            z = x.reshape(-1, 2)
+            b, pN = z[:-1], z[-1]
+            first = 2.0 * (b[0] - xp.asarray(problem.p0)) / dt
+            inner = (b[1:] - b[:-1]) / dt
+            last = 2.0 * (pN - b[-1]) / dt
+            return xp.concatenate([first[None], inner, last[None]])
+
+        def speed_excess(u):
+            return jnp.maximum(jnp.sum(u**2, axis=1) - u_max**2, 0.0) if u_max else 0.0 * u[:, 0]
+
+        def fun(x, weight):
+            u = to_u(x)
+            J = dc.cost(u)
+            if self.mode == "hull" and u_max is not None:
+                J = J + weight * dt * jnp.sum(speed_excess(u) ** 2)
+            return J
+
+        self._to_u = to_u
+        self._vg = jax.jit(jax.value_and_grad(fun))
+
+    def to_u(self, x: np.ndarray) -> np.ndarray:
+        return self._to_u(np.asarray(x, dtype=float), xp=np)
+
+    def from_u(self, u: np.ndarray) -> np.ndarray:
+        """Variables for the controls ``u`` (clipped to the constraints where they break them)."""
+        u = np.asarray(u, dtype=float)
+        pr = self.problem
+        if self.mode == "free":
+            return (u * self.scale).reshape(-1)
+        if self.mode == "polar":
+            speed = np.minimum(np.linalg.norm(u, axis=1), pr.u_max)
+            angle = np.arctan2(u[:, 1], u[:, 0])
+            return np.concatenate([speed * self.scale, angle])
+        p = self.dc.positions(u)
+        z = np.concatenate([p[:-1] + 0.5 * self.dc.dt * u[:-1], p[-1:]])
+        lo, hi = pr.domain.bounds[:, 0], pr.domain.bounds[:, 1]
+        return np.clip(z, lo, hi).reshape(-1)
+
+    def projected_gradient(self, x: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """The gradient without the components that push through an active bound."""
+        if self.bounds is None:
+            return g
+        lo = np.array([-np.inf if b[0] is None else b[0] for b in self.bounds])
+        hi = np.array([np.inf if b[1] is None else b[1] for b in self.bounds])
+        g = g.copy()
+        span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+        g[(x <= lo + 1e-12 * span) & (g > 0)] = 0.0
+        g[(x >= hi - 1e-12 * span) & (g < 0)] = 0.0
+        return g
+
+    def first_order(self, x: np.ndarray, g: np.ndarray) -> float:
+        """‖projected ∇J_Δ‖ in units of the free variables ``s u`` (B-spline: ``× Δ/s``)."""
+        norm = float(np.linalg.norm(self.projected_gradient(x, g)))
+        return norm * self.dc.dt / self.scale if self.mode == "hull" else norm
+
+    def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        J, g = self._vg(x, self.weight)
+        return float(J), np.asarray(g)
+
+    def speed_excess(self, x: np.ndarray) -> float:
+        """How far the fastest node exceeds ``u_max``, relative (0 within it or unlimited)."""
+        if self.problem.u_max is None:
+            return 0.0
+        u = self.to_u(x)
+        return max(0.0, float(np.linalg.norm(u, axis=1).max() / self.problem.u_max - 1.0))
+
+
+class _DeadlineError(Exception):
+    """The next evaluation would end past the deadline."""
+
+
+class _Guarded:
+    """``obj.value_and_grad`` that refuses to start an evaluation it cannot finish in time.
+
+    It keeps the cheapest point evaluated (L-BFGS-B's line search only accepts
+    decrease, so that is also its current iterate). The estimate of the next
+    evaluation is the slowest one so far on this grid (``obj.seconds``, kept
+    across descents), at least ``estimate``.
+    """
+
+    def __init__(self, obj: _Objective, deadline: float | None, estimate: float):
+        self.obj, self.deadline = obj, deadline
+        obj.seconds = max(obj.seconds, estimate)
+        self.best: tuple[float, np.ndarray, np.ndarray] | None = None
+
+    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        start = time.perf_counter()
+        if self.deadline is not None and start + self.obj.seconds > self.deadline:
+            raise _DeadlineError
+        J, g = self.obj.value_and_grad(x)
+        self.obj.seconds = max(self.obj.seconds, time.perf_counter() - start)
+        if self.best is None or J < self.best[0]:
+            self.best = (J, np.array(x), g)
+        return J, g
+
+
+def _descend(
+    obj: _Objective,
+    name: str,
+    u0: np.ndarray,
+    *,
+    deadline,
+    say,
+    label,
+    max_iter=MAX_ITER,
+    J_start: float = math.nan,
+    estimate: float = 0.0,
+) -> _Descent:
+    """L-BFGS-B from ``u0``; with the speed penalty raised until the limit holds.
+
+    Stops before an evaluation that would end past ``deadline`` (``estimate``:
+    seconds of the first), keeping the cheapest point met; from ``J_start``
+    (the start's screened ``J_Δ``) when there was no time for any.
+    """
+    clock = Stopwatch()
+    pr = obj.problem
+    x = obj.from_u(u0)
+    fun = _Guarded(obj, deadline, estimate)
+    penalised = obj.mode == "hull" and pr.u_max is not None
+    state = {"k": 0, "last": 0.0}
+    message = "stopped by the time limit before its first evaluation"
+
+    def callback(intermediate_result):
+        state["k"] += 1
+        now = time.perf_counter()
+        if deadline is not None and now > deadline:
+            raise StopIteration
+        if now - state["last"] > 0.2:
+            state["last"] = now
+            say(f"{label}iter {state['k']:5d}  J_Δ = {intermediate_result.fun:.10g}")
+
+    try:
+        with threadpool_limits(1):  # L-BFGS-B's small BLAS calls: threads only contend
+            if penalised:
+                J0, _ = fun(x)
+                obj.weight = 10.0 * max(abs(J0), 1.0) / (pr.u_max**4 * pr.duration)
+            for _ in range(PENALTY_ROUNDS if penalised else 1):
+                result = minimize(
+                    fun,
+                    x,
+                    jac=True,
+                    method="L-BFGS-B",
+                    bounds=obj.bounds,
+                    callback=callback,
+                    options={"maxiter": max_iter, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12},
+                )
+                x, message = result.x, str(result.message)
+                if deadline is not None and time.perf_counter() > deadline:
+                    break
+                if obj.speed_excess(x) <= 1e-10:
+                    break
+                obj.weight *= 100.0
+                fun.best = None  # a new penalty: earlier values are not comparable
+    except _DeadlineError:
+        message = "stopped by the time limit (the next evaluation would not end in time)"
+    if fun.best is None:  # no evaluation at all: the start as it was screened
+        u = obj.to_u(x)
+        return _Descent(name, u, J_start, math.inf, state["k"], False, message, clock.elapsed,
+                        _hull_excess(pr, obj.dc, u))
+    J, x, g = fun.best
+    if penalised:
+        # Any speed excess left is removed exactly by shrinking the path towards p0:
+        # u → λu moves each control point to p0 + λ(b − p0), inside the (convex) domain.
+        excess = obj.speed_excess(x)
+        if excess > 0:
+            x = obj.from_u(obj.to_u(x) / ((1.0 + excess) * (1.0 + 1e-12)))
+        weight, obj.weight = obj.weight, 0.0
+        J, _ = obj.value_and_grad(x)  # J_Δ itself, without the penalty
+        obj.weight = weight
+    gnorm = obj.first_order(x, g)
+    converged = gnorm <= FIRST_ORDER_RTOL * max(abs(J), 1.0)
+    u = obj.to_u(x)
+    return _Descent(
+        name=name,
+        u=u,
+        J=J,
+        gnorm=gnorm,
+        iterations=state["k"],
+        converged=bool(converged),
+        message=message,
+        seconds=clock.elapsed,
+        hull_excess=_hull_excess(pr, obj.dc, u),
+    )
+
+
+def _hull_excess(problem: Problem, dc, u: np.ndarray) -> float:
+    """How far the path's B-spline control points lie outside the domain (0 inside)."""
+    p = dc.positions(u)
+    q = np.concatenate([p, p[:-1] + 0.5 * dc.dt * u[:-1]])
+    lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
+    return float(np.max(np.maximum(lo - q, 0.0) + np.maximum(q - hi, 0.0)))
+
+
+def _start_controls(
+    problem: Problem, t: np.ndarray, starts, seed: int
+) -> list[tuple[str, np.ndarray]]:
+    """The starts' velocities at the grid's nodes: the given paths, or the start library."""
+    if starts is None:
+        return start_library(problem, t, seed=seed)
+    return [(name, np.asarray(path.u(t), dtype=float)) for name, path in starts]
+
+
+def _diverse(order: np.ndarray, paths: np.ndarray, keep: int, distance: float) -> list[int]:
+    """The first ``keep`` of ``order`` whose paths differ (RMS distance > ``distance``)."""
+    chosen: list[int] = []
+    for i in order:
+        if all(np.sqrt(np.mean(np.sum((paths[i] - paths[j]) ** 2, axis=1))) > distance
+               for j in chosen):
+            chosen.append(int(i))
+        if len(chosen) == keep:
+            break
+    return chosen
+
+
+def local_optima(
+    records: list[dict[str, Any]], steps: int, rtol: float = 1e-5
+) -> list[dict[str, Any]]:
+    """The distinct local optima among converged descents: ``J_Δ``, how many starts, which.
+
+    Two descents reached the same optimum when their ``J_Δ`` (on the coarsest
+    grid, ``steps`` steps) agree to ``rtol``.
+    """
+    done = sorted(
+        (r for r in records if r.get("descended") and r.get("converged")), key=lambda r: r["cost"]
+    )
+    optima: list[dict[str, Any]] = []
+    for r in done:
+        for o in optima:
+            if abs(r["cost"] - o["cost"]) <= rtol * abs(o["cost"]):
+                o["count"] += 1
+                o["starts"].append(r["candidate"])
+                break
+        else:
+            optima.append(
+                {"cost": r["cost"], "count": 1, "starts": [r["candidate"]],
+                 "end_position": r.get("end_position"), "measure": f"J_Δ on {steps} steps"}
+            )
+    return optima
+
+
+def _screen_chunk(n: int, N: int) -> int:
+    """Starts costed per batched pass: about ``SCREEN_WORK`` step-entries of Σ per pass."""
+    return int(np.clip(SCREEN_WORK // max(N * n * n, 1), 1, 64))
+
+
+def _screen(
+    dc, cands: list[tuple[str, np.ndarray]], budget: Budget
+) -> tuple[np.ndarray, float]:
+    """``J_Δ`` of every start, in batches (``vmap``) of one compiled size; NaN where not costed.
+
+    Screening stops once a quarter of the time limit is used (the first batch
+    always runs), so that descents keep most of it. Also returns the seconds
+    one start's pass took (the slowest batch's, per start).
+    """
+    n, N = dc.problem.n, dc.grid.N
+    chunk = min(_screen_chunk(n, N), len(cands))
+    U = np.stack([u for _, u in cands])
+    out = np.full(len(cands), np.nan)
+    per_start = 0.0
+    for a in range(0, len(cands), chunk):
+        if a and budget.limit is not None and budget.elapsed > 0.25 * budget.limit:
+            break
+        part = U[a : a + chunk]
+        if part.shape[0] < chunk:  # pad to the compiled batch size
+            part = np.concatenate([part, np.repeat(part[-1:], chunk - part.shape[0], axis=0)])
+        start = time.perf_counter()
+        out[a : a + chunk] = dc.batch_value(part)[: min(chunk, len(cands) - a)]
+        per_start = max(per_start, (time.perf_counter() - start) / chunk)
+    return out, per_start
+
+
+def _check_memory(problem: Problem, grid) -> None:
+    """Refuse, before allocating, a grid whose reverse pass would not fit in memory."""
+    n, N = problem.n, grid.N
+    sigma = 8.0 * n * n
+    # checkpoints (one Σ per block) and one block's residuals, a few copies each, a
+    # screening batch of Σs, and the answer's Σ at every node (the evaluator's states,
+    # their symmetrised copy, the Solution's)
+    needed = (
+        6 * sigma * (grid.blocks + grid.block)
+        + 4 * sigma * _screen_chunk(n, N)
+        + 3 * sigma * (N + 1)
+        + 64e6
+    )
+    check_memory(
+        needed,
+        f"the gradient method's reverse pass (n = {n}, {N} steps)",
+        "fewer bases or a shorter horizon",
+    )
+
+
+def _resample(u: np.ndarray, t_old: np.ndarray, t_new: np.ndarray) -> np.ndarray:
+    """Piecewise-linear ``u`` on a finer grid (the same path, up to the new nodes' freedom)."""
+    return np.column_stack([np.interp(t_new, t_old, u[:, j]) for j in range(2)])
+
+
+def initial_steps(problem: Problem) -> int:
+    """Steps of the coarsest grid: ``STEPS_PER_SECOND`` per second, at least ``MIN_STEPS``."""
+    return int(min(MAX_STEPS, max(MIN_STEPS, math.ceil(STEPS_PER_SECOND * problem.duration))))
+
+
+def solve_gradient(
+    problem: Problem,
+    *,
+    tol: float = DEFAULT_TOL,
+    time_limit: float | None = None,
+    progress: Progress | None = None,
+    starts: list | None = None,
+    extra_starts: list | None = None,
+    keep: int = DEFAULT_KEEP,
+    seed: int = 0,
+    steps: int | None = None,
+    max_levels: int = 6,
+) -> Solution:
+    """Reduced-space descent on the controls with the exact adjoint gradient.
+
+    Parameters
+    ----------
+    problem : Problem
+    tol : float
+        Refinement stops when the evaluator's J moves less than ``tol``
+        (relative) between two grids.
+    time_limit : float, optional
+        Seconds for the whole solve, evaluator included; the best answer so
+        far is returned (not verified) when they are up.
+    progress : callable, optional
+        Receives one line per stage and updating iteration lines.
+    starts : list of (name, Trajectory), optional
+        Starting paths; default the start library
+        (:func:`fieldwatch.methods.starts.start_library`).
+    extra_starts : list of (name, Trajectory), optional
+        Paths added to those (e.g. the baseline patrols'), screened with them.
+    keep : int
+        Starts descended on the coarsest grid: the cheapest by ``J_Δ`` whose
+        paths differ.
+    seed : int
+        Seed of the library's random loops.
+    steps : int, optional
+        Steps of the coarsest grid; default :func:`initial_steps`.
+    max_levels : int
+        Grids at most (each halving Δt).
+
+    Returns
+    -------
+    Solution
+        ``method="gradient"``; ``verification`` holds the evaluator's cost,
+        ``J_Δ``, the discretisation error, the gradient norm, the refinement
+        history; ``diagnostics["candidates"]`` every start descended.
+    """
+    from .gradient_cost import DiscreteCost, make_grid
+
+    checks = [("tol", tol), ("keep", keep), ("max_levels", max_levels)]
+    if not isinstance(time_limit, Budget):
+        checks.append(("time_limit", time_limit))
+    for key, value in checks:
+        if value is not None and not value > 0:
+            raise invalid(key, f"must be > 0; got {value!r}")
+    say = progress or no_progress
+    clock = Stopwatch()
+    budget = Budget.of(time_limit)
+    deadline = budget.deadline
+    N = int(steps) if steps is not None else initial_steps(problem)
+    grid = make_grid(N)
+    dc = DiscreteCost(problem, grid)
+    obj = _Objective(dc, problem)
+    _check_memory(problem, grid)
+    cands = _start_controls(problem, dc.t, starts, seed)
+    cands += [(name, np.asarray(path.u(dc.t), dtype=float)) for name, path in extra_starts or []]
+    say(f"gradient: {len(cands)} starts to cost on {grid.N} steps (Δt = {dc.dt:.3g} s)")
+    screened, per_start = _screen(dc, cands, budget)
+    if np.isnan(screened).any():
+        say(f"gradient: {int(np.sum(~np.isnan(screened)))} of {len(cands)} starts costed "
+            "(screening stopped at a quarter of the time limit)")
+    order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))
+    order = order[~np.isnan(screened[order])]
+    paths = np.stack([dc.positions(u) for _, u in cands])
+    picked = _diverse(order, paths, max(1, keep), DIVERSITY * problem.domain.size)
+    records: list[dict[str, Any]] = [
+        {"candidate": name, "start_cost": float(J0), "descended": False}
+        for (name, _), J0 in zip(cands, screened, strict=True)
+    ]
+    descents: list[tuple[int, _Descent]] = []
+    for i in picked:
+        name, u0 = cands[i]
+        if deadline is not None and time.perf_counter() > deadline and descents:
+            break
+        say(f"gradient: start {name!r} (J_Δ = {screened[i]:.8g})")
+        d = _descend(
+            obj, name, u0, deadline=deadline, say=say, label=f"{name}: ", max_iter=SCREEN_ITER,
+            J_start=float(screened[i]), estimate=3.0 * per_start,
+        )
+        descents.append((int(i), d))
+        _record_descent(records[i], d, dc)
+    i, best = min(descents, key=lambda item: item[1].J)
+    if not best.converged and not (deadline is not None and time.perf_counter() > deadline):
+        say(f"gradient: start {best.name!r} on to convergence (J_Δ = {best.J:.10g})")
+        more = _descend(
+            obj, best.name, best.u, deadline=deadline, say=say, label=f"{best.name}: ",
+            J_start=best.J,
+        )
+        more.iterations += best.iterations
+        more.seconds += best.seconds
+        best = more
+        _record_descent(records[i], best, dc)
+    levels: list[_Level] = []
+    try:
+        level = _level(problem, dc, best, budget)
+    except OutOfTimeError as exc:
+        return _unrecosted(problem, dc, best, records, str(exc), clock)
+    levels.append(level)
+    say(f"gradient: {grid.N} steps: J_Δ = {best.J:.10g}, evaluator J = {level.J_eval:.10g}")
+    refined = False
+    for _ in range(max_levels - 1):
+        if deadline is not None and time.perf_counter() > deadline:
+            break
+        if 2 * grid.N > MAX_STEPS:
+            break
+        t_old = dc.t
+        grid = make_grid(2 * grid.N)
+        dc = DiscreteCost(problem, grid)
+        obj = _Objective(dc, problem)
+        u0 = _resample(levels[-1].descent.u, t_old, dc.t)
+        d = _descend(
+            obj, best.name, u0, deadline=deadline, say=say, label=f"{grid.N} steps: "
+        )
+        try:
+            level = _level(problem, dc, d, budget)
+        except OutOfTimeError:
+            break  # the previous grid's answer stands, re-costed
+        levels.append(level)
+        change = abs(level.J_eval - levels[-2].J_eval) / max(abs(level.J_eval), 1e-300)
+        say(
+            f"gradient: {grid.N} steps: J_Δ = {d.J:.10g}, evaluator J = {level.J_eval:.10g} "
+            f"(moved {change:.1e})"
+        )
+        if change <= tol:
+            refined = True
+            break
+    return _solution(problem, levels, records, best.name, refined, tol, clock, deadline)
+
+
+def _record_descent(record: dict[str, Any], d: _Descent, dc) -> None:
+    record.update(
+        descended=True,
+        cost=d.J,
+        converged=d.converged,
+        verified=False,
+        gradient_norm=d.gnorm,
+        iterations=d.iterations,
+        seconds=d.seconds,
+        end_position=dc.positions(d.u)[-1].tolist(),
+    )
+
+
+def judge(problem: Problem):
+    """The evaluator that re-costs answers: Radau for small n, the scalable one above."""
+    return evaluate if problem.n <= RADAU_MAX_N else evaluate_scalable
+
+
+def _level(problem: Problem, dc, d: _Descent, budget: Budget) -> _Level:
+    p = dc.positions(d.u)
+    ev = judge(problem)(problem, dc.t, p, d.u, rtol=VERIFY_RTOL, deadline=budget.final)
+    rel = (d.J - ev.cost) / max(abs(ev.cost), 1e-300)
+    record = {
+        "steps": dc.grid.N,
+        "dt": dc.dt,
+        "cost_discrete": d.J,
+        "cost_evaluator": ev.cost,
+        "discretisation_error": float(rel),
+        "gradient_norm": d.gnorm,
+        "iterations": d.iterations,
+        "seconds": d.seconds,
+    }
+    return _Level(N=dc.grid.N, t=dc.t, descent=d, evaluation=ev, record=record)
+
+
+def _unrecosted(problem: Problem, dc, d: _Descent, records, why: str, clock) -> Solution:
+    """The descent's answer when the time limit stopped its re-costing: costs NaN, J_Δ kept."""
+    p = dc.positions(d.u)
+    nan = float("nan")
+    return Solution(
+        scenario=problem.name,
+        method="gradient",
+        success=False,
+        status=STATUS_TIME_LIMIT,
+        message=f"{why}; best found (J_Δ = {d.J:.10g} on {dc.grid.N} steps), not re-costed "
+        "by the evaluator, optimality not verified",
+        t=dc.t,
+        p=p,
+        u=d.u,
+        Sigma=np.broadcast_to(nan, (dc.t.size, problem.n, problem.n)),  # a view: no memory
+        trace_MSigma=np.full(dc.t.size, nan),
+        cost=nan,
+        control_cost=nan,
+        estimation_cost=nan,
+        terminal_cost=nan,
+        verification={"kind": "none", "cost_solver": d.J, "gradient_norm": d.gnorm},
+        diagnostics={"candidates": records, "chosen": d.name, "levels": []},
+        wall_time=clock.elapsed,
+    )
+
+
+def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -> Solution:
+    last = levels[-1]
+    d = last.descent
+    ev = last.evaluation
+    speed = np.linalg.norm(d.u, axis=1)
+    change = (
+        abs(last.J_eval - levels[-2].J_eval) / max(abs(last.J_eval), 1e-300)
+        if len(levels) > 1
+        else math.inf
+    )
+    verification: dict[str, Any] = {
+        "kind": "first-order",
+        "cost_solver": d.J,
+        "cost_evaluator": ev.cost,
+        "cost_relative_error": abs(last.record["discretisation_error"]),
+        "discretisation_error": last.record["discretisation_error"],
+        "refinement_change": change,
+        "gradient_norm": d.gnorm,
+        "gradient_relative": d.gnorm / max(abs(d.J), 1.0),
+        "u_tf_norm": float(speed[-1]),
+        "max_speed": float(speed.max()),
+        "min_eig_Sigma": ev.min_eig_Sigma,
+        "steps": last.N,
+    }
+    failures = []
+    if not d.converged:
+        failures.append(
+            f"the gradient did not vanish (‖∇J_Δ‖ = {d.gnorm:.2e}, "
+            f"{verification['gradient_relative']:.1e} of |J|; L-BFGS: {d.message})"
+        )
+    if not refined and len(levels) == 1:
+        failures.append(f"Δt not refined (one grid only, {last.N} steps)")
+    elif not refined:
+        failures.append(
+            f"refinement did not settle (J moved {change:.1e} relative on the last halving "
+            f"of Δt, > tol = {tol:g})"
+        )
+    if not ev.min_eig_Sigma > 0:
+        failures.append("Sigma is not positive definite")
+    check_speed_limit(problem, speed, verification, failures, rtol=1e-9)
+    if problem.stay_in_domain:
+        verification["hull_outside_domain"] = d.hull_excess
+        if d.hull_excess > 1e-9 * problem.domain.size:
+            failures.append(
+                f"the path's control points lie up to {d.hull_excess:.3g} outside the domain"
+            )
+    out_of_time = deadline is not None and time.perf_counter() > deadline
+    if not failures:
+        status = STATUS_OK
+        message = (
+            f"first-order verified: ‖∇J_Δ‖ = {verification['gradient_relative']:.1e} of |J| "
+            f"on {last.N} steps; J moved {change:.1e} on the last halving of Δt"
+        )
+    else:
+        status = STATUS_TIME_LIMIT if out_of_time else STATUS_NOT_VERIFIED
+        lead = "stopped by the time limit; " if out_of_time else ""
+        message = f"{lead}best found, optimality not verified: " + "; ".join(failures)
+    for rec in records:
+        rec["verified"] = rec["candidate"] == chosen and not failures
+    return Solution(
+        scenario=problem.name,
+        method="gradient",
+        success=not failures,
+        status=status,
+        message=message,
+        t=last.t,
+        p=ev.p,
+        u=ev.u,
+        Sigma=ev.Sigma,
+        trace_MSigma=ev.trace_MSigma,
+        **ev.parts(),
+        verification=verification,
+        diagnostics={
+            "candidates": records,
+            "chosen": chosen,
+            "optima": local_optima(records, levels[0].N),
+            "levels": [lvl.record for lvl in levels],
+        },
+        wall_time=clock.elapsed,
+    )
+
+
+def _run(problem: Problem, options: Options) -> Solution:
+    return solve_gradient(
+        problem,
+        tol=options.get("tol", DEFAULT_TOL),
+        time_limit=options.time_limit,
+        progress=options.progress,
+    )
+
+
+METHODS = {
+    "gradient": Method(
+        name="gradient",
+        kind="solver",
+        summary="L-BFGS on the controls with the exact adjoint gradient (JAX); any n",
+        needs=("tol", "time_limit", "progress"),
+        run=_run,
+    )
+}

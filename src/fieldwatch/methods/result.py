@@ -1,0 +1,216 @@
+"""The result of a solve: arrays, cost, status, verification; saved to a run directory.
+
+A run directory holds
+
+- ``solution.json``: scenario name, method, success, status, message, the cost
+  and its parts (``cost``, ``control_cost``, ``estimation_cost``,
+  ``terminal_cost``), ``verification``, ``diagnostics`` and ``wall_time``;
+- ``trajectory.csv``: header ``t,x,y,ux,uy,trace_MSigma``, rows from t0 to tf;
+- ``solution.npz``: the full time-first arrays;
+- ``scenario.toml``: the scenario solved, so that the run can be re-checked,
+  plotted or simulated on its own.
+
+:meth:`Solution.save` writes all of them, and the marker ``.fieldwatch-run``,
+into a fresh temporary directory beside the target and renames it into place
+(:mod:`fieldwatch.rundir`): an interrupted or failed save leaves no
+half-written run directory, and only a run directory is ever replaced.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..rundir import write_run_dir
+
+ARRAY_NAMES = ("t", "p", "u", "Sigma", "Lam", "lam", "trace_MSigma", "H")
+COST_KEYS = ("cost", "control_cost", "estimation_cost", "terminal_cost")
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """A trajectory returned by a solver, with what is needed to trust it.
+
+    Attributes
+    ----------
+    scenario : str
+        Name of the problem solved.
+    method : str
+        ``"indirect"``, ``"direct"``, ``"auto"``, a baseline's name...
+    success : bool
+        True only when the answer passed verification.
+    status : int
+        0 verified; other values are solver-specific failures.
+    message : str
+        What happened, and on failure what to try.
+    t : ndarray, shape (N,)
+    p, u : ndarray, shape (N, 2)
+    Sigma : ndarray, shape (N, n, n)
+    trace_MSigma : ndarray, shape (N,)
+    Lam : ndarray, shape (N, n, n), optional
+        Costate of Σ (indirect solver; estimated from multipliers for direct).
+    lam : ndarray, shape (N, 2), optional
+        Costate of p.
+    H : ndarray, shape (N,), optional
+        Hamiltonian (8) along the solution.
+    cost, control_cost, estimation_cost, terminal_cost : float
+        As re-computed by the evaluator (:func:`fieldwatch.model.riccati.evaluate`).
+    verification : dict
+        Figures checked on the answer (residuals, cost agreement, Hamiltonian
+        drift, ``‖u(tf)‖``, smallest eigenvalue of Σ...).
+    diagnostics : dict
+        JSON-able record of what the solver tried (candidates, continuation).
+    wall_time : float
+        Seconds.
+    """
+
+    scenario: str
+    method: str
+    success: bool
+    status: int
+    message: str
+    t: np.ndarray
+    p: np.ndarray
+    u: np.ndarray
+    Sigma: np.ndarray
+    trace_MSigma: np.ndarray
+    cost: float
+    control_cost: float
+    estimation_cost: float
+    terminal_cost: float
+    Lam: np.ndarray | None = None
+    lam: np.ndarray | None = None
+    H: np.ndarray | None = None
+    verification: dict[str, Any] = field(default_factory=dict)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    def parts(self) -> dict[str, float]:
+        """The cost and its parts."""
+        return {k: float(getattr(self, k)) for k in COST_KEYS}
+
+    def summary(self) -> dict[str, Any]:
+        """What ``solution.json`` holds."""
+        out: dict[str, Any] = {
+            "scenario": self.scenario,
+            "method": self.method,
+            "success": bool(self.success),
+            "status": int(self.status),
+            "message": self.message,
+        }
+        out.update(self.parts())
+        out["verification"] = _jsonable(self.verification)
+        out["diagnostics"] = _jsonable(self.diagnostics)
+        out["wall_time"] = float(self.wall_time)
+        return out
+
+    def save(self, run_dir: str | os.PathLike, scenario_toml: str | None = None) -> FilePath:
+        """Write the run directory atomically; returns its absolute path.
+
+        An existing run directory (or empty directory) of that name is
+        replaced as a whole (:func:`fieldwatch.rundir.write_run_dir`).
+
+        Raises
+        ------
+        InputError
+            ``run_dir`` is a file, or a directory holding other things than a run.
+        """
+
+        def fill(tmp: FilePath) -> None:
+            (tmp / "solution.json").write_text(
+                json.dumps(self.summary(), indent=2) + "\n", encoding="utf-8"
+            )
+            self._write_csv(tmp / "trajectory.csv")
+            arrays = {k: getattr(self, k) for k in ARRAY_NAMES if getattr(self, k) is not None}
+            np.savez_compressed(tmp / "solution.npz", **arrays)
+            if scenario_toml is not None:
+                (tmp / "scenario.toml").write_text(scenario_toml, encoding="utf-8")
+
+        return write_run_dir(run_dir, fill)
+
+    def _write_csv(self, path: FilePath) -> None:
+        data = np.column_stack([self.t, self.p, self.u, self.trace_MSigma])
+        np.savetxt(
+            path, data, delimiter=",", header="t,x,y,ux,uy,trace_MSigma", comments="", fmt="%.17g"
+        )
+
+
+def load_solution(run_dir: str | os.PathLike) -> Solution:
+    """Read a run directory written by :meth:`Solution.save`.
+
+    Raises
+    ------
+    InputError
+        The directory or one of its files is missing, truncated or malformed.
+    """
+    d = FilePath(run_dir)
+    where = f"run directory {str(d)!r}"
+    try:
+        summary = json.loads((d / "solution.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{where}: missing solution.json", param="run_dir") from None
+    except (OSError, ValueError, RecursionError) as exc:
+        raise InputError(f"{where}: solution.json is unreadable: {exc}", param="run_dir") from None
+    try:
+        with np.load(d / "solution.npz") as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except FileNotFoundError:
+        raise InputError(f"{where}: missing solution.npz", param="run_dir") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise InputError(
+            f"{where}: solution.npz is unreadable (truncated or corrupt?): {exc}",
+            param="run_dir",
+        ) from None
+    if not isinstance(summary, dict):
+        raise InputError(f"{where}: solution.json is not a JSON object", param="run_dir")
+    bad = [k for k in ARRAY_NAMES if k in arrays and arrays[k].dtype.kind not in "biuf"]
+    if bad:
+        raise InputError(f"{where}: solution.npz: {bad[0]} is not numeric", param="run_dir")
+    try:
+        return Solution(
+            scenario=str(summary["scenario"]),
+            method=str(summary["method"]),
+            success=bool(summary["success"]),
+            status=int(summary["status"]),
+            message=str(summary["message"]),
+            cost=float(summary["cost"]),
+            control_cost=float(summary["control_cost"]),
+            estimation_cost=float(summary["estimation_cost"]),
+            terminal_cost=float(summary["terminal_cost"]),
+            verification=dict(summary.get("verification", {})),
+            diagnostics=dict(summary.get("diagnostics", {})),
+            wall_time=float(summary.get("wall_time", 0.0)),
+            **{k: arrays.get(k) for k in ARRAY_NAMES},
+        )
+    except KeyError as exc:
+        raise InputError(f"{where}: solution.json lacks {exc}", param="run_dir") from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(
+            f"{where}: solution.json has a bad value: {exc}", param="run_dir"
+        ) from None
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON types from NumPy scalars/arrays inside dicts and lists."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if np.isfinite(v) else str(v)
+    return obj

@@ -1,0 +1,150 @@
+"""What every solver does with its answer: re-cost it with the evaluator and verify it.
+
+A solver's own cost is never trusted: :func:`verify_trajectory` re-computes
+``J`` from the returned trajectory alone with :func:`fieldwatch.model.riccati.evaluate`
+and records how well the two agree, together with checks every optimum must
+pass (``u(tf) ≈ 0`` for the unconstrained problem, Σ positive definite,
+constraints respected).
+
+Time limits: every method takes a :class:`~fieldwatch.budget.Budget` (or
+seconds) and verifies until its ``final`` (the deadline plus the grace).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..budget import Budget, OutOfTimeError, TooLargeError
+from ..model.problem import Problem
+from ..model.riccati import Evaluation, evaluate
+from ..model.trajectory import path_from_samples
+
+Progress = Callable[[str], None]
+
+__all__ = [
+    "COST_RTOL",
+    "STATUS_TIME_LIMIT",
+    "VERIFY_RTOL",
+    "Budget",
+    "OutOfTimeError",
+    "Progress",
+    "Stopwatch",
+    "TooLargeError",
+    "no_progress",
+    "verify_trajectory",
+]
+
+#: ``Solution.status`` of a solve stopped by its time limit (every method)
+STATUS_TIME_LIMIT = 3
+
+#: relative agreement required between a solver's cost and the evaluator's
+COST_RTOL = 1e-6
+
+#: the evaluator's tolerance when it verifies a solver's answer: two orders
+#: looser than its default (1e-11) and still far inside COST_RTOL (paper-c's 200 s
+#: direct answer: J at rtol 1e-9 and 1e-11 agree to 1.8e-12 relative, in 40 s
+#: instead of 120 s)
+VERIFY_RTOL = 1e-9
+
+
+def no_progress(message: str) -> None:
+    """Default progress sink: discard."""
+
+
+@dataclass
+class Stopwatch:
+    """Wall-clock timer: ``elapsed`` seconds since creation."""
+
+    start: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.start = time.perf_counter()
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+
+def check_speed_limit(
+    problem: Problem, speed: np.ndarray, figures: dict, failures: list, *, rtol: float
+) -> None:
+    """Record ``speed_limit_excess`` (relative) and a failure when it exceeds ``rtol``."""
+    if problem.u_max is None:
+        return
+    excess = float(speed.max() / problem.u_max - 1.0)
+    figures["speed_limit_excess"] = excess
+    if excess > rtol:
+        failures.append(f"speed {speed.max():.6g} exceeds u_max = {problem.u_max:g}")
+
+
+def verify_trajectory(
+    problem: Problem,
+    t: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    solver_cost: float,
+    *,
+    deadline: float | None = None,
+) -> tuple[Evaluation, dict[str, Any], list[str]]:
+    """Re-cost a solver's trajectory and check it.
+
+    Parameters
+    ----------
+    problem : Problem
+    t : ndarray, shape (N,)
+    p, u : ndarray, shape (N, 2)
+        The trajectory as returned (u at the samples; the path is the cubic
+        Hermite spline through them, see :mod:`fieldwatch.model.trajectory`).
+    solver_cost : float
+        The solver's own value of J.
+    deadline : float, optional
+        ``time.perf_counter()`` value at which the evaluator is stopped
+        (a budget's ``final``).
+
+    Returns
+    -------
+    evaluation : Evaluation
+        The evaluator's verdict, to be reported as the cost.
+    figures : dict
+        ``cost_solver``, ``cost_evaluator``, ``cost_relative_error``,
+        ``u_tf_norm``, ``max_speed``, ``min_eig_Sigma`` and, where the problem
+        has them, constraint figures.
+    failures : list of str
+        Checks that failed (empty when all passed).
+
+    Raises
+    ------
+    OutOfTimeError
+        The evaluator was stopped at ``deadline``.
+    """
+    ev = evaluate(problem, path_from_samples(t, p, u), rtol=VERIFY_RTOL, deadline=deadline)
+    rel = abs(solver_cost - ev.cost) / max(abs(ev.cost), np.finfo(float).tiny)
+    speed = np.linalg.norm(u, axis=1)
+    figures: dict[str, Any] = {
+        "cost_solver": float(solver_cost),
+        "cost_evaluator": ev.cost,
+        "cost_relative_error": float(rel),
+        "u_tf_norm": float(speed[-1]),
+        "max_speed": float(speed.max()),
+        "min_eig_Sigma": ev.min_eig_Sigma,
+    }
+    failures = []
+    if not rel <= COST_RTOL:
+        failures.append(
+            f"solver cost {solver_cost:.10g} and evaluator cost {ev.cost:.10g} differ by "
+            f"{rel:.2e} relative (> {COST_RTOL:g})"
+        )
+    if not ev.min_eig_Sigma > 0:
+        failures.append("Sigma is not positive definite")
+    check_speed_limit(problem, speed, figures, failures, rtol=1e-6)
+    if problem.stay_in_domain:
+        inside = problem.domain.contains(ev.p, tol=1e-6 * problem.domain.size)
+        figures["outside_domain_samples"] = int(np.sum(~inside))
+        if not np.all(inside):
+            failures.append(f"{int(np.sum(~inside))} samples lie outside the domain")
+    return ev, figures, failures

@@ -1,0 +1,16 @@
+"""The model: the field, the problem, the Riccati evaluator, the necessary conditions, the filter.
+
+Pure mathematics (Lan & Schwager 2014, restated in ``docs/model.md``): no
+file formats, no command-line words, no plotting. Nothing here imports
+:mod:`fieldwatch.methods` or :mod:`fieldwatch.app`.
+
+- :mod:`.field`: domain, radial basis functions, Gram matrix ``M`` (3)
+- :mod:`.problem`: the problem's data, validated
+- :mod:`.symmetric`: packing of symmetric matrices
+- :mod:`.trajectory`: paths ``p(t)``, ``u(t)`` as splines
+- :mod:`.riccati`: the evaluator, ``J`` (4)-(5) from a path by the Riccati equation (6)
+- :mod:`.riccati_scalable`: the same, at a cost that grows like n² per step
+- :mod:`.pmp`: the necessary conditions (16) and their Jacobians
+- :mod:`.kalman`: discretisation (Van Loan), the Kalman–Bucy filter on readings
+- :mod:`.simulation`: Monte Carlo of the field, the sensor and the filter (Theorem 1)
+"""

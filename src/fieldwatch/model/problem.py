@@ -1,0 +1,402 @@
+"""The persistent-monitoring problem: field, dynamics, sensor, robot, horizon, cost.
+
+A ``Problem`` is frozen and validated on construction. It holds no solver
+code: solvers read it, the evaluator in :mod:`fieldwatch.model.riccati` costs any
+trajectory for it.
+
+Cost (weights ``w_u`` = ``control_weight``, ``w_M`` = ``estimation_weight``):
+
+- ``cost="running"``, eq. (4): ``J = ∫ (w_u ½‖u‖² + tr(M Σ)) dt``
+- ``cost="terminal"``, eq. (5): ``J = tr(M Σ(tf)) + ∫ w_u ½‖u‖² dt``
+
+with ``M = w_M ∫_Q CᵀC dq`` (case C of the paper uses ``w_M = 1/900``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from numbers import Real
+from typing import Any
+
+import numpy as np
+
+from ..errors import invalid
+from .field import Domain, RBFBasis
+
+COST_KINDS = ("running", "terminal")
+
+#: Representable range. Every value of a problem and every scale derived from it (below)
+#: lies within ``[1/LIMIT, LIMIT]``, so that the product or ratio of any two — which is what
+#: the evaluator's and the solvers' intermediate terms are — stays inside float range (~1e±308).
+LIMIT = 1e100
+#: allowed RBF width ``σ_c``, relative to the domain's diagonal
+SIGMA_RANGE = (1e-6, 1e6)
+#: smallest horizon (domain width) relative to the magnitude of its times (coordinates): a
+#: million steps across it stay distinct floats
+RESOLUTION = 1e-9
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (Real, np.number)) and not isinstance(v, (bool, np.bool_))
+
+
+def as_float(value: Any, param: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    """A finite real number (not a bool or a string), optionally > 0 or >= 0."""
+    if not _is_number(value):
+        raise invalid(param, f"must be a number; got {value!r}")
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond float range
+        v = np.inf
+    if not np.isfinite(v):
+        raise invalid(param, f"must be finite; got {value!r}")
+    if positive and not v > 0:
+        raise invalid(param, f"must be > 0; got {value!r}")
+    if nonneg and not v >= 0:
+        raise invalid(param, f"must be >= 0; got {value!r}")
+    return v
+
+
+def as_array(value: Any, param: str) -> np.ndarray:
+    """A finite float array from nested lists or an ndarray of numbers."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise invalid(param, f"must hold numbers; got an array of dtype {value.dtype}")
+        a = value.astype(float)
+    else:
+        _check_nested_numbers(value, param)
+        try:
+            a = np.array(value, dtype=float)
+        except OverflowError:  # an int beyond float range
+            raise invalid(param, f"must be finite; got {value!r}") from None
+        except (TypeError, ValueError):
+            raise invalid(param, f"must be a rectangular array of numbers; got {value!r}") from None
+    if not np.all(np.isfinite(a)):
+        raise invalid(param, f"must be finite; got {a.tolist()}")
+    return a
+
+
+def _check_nested_numbers(value: Any, param: str) -> None:
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            _check_nested_numbers(v, param)
+    elif isinstance(value, np.ndarray):  # e.g. a list of position arrays
+        if value.dtype.kind not in "iuf":
+            raise invalid(param, f"must hold only numbers; got {value!r}")
+    elif not _is_number(value):
+        raise invalid(param, f"must hold only numbers; got {value!r}")
+
+
+def as_vector(value: Any, size: int, param: str) -> np.ndarray:
+    """A finite vector of the given size."""
+    a = as_array(value, param)
+    if a.shape != (size,):
+        raise invalid(param, f"must have shape ({size},); got shape {a.shape} ({a.tolist()})")
+    return a
+
+
+def as_matrix(value: Any, n: int, param: str, *, spd: bool = False) -> np.ndarray:
+    """An (n, n) matrix; a scalar ``s`` broadcasts to ``s·I``.
+
+    With ``spd=True`` the matrix must be symmetric (to 1e-10 relative) and
+    positive definite; it is then returned exactly symmetric.
+    """
+    a = as_array(value, param)
+    if a.ndim == 0:
+        a = float(a) * np.eye(n)
+    if a.shape != (n, n):
+        raise invalid(param, f"must be a scalar or have shape ({n}, {n}); got shape {a.shape}")
+    if spd:
+        scale = max(float(np.max(np.abs(a))), np.finfo(float).tiny)
+        asym = float(np.max(np.abs(a - a.T)))
+        if asym > 1e-10 * scale:
+            raise invalid(
+                param,
+                f"must be symmetric positive definite; it is not symmetric "
+                f"(max |{param} - {param}ᵀ| = {asym:.3g}): {a.tolist()}",
+            )
+        a = 0.5 * a + 0.5 * a.T  # not 0.5 (a + aᵀ), which overflows near the float limit
+        eigmin = float(np.linalg.eigvalsh(a)[0])
+        if not eigmin > 0:
+            raise invalid(
+                param,
+                f"must be symmetric positive definite; its smallest eigenvalue is "
+                f"{eigmin:.6g}: {a.tolist()}",
+            )
+    return a
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Problem:
+    """A persistent-monitoring problem (Section II of the paper).
+
+    Parameters
+    ----------
+    domain : Domain
+        The rectangle ``Q`` the field lives on.
+    basis : RBFBasis
+        The basis row ``C(q)`` (eq. (1)).
+    A : float or array_like, shape (n, n)
+        Weight dynamics ``ẋ = A x + w``; a scalar means ``A·I``.
+    Q : float or array_like, shape (n, n)
+        Process-noise intensity, symmetric positive definite.
+    R : float
+        Sensor-noise intensity, ``> 0``.
+    Sigma0 : float or array_like, shape (n, n)
+        Initial covariance ``Σ(t0)``, symmetric positive definite.
+    p0 : array_like, shape (2,)
+        Start of the robot, inside the domain.
+    t0, tf : float
+        Horizon, ``t0 < tf``.
+    cost : {"running", "terminal"}
+        Eq. (4) or eq. (5).
+    control_weight, estimation_weight : float
+        ``w_u > 0`` on ``½‖u‖²`` and ``w_M > 0`` on ``∫CᵀC`` (so ``M = w_M ∫CᵀC``).
+    u_max : float, optional
+        Speed limit ``‖u‖ ≤ u_max`` (not in the paper; used by the direct solver).
+    stay_in_domain : bool
+        Keep the robot inside the domain (not in the paper).
+    name : str
+        Label used in reports and run directories.
+
+    Notes
+    -----
+    Values the model cannot represent in float arithmetic are refused
+    (:class:`~fieldwatch.errors.InputError` naming the key), with
+    ``LIMIT = 1e100``:
+
+    - every entry of ``A, Q, Σ0, p0``, the domain and the centres, and
+      ``t0, tf, R, K, σ_c, w_u, w_M, u_max``, at most ``LIMIT`` in magnitude;
+      ``R, K, w_u, w_M, u_max``, ``tf − t0`` and the scales ``max|Q_ij|``,
+      ``max|Σ0_ij|`` at least ``1/LIMIT``;
+    - ``σ_c`` within ``SIGMA_RANGE = (1e-6, 1e6)`` domain diagonals (narrower
+      basis functions are not resolved by any grid on the domain, wider ones
+      are constant on it);
+    - ``tf − t0`` at least ``RESOLUTION = 1e-9`` times ``max(|t0|, |tf|)``,
+      and each side of the domain as much relative to its coordinates;
+    - the derived scales at most ``LIMIT``: the covariance scale ``S``
+      (:attr:`sigma_scale`), the sensor's rate ``K² S / R`` (the measurement
+      term ``ΣCᵀR⁻¹CΣ`` of eq. (6) over ``Σ``), and the cost's scale
+      ``(tf − t0) · w_M · tr(∫CᵀC) · S`` (eq. (4)).
+
+    The paper's cases are ~1e-3 to ~1e3 in all of these.
+    """
+
+    domain: Domain
+    basis: RBFBasis
+    A: Any
+    Q: Any
+    R: float
+    Sigma0: Any
+    p0: Any
+    t0: float = 0.0
+    tf: float
+    cost: str = "running"
+    control_weight: float = 1.0
+    estimation_weight: float = 1.0
+    u_max: float | None = None
+    stay_in_domain: bool = False
+    name: str = "unnamed"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.domain, Domain):
+            raise invalid(
+                "domain", f"must be a fieldwatch.Domain; got {type(self.domain).__name__}"
+            )
+        if not isinstance(self.basis, RBFBasis):
+            raise invalid(
+                "basis", f"must be a fieldwatch.RBFBasis; got {type(self.basis).__name__}"
+            )
+        n = self.basis.n
+        fields: dict[str, Any] = {
+            "A": _readonly(as_matrix(self.A, n, "A")),
+            "Q": _readonly(as_matrix(self.Q, n, "Q", spd=True)),
+            "R": as_float(self.R, "R", positive=True),
+            "Sigma0": _readonly(as_matrix(self.Sigma0, n, "Sigma0", spd=True)),
+            "p0": _readonly(as_vector(self.p0, 2, "p0")),
+            "t0": as_float(self.t0, "t0"),
+            "tf": as_float(self.tf, "tf"),
+            "control_weight": as_float(self.control_weight, "control_weight", positive=True),
+            "estimation_weight": as_float(
+                self.estimation_weight, "estimation_weight", positive=True
+            ),
+        }
+        if not fields["tf"] > fields["t0"]:
+            raise invalid("tf", f"must be > t0 = {fields['t0']}; got {fields['tf']}")
+        if not self.domain.contains(fields["p0"]):
+            raise invalid(
+                "p0",
+                f"must lie inside the domain x in {list(self.domain.x)}, "
+                f"y in {list(self.domain.y)}; got {fields['p0'].tolist()}",
+            )
+        if self.cost not in COST_KINDS:
+            raise invalid("cost", f"must be one of {list(COST_KINDS)}; got {self.cost!r}")
+        if self.u_max is not None:
+            fields["u_max"] = as_float(self.u_max, "u_max", positive=True)
+        if not isinstance(self.stay_in_domain, (bool, np.bool_)):
+            raise invalid("stay_in_domain", f"must be true or false; got {self.stay_in_domain!r}")
+        if not isinstance(self.name, str) or not self.name:
+            raise invalid("name", f"must be a non-empty string; got {self.name!r}")
+        for key, value in fields.items():
+            object.__setattr__(self, key, value)
+        _check_representable(self)
+
+    @property
+    def sigma_scale(self) -> float:
+        """Scale ``S`` of the covariance: ``max(‖Σ0‖, ‖Q‖ T)``, ``T = min(tf − t0, 1/γ)``.
+
+        ``γ = −max Re λ(A)`` is the decay rate of the weights (``T = tf − t0``
+        when ``A`` is not stable): without readings Σ tends to ``P∞ ≈ Q/γ`` or
+        grows by ``Q`` per unit time. Norms are the largest absolute entries.
+        """
+        eig = np.linalg.eigvals(self.A).real
+        decay = -float(np.max(eig))
+        T = min(self.duration, 1.0 / decay) if decay > 0 else self.duration
+        return max(float(np.max(np.abs(self.Sigma0))), float(np.max(np.abs(self.Q))) * T)
+
+    @property
+    def n(self) -> int:
+        """Number of basis functions (dimension of the weights x)."""
+        return self.basis.n
+
+    @cached_property
+    def gram(self) -> np.ndarray:
+        """``∫_Q CᵀC dq`` (closed form), without the estimation weight, shape (n, n)."""
+        return _readonly(self.basis.gram(self.domain))
+
+    @cached_property
+    def M(self) -> np.ndarray:
+        """Weighted ``M = w_M ∫_Q CᵀC dq``, the matrix in ``tr(MΣ)``, shape (n, n)."""
+        return _readonly(self.estimation_weight * self.gram)
+
+    @property
+    def duration(self) -> float:
+        """``tf − t0``."""
+        return self.tf - self.t0
+
+    @property
+    def has_constraints(self) -> bool:
+        """Whether the problem adds a speed limit or the domain constraint."""
+        return self.u_max is not None or bool(self.stay_in_domain)
+
+    def C(self, p: np.ndarray) -> np.ndarray:
+        """Basis row at ``p``, shape (..., 2) -> (..., n)."""
+        return self.basis.C(p)
+
+    def replace(self, **changes: Any) -> Problem:
+        """A copy with some parameters changed (validated anew)."""
+        kwargs = {name: getattr(self, name) for name in self.__dataclass_fields__}
+        kwargs.update(changes)
+        return Problem(**kwargs)
+
+
+def _log10(x: float) -> float:
+    return math.log10(x) if x > 0 else -math.inf
+
+
+def _pow10(x: float) -> str:
+    """``10**x`` for a message, also beyond float range."""
+    return f"{10.0**x:.3g}" if x < 300 else f"1e{x:.0f}"
+
+
+def _check_representable(pr: Problem) -> None:
+    """Refuse values outside what the model represents (see the class's Notes)."""
+    big = [
+        ("A", pr.A),
+        ("Q", pr.Q),
+        ("Sigma0", pr.Sigma0),
+        ("p0", pr.p0),
+        ("t0", pr.t0),
+        ("tf", pr.tf),
+        ("R", pr.R),
+        ("control_weight", pr.control_weight),
+        ("estimation_weight", pr.estimation_weight),
+        ("u_max", pr.u_max),
+        ("domain.x", pr.domain.x),
+        ("domain.y", pr.domain.y),
+        ("basis.centres", pr.basis.centres),
+        ("basis.K", pr.basis.K),
+        ("basis.sigma", pr.basis.sigma),
+    ]
+    for param, value in big:
+        if value is not None:
+            top = float(np.max(np.abs(value)))
+            if top > LIMIT:
+                raise invalid(param, f"is too large: |{param}| = {top:.3g} exceeds {LIMIT:g}")
+    small = [
+        ("R", pr.R),
+        ("basis.K", pr.basis.K),
+        ("control_weight", pr.control_weight),
+        ("estimation_weight", pr.estimation_weight),
+        ("u_max", pr.u_max),
+        ("Q", float(np.max(np.abs(pr.Q)))),
+        ("Sigma0", float(np.max(np.abs(pr.Sigma0)))),
+    ]
+    for param, value in small:
+        if value is not None and value < 1.0 / LIMIT:
+            raise invalid(param, f"is too small: {value:.3g} is below {1.0 / LIMIT:g}")
+    for param, (lo, hi) in (("domain.x", pr.domain.x), ("domain.y", pr.domain.y)):
+        if hi - lo < max(RESOLUTION * max(abs(lo), abs(hi)), 1.0 / LIMIT):
+            raise invalid(
+                param, f"is too narrow for its coordinates: [{lo}, {hi}] (width {hi - lo:.3g})"
+            )
+    if pr.duration < max(RESOLUTION * max(abs(pr.t0), abs(pr.tf)), 1.0 / LIMIT):
+        raise invalid(
+            "tf",
+            f"is too close to t0 = {pr.t0} for float times: the horizon "
+            f"{pr.duration:.3g} must be at least {RESOLUTION:g} times |tf| and {1 / LIMIT:g}",
+        )
+    if pr.duration > LIMIT:
+        raise invalid("tf", f"is too far from t0: the horizon {pr.duration:.3g} exceeds {LIMIT:g}")
+    ratio = pr.basis.sigma / pr.domain.size
+    if not SIGMA_RANGE[0] <= ratio <= SIGMA_RANGE[1]:
+        raise invalid(
+            "basis.sigma",
+            f"= {pr.basis.sigma:.6g} is {ratio:.3g} times the domain's diagonal "
+            f"{pr.domain.size:.6g}; it must be {SIGMA_RANGE[0]:g} to {SIGMA_RANGE[1]:g} times it",
+        )
+    # derived scales, in log10 so that the check itself cannot overflow
+    S = pr.sigma_scale
+    if S > LIMIT:
+        param = "Sigma0" if float(np.max(np.abs(pr.Sigma0))) >= S else "Q"
+        raise invalid(
+            param,
+            f"makes the covariance scale max(|Sigma0|, |Q| T) = {S:.3g} exceed {LIMIT:g} "
+            f"(T = min(tf - t0, 1/decay rate of A))",
+        )
+    logs = {"basis.K": 2 * _log10(pr.basis.K), "R": -_log10(pr.R), "Sigma0|Q": _log10(S)}
+    if sum(logs.values()) > math.log10(LIMIT):
+        raise invalid(
+            _largest(logs, pr),
+            f"makes the sensor's rate K^2 S / R = {_pow10(sum(logs.values()))} exceed {LIMIT:g} "
+            f"(K = {pr.basis.K:.3g}, R = {pr.R:.3g}, covariance scale S = {S:.3g})",
+        )
+    trace_gram = float(np.trace(pr.basis.gram(pr.domain)))
+    logs = {
+        "tf": _log10(pr.duration),
+        "estimation_weight": _log10(pr.estimation_weight),
+        "basis.K": _log10(trace_gram),
+        "Sigma0|Q": _log10(S),
+    }
+    if sum(logs.values()) > math.log10(LIMIT):
+        raise invalid(
+            _largest(logs, pr),
+            f"makes the cost's scale (tf - t0) w_M tr(int C^T C) S = {_pow10(sum(logs.values()))} "
+            f"exceed {LIMIT:g}",
+        )
+
+
+def _largest(logs: dict[str, float], pr: Problem) -> str:
+    """The parameter contributing most to a product of scales (its log10 farthest above 0)."""
+    key = max(logs, key=lambda k: logs[k])
+    if key == "Sigma0|Q":
+        return "Sigma0" if float(np.max(np.abs(pr.Sigma0))) >= pr.sigma_scale else "Q"
+    return key
