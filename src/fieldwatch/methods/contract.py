@@ -69,6 +69,10 @@ class Options:
         Print the underlying solver's own log (IPOPT).
     progress : callable, optional
         Receives one line per step of the method.
+    seed : int, optional
+        Seed of a method's random starts (the gradient method's random loops,
+        :func:`fieldwatch.methods.starts.start_library`; auto passes it on);
+        default the method's (0). A sweep's seeded starts come through here.
     """
 
     guess: Guess | None = None
@@ -78,8 +82,12 @@ class Options:
     time_limit: float | Budget | None = None
     verbose: bool = False
     progress: Progress | None = None
+    seed: int | None = None
 
     def __post_init__(self) -> None:
+        seed = self.seed
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise InputError(f"seed must be a whole number >= 0; got {seed!r}", param="seed")
         for key in ("tol", "max_nodes", "initial_nodes", "time_limit"):
             value = getattr(self, key)
             if value is None or isinstance(value, Budget):

@@ -753,6 +753,7 @@ def _run(problem: Problem, options: Options) -> Solution:
         tol=options.get("tol", DEFAULT_TOL),
         time_limit=options.time_limit,
         progress=options.progress,
+        seed=options.get("seed", 0),
     )
 
 
@@ -761,7 +762,7 @@ METHODS = {
         name="gradient",
         kind="solver",
         summary="L-BFGS on the controls with the exact adjoint gradient (JAX); any n",
-        needs=("tol", "time_limit", "progress"),
+        needs=("tol", "time_limit", "progress", "seed"),
         run=_run,
     )
 }
