@@ -12,9 +12,8 @@ import time
 
 import pytest
 
-from fieldwatch.methods import gradient, indirect
+from fieldwatch.methods import Status, gradient, indirect
 from fieldwatch.methods.auto import POLISH_MAX_N, solve_auto
-from fieldwatch.methods.verify import STATUS_TIME_LIMIT
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +84,7 @@ def test_a_polish_stopped_by_the_time_limit_says_so(monkeypatch, paper_a, gradie
     monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, {}, 0.0))
 
     def stopped(problem, start, **kwargs):
-        return dataclasses.replace(start, success=False, status=STATUS_TIME_LIMIT)
+        return dataclasses.replace(start, success=False, status=Status.TIME_LIMIT)
 
     monkeypatch.setattr(indirect, "polish", stopped)
     sol = solve_auto(paper_a.problem, time_limit=60.0)

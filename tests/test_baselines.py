@@ -16,8 +16,8 @@ import pytest
 from fieldwatch.app.cli import main
 from fieldwatch.app.solve import solve_scenario as solve
 from fieldwatch.errors import InputError
+from fieldwatch.methods import Solution, Status
 from fieldwatch.methods import baselines as bl
-from fieldwatch.methods.result import Solution
 from fieldwatch.model.riccati import evaluate
 from fieldwatch.model.trajectory import path_from_samples
 
@@ -237,7 +237,15 @@ def test_compare_records_failing_solvers_as_rows(monkeypatch, capsys):
         if method == "raises":
             raise RuntimeError("integrator blew up")
         sol = bl.stay(scenario.problem, rtol=1e-6)
-        return Solution(**{**sol.__dict__, "method": method, "success": False, "message": "nope"})
+        return Solution(
+            **{
+                **sol.__dict__,
+                "method": method,
+                "success": False,
+                "status": Status.NOT_VERIFIED,
+                "message": "nope",
+            }
+        )
 
     monkeypatch.setattr(compare_module, "solver_methods", lambda: ("raises", "unverified"))
     monkeypatch.setattr(solving, "solve_scenario", fake_solve)

@@ -18,6 +18,7 @@ from fieldwatch import budget as B  # noqa: N812
 from fieldwatch.app.scenario import load_scenario
 from fieldwatch.app.solve import solve_scenario as solve
 from fieldwatch.budget import Budget, OutOfTimeError, TooLargeError
+from fieldwatch.methods import Status
 from fieldwatch.methods import collocation as Co  # noqa: N812
 from fieldwatch.methods import direct as D  # noqa: N812
 from fieldwatch.methods.indirect import solve_indirect
@@ -216,7 +217,7 @@ def test_stiff_direct_returns_within_its_time_limit(stiff, plenty_of_memory):
     sol = solve(stiff, method="direct", time_limit=limit)
     elapsed = time.perf_counter() - start
     assert elapsed < limit + Budget(limit).slack
-    assert not sol.success and sol.status == D.STATUS_TIME_LIMIT
+    assert not sol.success and sol.status == Status.TIME_LIMIT
     assert "time limit" in sol.message and "not built" in sol.message
 
 
@@ -251,7 +252,7 @@ def test_stiff_indirect_returns_within_its_time_limit(stiff):
     assert elapsed < limit + Budget(limit).slack
     assert "time limit" in sol.message
     if not sol.success:
-        assert sol.status == D.STATUS_TIME_LIMIT
+        assert sol.status == Status.TIME_LIMIT
 
 
 def _stopped_ipopt(monkeypatch, seconds):
@@ -271,7 +272,7 @@ def test_direct_stopped_by_the_time_limit_returns_its_last_iterate_re_costed(mon
     _stopped_ipopt(monkeypatch, 2.1)
     pr = PAPER_A.problem
     sol = D.solve_direct(pr, starts=["line-0"], time_limit=2.0)
-    assert not sol.success and sol.status == D.STATUS_TIME_LIMIT
+    assert not sol.success and sol.status == Status.TIME_LIMIT
     assert sol.verification["ipopt_status"] == "User_Requested_Stop"
     assert "stopped by the time limit of 2 s" in sol.message
     assert "last iterate re-costed by the evaluator" in sol.message
@@ -283,7 +284,7 @@ def test_direct_says_when_its_last_iterate_could_not_be_re_costed(monkeypatch):
     monkeypatch.setattr(B, "GRACE_FRACTION", 0.0)
     monkeypatch.setattr(B, "GRACE_SECONDS", 0.0)  # no time left to verify
     sol = D.solve_direct(PAPER_A.problem, starts=["line-0"], time_limit=2.0)
-    assert not sol.success and sol.status == D.STATUS_TIME_LIMIT
+    assert not sol.success and sol.status == Status.TIME_LIMIT
     assert "not re-costed" in sol.message and "the NLP's own J" in sol.message
     assert np.isnan(sol.cost) and sol.p.shape[0] == sol.t.size  # the trajectory is there
 

@@ -161,25 +161,19 @@ def _fake(problem, **changes):
     """A small solution of ``problem`` (a straight flight, re-costed by the evaluator)."""
     import dataclasses
 
-    from fieldwatch.methods.result import Solution
+    from fieldwatch.methods import Solution, Status
     from fieldwatch.model.trajectory import path_from_samples
 
     t = np.linspace(problem.t0, problem.tf, 21)
     p = problem.p0 + np.outer(t - problem.t0, [0.5, 0.25])
     ev = evaluate(problem, path_from_samples(t, p))
-    sol = Solution(
-        scenario=problem.name,
-        method="gradient",
-        success=True,
-        status=0,
-        message="fake",
-        t=ev.t,
-        p=ev.p,
-        u=ev.u,
-        Sigma=ev.Sigma,
-        trace_MSigma=ev.trace_MSigma,
+    sol = Solution.from_evaluation(
+        problem,
+        "gradient",
+        Status.VERIFIED,
+        "fake",
+        ev,
         verification={"min_eig_Sigma": ev.min_eig_Sigma},
-        **ev.parts(),
     )
     return dataclasses.replace(sol, **changes)
 

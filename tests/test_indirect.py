@@ -7,6 +7,7 @@ from scipy.integrate import quad
 from fieldwatch.app.scenario import Scenario, load_scenario
 from fieldwatch.app.solve import solve_scenario as solve
 from fieldwatch.errors import InputError, SolverError
+from fieldwatch.methods import Status
 from fieldwatch.methods.indirect import Candidate, solve_indirect, transfer_path
 from fieldwatch.model.field import Domain, RBFBasis
 from fieldwatch.model.problem import Problem
@@ -223,7 +224,7 @@ def test_a_candidate_whose_verification_runs_out_of_time_is_recorded(monkeypatch
 
     monkeypatch.setattr(indirect, "_verify", late)
     sol = solve_indirect(load_scenario("paper-a").problem, time_limit=60)
-    assert not sol.success and sol.status == 3  # STATUS_TIME_LIMIT
+    assert not sol.success and sol.status is Status.TIME_LIMIT
     assert sol.message.startswith("stopped by the time limit of 60 s")
     failures = [r["failures"][0] for r in sol.diagnostics["candidates"] if r["converged"]]
     assert failures

@@ -23,6 +23,7 @@ from fieldwatch import rundir
 from fieldwatch.app.cli import main
 from fieldwatch.app.scenario import load_scenario, scenario_to_toml
 from fieldwatch.errors import InputError
+from fieldwatch.methods import Status
 from fieldwatch.methods.result import Solution, load_solution
 from fieldwatch.model.riccati import evaluate
 from fieldwatch.model.trajectory import path_from_samples
@@ -46,19 +47,8 @@ def _fake_solution(problem, tag: str) -> Solution:
     p = problem.p0 + np.outer(t - problem.t0, [0.5, 0.25])
     ev = evaluate(problem, path_from_samples(t, p))
     verification = dict(cost_relative_error=0.0, u_tf_norm=0.0, min_eig_Sigma=1.0, max_speed=0.6)
-    return Solution(
-        scenario=problem.name,
-        method=tag,
-        success=True,
-        status=0,
-        message="fake",
-        t=ev.t,
-        p=ev.p,
-        u=ev.u,
-        Sigma=ev.Sigma,
-        trace_MSigma=ev.trace_MSigma,
-        verification=verification,
-        **ev.parts(),
+    return Solution.from_evaluation(
+        problem, tag, Status.VERIFIED, "fake", ev, verification=verification
     )
 
 

@@ -14,7 +14,7 @@ from fieldwatch.app.csv_io import read_readings_csv, write_readings_csv
 from fieldwatch.app.scenario import scenario_to_toml
 from fieldwatch.app.simulate import write_outputs
 from fieldwatch.errors import InputError, NonFiniteError
-from fieldwatch.methods.result import Solution
+from fieldwatch.methods import Solution, Status
 from fieldwatch.model.kalman import estimate
 from fieldwatch.model.riccati import evaluate
 from fieldwatch.model.simulation import (
@@ -298,10 +298,7 @@ def test_cli_simulate_held_at_p0(tmp_path, capsys):
 def test_cli_simulate_run_directory_and_trajectory(tmp_path, capsys, paper_b, patrol_b):
     pr = paper_b.problem
     ev = evaluate(pr, patrol_b)
-    sol = Solution(
-        scenario="paper-b", method="test", success=True, status=0, message="",
-        t=ev.t, p=ev.p, u=ev.u, Sigma=ev.Sigma, trace_MSigma=ev.trace_MSigma, **ev.parts(),
-    )  # fmt: skip
+    sol = Solution.from_evaluation(pr, "test", Status.VERIFIED, "", ev)
     run = sol.save(tmp_path / "run", scenario_toml=scenario_to_toml(paper_b))
     args = ["--runs", "100", "--dt", "0.05", "--times", "1", "5"]
     assert main(["simulate", str(run), *args, "--out", str(tmp_path / "a")]) == 0

@@ -10,6 +10,7 @@ import pytest
 from fieldwatch.app.csv_io import read_trajectory_csv
 from fieldwatch.app.scenario import parse_scenario, scenario_to_dict, scenario_to_toml
 from fieldwatch.errors import InputError
+from fieldwatch.methods import Status
 from fieldwatch.methods.result import ARRAY_NAMES, COST_KEYS, Solution, load_solution
 from fieldwatch.model.riccati import evaluate
 from fieldwatch.model.trajectory import path_from_samples
@@ -25,21 +26,15 @@ def _solution(problem, *, costates=True, tag=0.0):
     if costates:
         L = rng.normal(size=(N, n, n))
         extra = dict(Lam=L + np.swapaxes(L, 1, 2), lam=rng.normal(size=(N, 2)), H=np.full(N, 1.25))
-    return Solution(
-        scenario=problem.name,
-        method="test",
-        success=True,
-        status=0,
-        message="made by hand",
-        t=ev.t,
-        p=ev.p,
-        u=ev.u,
-        Sigma=ev.Sigma,
-        trace_MSigma=ev.trace_MSigma,
+    return Solution.from_evaluation(
+        problem,
+        "test",
+        Status.VERIFIED,
+        "made by hand",
+        ev,
         verification={"u_tf": np.float64(0.5), "ok": np.bool_(True), "v": np.arange(3)},
         diagnostics={"tries": [{"nodes": np.int64(10)}], "drift": np.inf},
         wall_time=1.5,
-        **ev.parts(),
         **extra,
     )
 

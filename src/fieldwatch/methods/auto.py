@@ -27,12 +27,9 @@ import dataclasses
 from ..budget import Budget
 from ..model.problem import Problem
 from ..model.trajectory import path_from_samples
-from .contract import Method, Options
+from .contract import Method, Options, Status
 from .result import Solution
-from .verify import COST_RTOL, STATUS_TIME_LIMIT, VERIFY_RTOL, Progress, Stopwatch, no_progress
-
-#: status of a result that is not verified (as the other methods')
-STATUS_NOT_VERIFIED = 2
+from .verify import COST_RTOL, VERIFY_RTOL, Progress, Stopwatch, no_progress
 
 #: the PMP polish runs up to this many bases: its BVP has n(n+1) + 4 unknowns per
 #: mesh node and an n⁴ Jacobian block
@@ -125,7 +122,7 @@ def solve_auto(
     if cheaper:  # a start descended to it, so only discretisation error or a cut can do this
         b = min(cheaper, key=lambda b: b.cost)
         return finish(
-            dataclasses.replace(b, success=False, status=STATUS_NOT_VERIFIED),
+            dataclasses.replace(b, success=False, status=Status.NOT_VERIFIED),
             f"baseline {b.method} (cheaper than the gradient answer)",
             f"best found, optimality not verified: the baseline {b.method!r} (J = "
             f"{b.cost:.10g}) is cheaper than the gradient method's answer ({first.message})",
@@ -166,7 +163,7 @@ def solve_auto(
         )
     if polished.success:
         why = f"the polish found a costlier point (J = {polished.cost:.10g})"
-    elif polished.status == STATUS_TIME_LIMIT:
+    elif polished.status is Status.TIME_LIMIT:
         why = f"the polish was stopped by the time limit of {budget.limit:g} s"
     else:
         why = "the polish did not converge"

@@ -58,7 +58,7 @@ from ..model.problem import Problem
 from ..model.riccati import Evaluation, evaluate
 from ..model.riccati_scalable import evaluate_scalable
 from ..model.trajectory import Trajectory, path_from_samples
-from .contract import Method, Options
+from .contract import Method, Options, Status
 from .result import Solution
 from .verify import Stopwatch
 
@@ -528,17 +528,12 @@ def _finish(
     if rtol is not None:
         diag = {**diag, "evaluator_rtol": rtol}
     speed = np.linalg.norm(ev.u, axis=1)
-    return Solution(
-        scenario=problem.name,
-        method=name,
-        success=True,
-        status=0,
-        message=message,
-        t=ev.t,
-        p=ev.p,
-        u=ev.u,
-        Sigma=ev.Sigma,
-        trace_MSigma=ev.trace_MSigma,
+    return Solution.from_evaluation(
+        problem,
+        name,
+        Status.VERIFIED,
+        message,
+        ev,
         verification={
             "cost_evaluator": ev.cost,
             "min_eig_Sigma": ev.min_eig_Sigma,
@@ -547,7 +542,6 @@ def _finish(
         },
         diagnostics=diag,
         wall_time=clock.elapsed,
-        **ev.parts(),
     )
 
 

@@ -50,12 +50,11 @@ from .collocation import (
     solve_nlp,
     transcribe,
 )
-from .contract import Method, Options
-from .result import COST_KEYS, Solution
+from .contract import Method, Options, Status
+from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
 
 #: status codes of the returned Solution
-STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NOT_VERIFIED, STATUS_TIME_LIMIT = 0, 1, 2, 3
 
 #: loop start: radius as a fraction of the mean distance from the centroid to
 #: the centres, and period in seconds
@@ -737,23 +736,17 @@ def _no_answer(
     p, u = path.p(t), path.u(t)
     try:
         ev = evaluate(problem, t, p, u, deadline=budget.final)
-        Sigma, trace, parts = ev.Sigma, ev.trace_MSigma, ev.parts()
     except (OutOfTimeError, TooLargeError):
-        nan = float("nan")
-        Sigma = np.full((t.size, problem.n, problem.n), nan)
-        trace, parts = np.full(t.size, nan), dict.fromkeys(COST_KEYS, nan)
-    return Solution(
-        scenario=problem.name,
-        method="direct",
-        success=False,
-        status=STATUS_TIME_LIMIT,
-        message=message,
+        ev = None
+    return Solution.from_evaluation(
+        problem,
+        "direct",
+        Status.TIME_LIMIT,
+        message,
+        ev,
         t=t,
         p=p,
         u=u,
-        Sigma=Sigma,
-        trace_MSigma=trace,
-        **parts,
         diagnostics=diag,
         wall_time=wall,
     )
@@ -789,17 +782,13 @@ def _solution(
         h_max=float(np.max(np.diff(tr.mesh))),
     )
     if ev is None:  # not re-costed (the time limit, or the evaluator failed): the NLP's own Σ
-        Sigma = S.Sigma
-        trace = np.einsum("ij,kji->k", np.asarray(problem.M), S.Sigma)
-        parts = dict.fromkeys(COST_KEYS, float("nan"))
         recost = f"its last iterate {best.failures[0]} (the NLP's own J = {res.cost:.10g})"
     else:
-        Sigma, trace, parts = ev.Sigma, ev.trace_MSigma, ev.parts()
         recost = f"its last iterate re-costed by the evaluator: J = {ev.cost:.10g}"
     timed_out = res.status == "User_Requested_Stop" and budget.expired()
     if best.ok:
         status, message = (
-            STATUS_OK,
+            Status.VERIFIED,
             (
                 f"IPOPT converged from start {best.name!r} in {res.iterations} iterations; "
                 f"J = {ev.cost:.10g} verified by the evaluator"
@@ -807,7 +796,7 @@ def _solution(
         )
     elif timed_out or (ev is None and "time limit" in best.failures[0]):
         status, message = (
-            STATUS_TIME_LIMIT,
+            Status.TIME_LIMIT,
             (
                 f"stopped by the time limit of {budget.limit:g} s: IPOPT "
                 + ("did not converge" if not res.converged else "converged")
@@ -817,7 +806,7 @@ def _solution(
         )
     elif not res.converged:
         status, message = (
-            STATUS_NOT_CONVERGED,
+            Status.NOT_CONVERGED,
             (
                 f"IPOPT did not converge from any start (best: {best.name!r}, status "
                 f"{res.status}); try more iterations (max_iter), other starts, or a finer mesh"
@@ -825,25 +814,23 @@ def _solution(
         )
     else:
         status, message = (
-            STATUS_NOT_VERIFIED,
+            Status.NOT_VERIFIED,
             (
                 f"IPOPT converged from {best.name!r} but verification failed: "
                 + "; ".join(best.failures)
                 + " (try more intervals)"
             ),
         )
-    return Solution(
-        scenario=problem.name,
-        method="direct",
-        success=best.ok,
-        status=status,
-        message=message,
+    return Solution.from_evaluation(
+        problem,
+        "direct",
+        status,
+        message,
+        ev,
         t=S.t,
         p=S.p,
         u=S.u,
-        Sigma=Sigma,
-        trace_MSigma=trace,
-        **parts,
+        Sigma=S.Sigma if ev is None else None,
         Lam=S.Lam,
         lam=S.lam,
         H=hamiltonian(problem, S),

@@ -45,20 +45,16 @@ from ..errors import invalid
 from ..model.problem import Problem
 from ..model.riccati import evaluate
 from ..model.riccati_scalable import evaluate_scalable
-from .contract import Method, Options
+from .contract import Method, Options, Status
 from .result import Solution
 from .starts import start_library
 from .verify import (
-    STATUS_TIME_LIMIT,
     VERIFY_RTOL,
     Progress,
     Stopwatch,
     check_speed_limit,
     no_progress,
 )
-
-#: status codes of the returned Solution (as for the other methods; STATUS_TIME_LIMIT = 3)
-STATUS_OK, STATUS_NOT_VERIFIED = 0, 2
 
 #: refinement stops when the evaluator's J moves less than this, relative
 DEFAULT_TOL = 1e-5
@@ -641,24 +637,16 @@ def _level(problem: Problem, dc, d: _Descent, budget: Budget) -> _Level:
 
 def _unrecosted(problem: Problem, dc, d: _Descent, records, why: str, clock) -> Solution:
     """The descent's answer when the time limit stopped its re-costing: costs NaN, J_Δ kept."""
-    p = dc.positions(d.u)
-    nan = float("nan")
-    return Solution(
-        scenario=problem.name,
-        method="gradient",
-        success=False,
-        status=STATUS_TIME_LIMIT,
-        message=f"{why}; best found (J_Δ = {d.J:.10g} on {dc.grid.N} steps), not re-costed "
+    return Solution.from_evaluation(
+        problem,
+        "gradient",
+        Status.TIME_LIMIT,
+        f"{why}; best found (J_Δ = {d.J:.10g} on {dc.grid.N} steps), not re-costed "
         "by the evaluator, optimality not verified",
+        None,
         t=dc.t,
-        p=p,
+        p=dc.positions(d.u),
         u=d.u,
-        Sigma=np.broadcast_to(nan, (dc.t.size, problem.n, problem.n)),  # a view: no memory
-        trace_MSigma=np.full(dc.t.size, nan),
-        cost=nan,
-        control_cost=nan,
-        estimation_cost=nan,
-        terminal_cost=nan,
         verification={"kind": "none", "cost_solver": d.J, "gradient_norm": d.gnorm},
         diagnostics={"candidates": records, "chosen": d.name, "levels": []},
         wall_time=clock.elapsed,
@@ -713,29 +701,23 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
             )
     out_of_time = deadline is not None and time.perf_counter() > deadline
     if not failures:
-        status = STATUS_OK
+        status = Status.VERIFIED
         message = (
             f"first-order verified: ‖∇J_Δ‖ = {verification['gradient_relative']:.1e} of |J| "
             f"on {last.N} steps; J moved {change:.1e} on the last halving of Δt"
         )
     else:
-        status = STATUS_TIME_LIMIT if out_of_time else STATUS_NOT_VERIFIED
+        status = Status.TIME_LIMIT if out_of_time else Status.NOT_VERIFIED
         lead = "stopped by the time limit; " if out_of_time else ""
         message = f"{lead}best found, optimality not verified: " + "; ".join(failures)
     for rec in records:
         rec["verified"] = rec["candidate"] == chosen and not failures
-    return Solution(
-        scenario=problem.name,
-        method="gradient",
-        success=not failures,
-        status=status,
-        message=message,
-        t=last.t,
-        p=ev.p,
-        u=ev.u,
-        Sigma=ev.Sigma,
-        trace_MSigma=ev.trace_MSigma,
-        **ev.parts(),
+    return Solution.from_evaluation(
+        problem,
+        "gradient",
+        status,
+        message,
+        ev,
         verification=verification,
         diagnostics={
             "candidates": records,

@@ -35,10 +35,10 @@ from ..model.problem import Problem
 from ..model.riccati import evaluate
 from ..model.symmetric import pack, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
-from .contract import Method, Options
+from .contract import Method, Options, Status
 from .guess import Guess
 from .result import Solution
-from .verify import STATUS_TIME_LIMIT, Progress, Stopwatch, no_progress, verify_trajectory
+from .verify import Progress, Stopwatch, no_progress, verify_trajectory
 
 
 def sweep_guess(
@@ -613,8 +613,10 @@ def solve_indirect(
         )
         if raise_on_failure:
             raise SolverError(message)
-        status = STATUS_TIME_LIMIT if timed_out else 1
-        return _failed_solution(problem, message, diagnostics, clock.elapsed, status)
+        status = Status.TIME_LIMIT if timed_out else Status.NOT_CONVERGED
+        return Solution.nothing(
+            problem, "indirect", status, message, diagnostics=diagnostics, wall_time=clock.elapsed
+        )
 
     ev, figures, sol, H, label = best
     diagnostics["chosen"] = label
@@ -629,30 +631,28 @@ def solve_indirect(
         for r in records
         if r["failures"][:1] and not r["failures"][0].startswith("not tried")
     ]
-    return Solution(
-        scenario=problem.name,
-        method="indirect",
-        success=True,
-        status=0,
-        message=(
+    return Solution.from_evaluation(
+        problem,
+        "indirect",
+        Status.VERIFIED,
+        (
             f"verified local optimum from candidate '{label}' "
             f"(lowest of {sum(1 for r in records if r.get('verified'))} verified, "
             f"{better} worse stationary points found)"
             + (f"; {skipped} candidate(s) not tried within the time limit" if skipped else "")
             + (f"; {len(errors)} failed (first: {errors[0]})" if errors else "")
         ),
+        ev,
         t=sol.x,
         p=p,
         u=nc.control(lam),
         Sigma=Sigma,
-        trace_MSigma=np.einsum("ij,kji->k", problem.M, Sigma),
         Lam=Lam,
         lam=lam,
         H=H,
         verification=figures,
         diagnostics=diagnostics,
         wall_time=clock.elapsed,
-        **ev.parts(),
     )
 
 
@@ -719,31 +719,6 @@ def _reason(exc: BaseException) -> str:
     if isinstance(exc, OutOfTimeError):
         return text or "stopped by the time limit"
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
-def _failed_solution(
-    problem: Problem, message: str, diagnostics: dict, wall: float, status: int = 1
-) -> Solution:
-    """An unsuccessful Solution: no trajectory worth returning, NaN costs."""
-    empty2 = np.empty((0, 2))
-    return Solution(
-        scenario=problem.name,
-        method="indirect",
-        success=False,
-        status=status,
-        message=message,
-        t=np.empty(0),
-        p=empty2,
-        u=empty2,
-        Sigma=np.empty((0, problem.n, problem.n)),
-        trace_MSigma=np.empty(0),
-        cost=float("nan"),
-        control_cost=float("nan"),
-        estimation_cost=float("nan"),
-        terminal_cost=float("nan"),
-        diagnostics=diagnostics,
-        wall_time=wall,
-    )
 
 
 def _run(problem: Problem, options: Options) -> Solution:

@@ -29,7 +29,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..model.problem import Problem
+from ..model.riccati import Evaluation
 from ..rundir import write_run_dir
+from .contract import Status
 
 ARRAY_NAMES = ("t", "p", "u", "Sigma", "Lam", "lam", "trace_MSigma", "H")
 COST_KEYS = ("cost", "control_cost", "estimation_cost", "terminal_cost")
@@ -46,9 +49,9 @@ class Solution:
     method : str
         ``"indirect"``, ``"direct"``, ``"auto"``, a baseline's name...
     success : bool
-        True only when the answer passed verification.
-    status : int
-        0 verified; other values are solver-specific failures.
+        True only when the answer passed verification (``status`` is VERIFIED).
+    status : Status
+        How the solve ended (:class:`~fieldwatch.methods.contract.Status`).
     message : str
         What happened, and on failure what to try.
     t : ndarray, shape (N,)
@@ -92,6 +95,108 @@ class Solution:
     verification: dict[str, Any] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
     wall_time: float = 0.0
+
+    def __post_init__(self) -> None:
+        try:
+            status = Status(int(self.status))
+        except ValueError:
+            known = [int(s) for s in Status]
+            raise ValueError(f"status must be one of {known}; got {self.status!r}") from None
+        object.__setattr__(self, "status", status)
+        if bool(self.success) != (status is Status.VERIFIED):
+            raise ValueError(f"success = {self.success} does not match status {status.name}")
+
+    @classmethod
+    def from_evaluation(
+        cls,
+        problem: Problem,
+        method: str,
+        status: Status,
+        message: str,
+        evaluation: Evaluation | None,
+        *,
+        t: np.ndarray | None = None,
+        p: np.ndarray | None = None,
+        u: np.ndarray | None = None,
+        Sigma: np.ndarray | None = None,
+        Lam: np.ndarray | None = None,
+        lam: np.ndarray | None = None,
+        H: np.ndarray | None = None,
+        verification: dict[str, Any] | None = None,
+        diagnostics: dict[str, Any] | None = None,
+        wall_time: float = 0.0,
+    ) -> Solution:
+        """A method's result: its trajectory, with the cost from the evaluator's verdict.
+
+        This is the one place a result is built. The cost and its parts are
+        always ``evaluation``'s (the judge's, never the method's own); with
+        ``evaluation`` None (not re-costed: the time limit) they are NaN.
+        ``t``, ``p``, ``u`` default to the evaluation's samples, ``Sigma``
+        to its ``Σ`` (a NaN view, costing no memory, when there is none);
+        ``trace_MSigma`` follows ``Sigma``. ``success`` is ``status is
+        Status.VERIFIED``.
+        """
+        ev = evaluation
+        if ev is None and (t is None or p is None or u is None):
+            raise ValueError("without an evaluation, t, p and u must be given")
+        t = ev.t if t is None else t
+        p = ev.p if p is None else p
+        u = ev.u if u is None else u
+        if Sigma is not None:
+            trace = np.einsum("ij,kji->k", np.asarray(problem.M), Sigma)
+        elif ev is not None:
+            Sigma, trace = ev.Sigma, ev.trace_MSigma
+        else:
+            nan = float("nan")
+            Sigma = np.broadcast_to(nan, (np.size(t), problem.n, problem.n))  # a view
+            trace = np.full(np.size(t), nan)
+        parts = ev.parts() if ev is not None else dict.fromkeys(COST_KEYS, float("nan"))
+        return cls(
+            scenario=problem.name,
+            method=method,
+            success=status is Status.VERIFIED,
+            status=status,
+            message=message,
+            t=t,
+            p=p,
+            u=u,
+            Sigma=Sigma,
+            trace_MSigma=trace,
+            Lam=Lam,
+            lam=lam,
+            H=H,
+            verification=dict(verification or {}),
+            diagnostics=dict(diagnostics or {}),
+            wall_time=float(wall_time),
+            **parts,
+        )
+
+    @classmethod
+    def nothing(
+        cls,
+        problem: Problem,
+        method: str,
+        status: Status,
+        message: str,
+        *,
+        diagnostics: dict[str, Any] | None = None,
+        wall_time: float = 0.0,
+    ) -> Solution:
+        """A failed solve with no trajectory worth returning: empty arrays, NaN costs."""
+        empty2 = np.empty((0, 2))
+        return cls.from_evaluation(
+            problem,
+            method,
+            status,
+            message,
+            None,
+            t=np.empty(0),
+            p=empty2,
+            u=empty2,
+            Sigma=np.empty((0, problem.n, problem.n)),
+            diagnostics=diagnostics,
+            wall_time=wall_time,
+        )
 
     def parts(self) -> dict[str, float]:
         """The cost and its parts."""

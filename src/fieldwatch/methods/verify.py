@@ -28,7 +28,6 @@ Progress = Callable[[str], None]
 
 __all__ = [
     "COST_RTOL",
-    "STATUS_TIME_LIMIT",
     "VERIFY_RTOL",
     "Budget",
     "OutOfTimeError",
@@ -38,9 +37,6 @@ __all__ = [
     "no_progress",
     "verify_trajectory",
 ]
-
-#: ``Solution.status`` of a solve stopped by its time limit (every method)
-STATUS_TIME_LIMIT = 3
 
 #: relative agreement required between a solver's cost and the evaluator's
 COST_RTOL = 1e-6
