@@ -47,10 +47,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  {sol.message}")
     print(f"\n  {'start':8s} {'horizon':>9s} {'J':>14s} {'status':28s} {'iter':>5s} {'time':>7s}")
     for c in sol.diagnostics["candidates"]:
-        if c["status"].startswith("not tried"):
+        c = {**c["extra"], **c}  # the direct method's own figures (horizon, status, nlp_cost)
+        c["time"] = c["seconds"]
+        if c["outcome"] == "not tried":
             print(f"  {c['start']:8s} {c['horizon']:9.4g} {'':14s} {c['status']}")
             continue
-        J = c.get("cost", c["nlp_cost"])
+        J = c["nlp_cost"] if c["cost"] is None else c["cost"]
         print(
             f"  {c['start']:8s} {c['horizon']:9.4g} {J:14.8g} {c['status']:28s} "
             f"{c['iterations']:5d} {c['time']:7.1f}"

@@ -497,7 +497,7 @@ def _f(x, fmt="{:.1f}", none="—"):
 
 def _iterations(r: dict) -> str:
     """L-BFGS iterations: every start on the coarsest grid, then each refined grid."""
-    starts = [c.get("iterations", 0) for c in r["candidates"] if c.get("descended")]
+    starts = [c["iterations"] or 0 for c in r["candidates"] if c["outcome"] != "screened"]
     levels = [lv["iterations"] for lv in r["levels"][1:]]
     first = r["levels"][0]["steps"] if r["levels"] else "?"
     return f"{'+'.join(map(str, starts))} @ {first}" + "".join(

@@ -44,8 +44,8 @@ def test_the_real_stages_give_a_pmp_verified_answer(paper_a, gradient_a):
     assert "hamiltonian_relative_drift" in sol.verification  # the polish's verification
     assert sol.cost == pytest.approx(gradient_a.cost, rel=1e-7)  # the same stationary point
     assert sol.cost <= gradient_a.cost * (1 + 1e-6)
-    names = [c["candidate"] for c in sol.diagnostics["candidates"]]
-    assert names == [c["candidate"] for c in gradient_a.diagnostics["candidates"]]
+    names = [c["start"] for c in sol.diagnostics["candidates"]]
+    assert names == [c["start"] for c in gradient_a.diagnostics["candidates"]]
 
 
 def test_polish_gets_the_time_that_is_left(monkeypatch, paper_a, gradient_a):
@@ -127,7 +127,7 @@ def test_baselines_start_the_gradient_and_bound_the_answer(paper_b):
 
     sol = solve_auto(paper_b.problem)
     assert sol.success, sol.message
-    names = {c["candidate"] for c in sol.diagnostics["candidates"]}
+    names = {c["start"] for c in sol.diagnostics["candidates"]}
     assert {"baseline best-spot", "baseline greedy", "baseline random-loops"} <= names
     bounds = sol.diagnostics["baselines"]
     assert bounds["greedy"] == pytest.approx(run_baseline(paper_b.problem, "greedy").cost, rel=1e-6)

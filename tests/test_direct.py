@@ -89,7 +89,8 @@ def test_paper_b_matches_the_indirect_optimum(paper_b):
     assert np.linalg.norm(sol.p[-1] - [20.0, 25.0]) < 1.0
     assert len(sol.diagnostics["candidates"]) == 4  # stay, line-0, line-1, loop
     for c in sol.diagnostics["candidates"]:
-        assert {"start", "cost", "status", "iterations", "time"} <= set(c)
+        assert c["outcome"] in ("verified", "converged", "not converged")
+        assert c["extra"]["status"] and c["iterations"] > 0 and c["seconds"] > 0
 
 
 def _constant_C_problem(tf: float = 4.0) -> Problem:
@@ -315,8 +316,9 @@ def test_bad_options_are_refused(paper_a, kwargs, error, match):
 def test_time_limit_lists_the_starts_not_tried(paper_b):
     sol = solve_direct(paper_b.problem, time_limit=1e-3)  # over before the first solve
     assert not sol.success and "time limit" in sol.message
-    statuses = [c["status"] for c in sol.diagnostics["candidates"]]
+    statuses = [c["extra"]["status"] for c in sol.diagnostics["candidates"]]
     assert len(statuses) == 4 and all(s.startswith("not tried") for s in statuses)
+    assert all(c["outcome"] == "not tried" for c in sol.diagnostics["candidates"])
     assert np.all(sol.p == paper_b.problem.p0) and np.all(sol.u == 0)  # held at p0, unverified
 
 

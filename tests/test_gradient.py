@@ -128,7 +128,7 @@ def test_solves_paper_b_to_the_indirect_optimum(paper_b):
     assert sol.cost == pytest.approx(ref.cost, rel=1e-6)
     assert sol.cost <= ref.cost * (1 + 1e-6)
     # every start is recorded; the chosen one is the cheapest descended
-    cands = [c for c in sol.diagnostics["candidates"] if c["descended"]]
+    cands = [c for c in sol.diagnostics["candidates"] if c["outcome"] != "screened"]
     assert min(c["cost"] for c in cands) == pytest.approx(sol.verification["cost_solver"], rel=1e-3)
 
 
@@ -144,7 +144,7 @@ def test_result_is_costed_by_the_evaluator(paper_a):
 
 def test_descent_never_ends_above_its_start(paper_b):
     sol = solve_gradient(paper_b.problem, keep=10)
-    descended = [c for c in sol.diagnostics["candidates"] if c["descended"]]
+    descended = [c for c in sol.diagnostics["candidates"] if c["outcome"] != "screened"]
     assert len(descended) == 10
     for c in descended:
         assert c["cost"] <= c["start_cost"] * (1 + 1e-12)

@@ -71,7 +71,7 @@ def test_paper_b_verified_and_parks_at_a_centre(paper_b):
         if c["verified"]
     }
     assert ends[40] == pytest.approx(5459.3005, rel=1e-6)  # the other local minimum
-    guess = [c for c in sol.diagnostics["candidates"] if c["candidate"].startswith("the scen")]
+    guess = [c for c in sol.diagnostics["candidates"] if c["start"].startswith("the scen")]
     assert guess and guess[0]["verified"]  # the paper's own guess also converges (to 5394.02)
 
 
@@ -159,7 +159,8 @@ def test_time_limit_stops_starting_new_attempts():
     sol = solve_indirect(problem, time_limit=1e-9)
     assert not sol.success
     assert "time limit" in sol.message
-    assert all(c["failures"][0].startswith("not tried") for c in sol.diagnostics["candidates"])
+    assert all(c["outcome"] == "not tried" for c in sol.diagnostics["candidates"])
+    assert all(c["notes"][0].startswith("not tried") for c in sol.diagnostics["candidates"])
 
 
 def test_time_limit_stops_a_running_solve_bvp():
@@ -192,9 +193,10 @@ def test_a_failing_candidate_is_recorded_and_the_search_goes_on(monkeypatch):
     third = Candidate("straight again", path=straight.path)
     sol = solve_indirect(problem, candidates=[straight, stay, third])
     assert sol.success and sol.diagnostics["chosen"] == straight.label
-    records = {r["candidate"]: r for r in sol.diagnostics["candidates"]}
+    records = {r["start"]: r for r in sol.diagnostics["candidates"]}
     reason = "RuntimeError: Riccati integration failed: step size too small"
-    assert records[stay.label]["failures"] == [reason]  # its name and reason, one line
+    assert records[stay.label]["notes"] == [reason]  # its name and reason, one line
+    assert records[stay.label]["outcome"] == "failed"
     assert records["straight again"]["verified"]  # the search went on after it
     attempts = [a for a in sol.diagnostics["attempts"] if a["candidate"] == stay.label]
     assert attempts and attempts[0]["message"] == reason and not attempts[0]["converged"]
@@ -211,8 +213,8 @@ def test_every_candidate_failing_names_each_one(monkeypatch):
     sol = solve_indirect(load_scenario("paper-a").problem)
     assert not sol.success and sol.status == 1
     for r in sol.diagnostics["candidates"]:
-        assert r["failures"] == [f"LinAlgError: singular at {r['candidate']}"]
-        assert f"{r['candidate']}: LinAlgError" in sol.message
+        assert r["notes"] == [f"LinAlgError: singular at {r['start']}"]
+        assert f"{r['start']}: LinAlgError" in sol.message
 
 
 def test_a_candidate_whose_verification_runs_out_of_time_is_recorded(monkeypatch):
@@ -226,7 +228,7 @@ def test_a_candidate_whose_verification_runs_out_of_time_is_recorded(monkeypatch
     sol = solve_indirect(load_scenario("paper-a").problem, time_limit=60)
     assert not sol.success and sol.status is Status.TIME_LIMIT
     assert sol.message.startswith("stopped by the time limit of 60 s")
-    failures = [r["failures"][0] for r in sol.diagnostics["candidates"] if r["converged"]]
+    failures = [r["notes"][0] for r in sol.diagnostics["candidates"] if r["outcome"] == "converged"]
     assert failures
     assert all(f.startswith("converged, but not verified: the evaluator") for f in failures)
 

@@ -170,7 +170,8 @@ class CandidateRecord:
         The start's name (``"stay"``, ``"line-2"``, ``"ellipse"``...).
     outcome : str
         ``"verified"``, ``"converged"`` (not verified), ``"not converged"``,
-        ``"failed"`` or ``"not tried"``.
+        ``"failed"`` (an error), ``"screened"`` (costed as a start, not
+        descended) or ``"not tried"``.
     cost : float or None
         J of where the start ended (the evaluator's where it re-costed it,
         else the method's own measure); None where it has none.
@@ -200,7 +201,7 @@ class CandidateRecord:
     notes: list[str] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
 
-    OUTCOMES = ("verified", "converged", "not converged", "failed", "not tried")
+    OUTCOMES = ("verified", "converged", "not converged", "failed", "screened", "not tried")
 
     def __post_init__(self) -> None:
         if self.outcome not in self.OUTCOMES:
@@ -233,6 +234,37 @@ class CandidateRecord:
             end_position=d.get("end_position"),
             notes=list(d.get("failures", [])),
         )
+
+
+def candidate_record(
+    raw: Mapping[str, Any],
+    *,
+    start_key: str,
+    outcome: str,
+    seconds_key: str = "seconds",
+    notes_key: str = "failures",
+) -> dict[str, Any]:
+    """A method's own record of one start as a :class:`CandidateRecord` dictionary.
+
+    The common fields are read from ``raw`` (``cost``, ``verified``,
+    ``start_cost``, ``iterations``, ``end_position``, the start's name from
+    ``start_key``, the time from ``seconds_key``, the notes from
+    ``notes_key``); every other key goes to ``extra``.
+    """
+    known = {start_key, seconds_key, notes_key, "cost", "verified", "start_cost", "iterations",
+             "end_position"}  # fmt: skip
+    return CandidateRecord(
+        start=str(raw[start_key]),
+        outcome=outcome,
+        cost=None if raw.get("cost") is None else float(raw["cost"]),
+        verified=bool(raw.get("verified")),
+        seconds=float(raw.get(seconds_key) or 0.0),
+        start_cost=raw.get("start_cost"),
+        iterations=raw.get("iterations"),
+        end_position=raw.get("end_position"),
+        notes=list(raw.get(notes_key) or []),
+        extra={k: v for k, v in raw.items() if k not in known},
+    ).as_dict()
 
 
 def candidate_records(diagnostics: Mapping[str, Any] | None) -> list[CandidateRecord]:

@@ -35,6 +35,7 @@ from ..model.problem import Problem
 from ..model.riccati import evaluate
 from ..model.trajectory import Trajectory, path_from_callables
 from .collocation import (
+    CONVERGED,
     FORMS,
     NLPResult,
     Samples,
@@ -50,7 +51,7 @@ from .collocation import (
     solve_nlp,
     transcribe,
 )
-from .contract import Method, Options, Status
+from .contract import Method, Options, Status, candidate_record
 from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
 
@@ -747,9 +748,30 @@ def _no_answer(
         t=t,
         p=p,
         u=u,
-        diagnostics=diag,
+        diagnostics=_with_candidates(diag),
         wall_time=wall,
     )
+
+
+def _outcome(record: dict[str, Any]) -> str:
+    """The contract's outcome of one start's record."""
+    status = str(record.get("status", ""))
+    if status.startswith("not tried"):
+        return "not tried"
+    if status.startswith("not solved"):
+        return "failed"
+    if record.get("verified"):
+        return "verified"
+    return "converged" if status in CONVERGED else "not converged"
+
+
+def _with_candidates(diag: dict[str, Any]) -> dict[str, Any]:
+    """The diagnostics with every start as the contract's candidate record."""
+    records = [
+        candidate_record(r, start_key="start", outcome=_outcome(r), seconds_key="time")
+        for r in diag.get("candidates", [])
+    ]
+    return {**diag, "candidates": records}
 
 
 def _choose(finals: list[_Final]) -> _Final:
@@ -835,7 +857,7 @@ def _solution(
         lam=S.lam,
         H=hamiltonian(problem, S),
         verification=verification,
-        diagnostics=diag,
+        diagnostics=_with_candidates(diag),
         wall_time=wall,
     )
 

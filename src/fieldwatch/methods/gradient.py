@@ -45,7 +45,7 @@ from ..errors import invalid
 from ..model.problem import Problem
 from ..model.riccati import evaluate
 from ..model.riccati_scalable import evaluate_scalable
-from .contract import Method, Options, Status
+from .contract import Method, Options, Status, candidate_record
 from .result import Solution
 from .starts import start_library
 from .verify import (
@@ -613,6 +613,19 @@ def _record_descent(record: dict[str, Any], d: _Descent, dc) -> None:
     )
 
 
+def _candidates(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The starts as the contract's candidate records (screened, or descended)."""
+
+    def outcome(r: dict[str, Any]) -> str:
+        if not r.get("descended"):
+            return "screened"
+        if r.get("verified"):
+            return "verified"
+        return "converged" if r.get("converged") else "not converged"
+
+    return [candidate_record(r, start_key="candidate", outcome=outcome(r)) for r in records]
+
+
 def judge(problem: Problem):
     """The evaluator that re-costs answers: Radau for small n, the scalable one above."""
     return evaluate if problem.n <= RADAU_MAX_N else evaluate_scalable
@@ -648,7 +661,7 @@ def _unrecosted(problem: Problem, dc, d: _Descent, records, why: str, clock) -> 
         p=dc.positions(d.u),
         u=d.u,
         verification={"kind": "none", "cost_solver": d.J, "gradient_norm": d.gnorm},
-        diagnostics={"candidates": records, "chosen": d.name, "levels": []},
+        diagnostics={"candidates": _candidates(records), "chosen": d.name, "levels": []},
         wall_time=clock.elapsed,
     )
 
@@ -720,7 +733,7 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
         ev,
         verification=verification,
         diagnostics={
-            "candidates": records,
+            "candidates": _candidates(records),
             "chosen": chosen,
             "optima": local_optima(records, levels[0].N),
             "levels": [lvl.record for lvl in levels],

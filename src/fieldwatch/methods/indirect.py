@@ -35,7 +35,7 @@ from ..model.problem import Problem
 from ..model.riccati import evaluate
 from ..model.symmetric import pack, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
-from .contract import Method, Options, Status
+from .contract import Method, Options, Status, candidate_record
 from .guess import Guess
 from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
@@ -586,7 +586,9 @@ def solve_indirect(
         progress(_record_line(record))
 
     diagnostics = {
-        "candidates": records,
+        "candidates": [
+            candidate_record(r, start_key="candidate", outcome=_outcome(r)) for r in records
+        ],
         "attempts": [a.as_dict() for a in attempts],
         "tol": tol,
         "initial_nodes": nodes,
@@ -710,6 +712,18 @@ def _record_line(r: dict) -> str:
         return f"  {r['candidate']}: did not converge ({r['seconds']:.1f} s)"
     tag = "verified" if r["verified"] else "NOT verified: " + "; ".join(r["failures"])
     return f"  {r['candidate']}: J = {r['cost']:.6f}, {tag} ({r['seconds']:.1f} s)"
+
+
+def _outcome(record: dict) -> str:
+    """The contract's outcome of one candidate's record."""
+    first = (record.get("failures") or [""])[0]
+    if record.get("verified"):
+        return "verified"
+    if first.startswith("not tried"):
+        return "not tried"
+    if record.get("converged"):
+        return "converged"
+    return "not converged" if first == "solve_bvp did not converge" else "failed"
 
 
 def _reason(exc: BaseException) -> str:

@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ...errors import invalid
+from ...methods.contract import candidate_records
 from ..runs import Run
 from .drawing import TRAIL
 
@@ -211,21 +212,17 @@ def candidate_costs(run: Run) -> list[dict]:
     """
     diag = run.solution.diagnostics or {}
     chosen = diag.get("chosen")
-    out = []
-    for rec in diag.get("candidates", []):
-        cost = rec.get("cost")
-        if isinstance(cost, (int, float)) and np.isfinite(cost):
-            label = str(rec.get("candidate", rec.get("start", "?")))  # indirect / direct
-            out.append(
-                dict(
-                    label=label,
-                    cost=float(cost),
-                    verified=bool(rec.get("verified")),
-                    chosen=label == chosen,
-                    end=rec.get("end_position"),
-                )
-            )
-    return out
+    return [
+        dict(
+            label=rec.start,
+            cost=float(rec.cost),
+            verified=rec.verified,
+            chosen=rec.start == chosen,
+            end=rec.end_position,
+        )
+        for rec in candidate_records(diag)
+        if rec.cost is not None and rec.outcome != "screened"
+    ]
 
 
 def plot_candidates(run: Run, ax=None):
