@@ -428,6 +428,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import sweep_command
+
+    result = sweep_command(
+        args.file,
+        args.out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        retry_failed=args.retry_failed,
+        quiet=args.quiet,
+    )
+    return EXIT_OK if result.complete else EXIT_FAILED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="fieldwatch",
@@ -569,6 +583,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE", help="write a bar chart (PNG)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser(
+        "sweep", help="many solves on Dask: axes over scenario keys x seeded starts (a TOML file)"
+    )
+    p.add_argument("file", metavar="FILE", help="sweep file (see examples/sweep-paper-b.toml)")
+    p.add_argument("--out", metavar="DIR", help="sweep directory (default sweeps/NAME)")
+    p.add_argument(
+        "--workers", type=int, default=None, metavar="N",
+        help="process workers of the local Dask cluster (default: the machine's cores)",
+    )
+    p.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="a running Dask cluster's scheduler (tcp://host:8786) instead of a local one",
+    )
+    p.add_argument(
+        "--retry-failed", action="store_true", help="run failed runs again (default: kept)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    p.set_defaults(func=_cmd_sweep)
     return parser
 
 

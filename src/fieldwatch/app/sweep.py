@@ -1,0 +1,444 @@
+"""Sweeps: many independent solves of one scenario, on Dask distributed.
+
+A sweep file (:mod:`.sweep_spec`) gives the runs: the product of its axes' values
+(the points, each a scenario with those keys overridden) and its seeds.
+
+:func:`run_sweep` sends the runs to a ``dask.distributed.Client`` (by default
+a local cluster of process workers, one thread each: IPOPT is not
+thread-safe) and writes, under the sweep directory ``DIR``:
+
+- ``runs/<key>/``: one run directory per finished run (as ``fieldwatch solve``
+  writes it, :meth:`~fieldwatch.methods.result.Solution.save`, atomically),
+  ``<key>`` a hash of the run's settings (the point's whole scenario, the
+  method, its options, the seed); a run that failed gets ``failure.json``
+  there instead, with its reason. A run counts as done only once written,
+  and a sweep started again skips every key written (failures too, unless
+  ``retry_failed``): an interrupted sweep, or one whose workers died, runs
+  only what is missing. The client writes them, so workers need no shared disk.
+- ``results.csv``, ``best.csv``, ``optima.csv``, ``summary.png``
+  (:mod:`.sweep_results`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import os
+import time
+import uuid
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path as FilePath
+from typing import Any
+
+from .. import interrupts
+from ..errors import invalid
+from ..methods import get_method
+from ..rundir import write_run_dir
+from . import sweep_results
+from .scenario import parse_scenario
+from .sweep_progress import SweepProgress
+from .sweep_spec import Sweep, SweepRun, load_sweep, parse_sweep, run_key
+
+__all__ = [
+    "Sweep",
+    "SweepResult",
+    "SweepRun",
+    "execute",
+    "load_sweep",
+    "local_client",
+    "parse_sweep",
+    "run_key",
+    "run_sweep",
+    "sweep_command",
+]
+
+#: marks a sweep directory (only such a directory, or an empty one, is written into)
+SWEEP_MARKER = ".fieldwatch-sweep"
+#: a failed run's record in its run directory
+FAILURE_FILE = "failure.json"
+
+# --------------------------------------------------------------------------- one run (on a worker)
+
+
+def execute(run: SweepRun, method: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    """Solve one run (this is what a worker does); never raises for a failing solve.
+
+    Returns
+    -------
+    dict
+        ``{"solution": Solution, "seconds": s}`` or ``{"failure": reason, "seconds": s}``.
+    """
+    start = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # overflow warnings of a failing run: its reason says
+            scenario = parse_scenario(run.scenario_toml, source=f"run {run.key}")
+            chosen = get_method(method)
+            settings = {**scenario.solver, **options}
+            kwargs: dict[str, Any] = {
+                "guess": scenario.guess,
+                "tol": settings.get("tol"),
+                "max_nodes": settings.get("max_nodes"),
+                "initial_nodes": settings.get("initial_nodes"),
+                "time_limit": settings.get("time_limit"),
+            }
+            if run.seed is not None:
+                kwargs["seed"] = run.seed
+            solution = chosen.solve(scenario.problem, **kwargs)
+    except Exception as exc:  # a failing run is a row with its reason, not a crash of the sweep
+        return {"failure": f"{type(exc).__name__}: {exc}", "seconds": time.perf_counter() - start}
+    return {"solution": solution, "seconds": time.perf_counter() - start}
+
+
+# --------------------------------------------------------------------------- the sweep directory
+
+
+def check_sweep_dir(out: str | os.PathLike) -> FilePath:
+    """Resolve ``out``; refuse (InputError) all but a new path, an empty or a sweep directory."""
+    shown = str(out)
+    target = FilePath(out).resolve()
+    cwd = FilePath.cwd().resolve()
+    if target == cwd or target in cwd.parents:
+        raise invalid("--out", f"{shown!r} is the current directory or one of its parents")
+    if os.path.lexists(target):
+        if target.is_symlink() or not target.is_dir():
+            raise invalid("--out", f"{shown!r} exists and is not a directory")
+        entries = os.listdir(target)
+        if entries and SWEEP_MARKER not in entries:
+            raise invalid(
+                "--out", f"{shown!r} holds files that are not a fieldwatch sweep; give a new "
+                "or empty directory, or an earlier sweep's"
+            )
+    return target
+
+
+def _write_text(path: FilePath, text: str) -> None:
+    """Write a file whole: a temporary beside it, renamed into place."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _settings(sweep: Sweep, run: SweepRun) -> dict[str, Any]:
+    return {
+        "sweep": sweep.name,
+        "key": run.key,
+        "point": run.point,
+        "values": run.values,
+        "seed": run.seed,
+        "method": sweep.method,
+        "options": sweep.options,
+    }
+
+
+def _write_run(out: FilePath, sweep: Sweep, run: SweepRun, result: Mapping[str, Any]) -> None:
+    """The run directory of a finished run: the solution, or its failure record."""
+    target = out / "runs" / run.key
+    settings = _settings(sweep, run)
+    sol = result.get("solution")
+    if sol is not None and sol.t is not None and sol.t.size > 1 and math.isfinite(sol.cost):
+        diagnostics = {**sol.diagnostics, "sweep": {**settings, "seconds": result["seconds"]}}
+        replace(sol, diagnostics=diagnostics).save(target, run.scenario_toml)
+        return
+    if sol is not None:  # no trajectory re-costed (a time limit): the status and the message
+        status = sweep_results.status_name(sol.status)
+        reason = f"no re-costed trajectory: {sol.message}"
+    else:
+        status, reason = "failed", result["failure"]
+    record = {**settings, "status": status, "reason": reason, "seconds": result["seconds"]}
+
+    def fill(tmp: FilePath) -> None:
+        (tmp / FAILURE_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+        (tmp / "scenario.toml").write_text(run.scenario_toml, encoding="utf-8")
+
+    write_run_dir(target, fill)
+
+
+def read_record(out: FilePath, run: SweepRun) -> dict[str, Any] | None:
+    """What the sweep directory holds for a run: ``solution.json``'s or ``failure.json``'s dict."""
+    d = out / "runs" / run.key
+    for name in ("solution.json", FAILURE_FILE):
+        try:
+            record = json.loads((d / name).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            continue
+        except (OSError, ValueError):
+            return None  # unreadable: run again
+        if isinstance(record, dict):
+            record["_file"] = name
+            return record
+    return None
+
+
+# --------------------------------------------------------------------------- running
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did and found.
+
+    Attributes
+    ----------
+    out : Path
+        The sweep directory.
+    rows : list of dict
+        One per run (``results.csv``).
+    best : list of dict
+        One per point (``best.csv``).
+    optima : list of dict
+        The distinct local optima of each point, with counts (``optima.csv``).
+    computed : int
+        Runs solved by this call.
+    skipped : int
+        Runs found already written (not solved again).
+    missing : dict
+        Key -> why, for runs with nothing written (lost workers, interruption).
+    files : list of Path
+    """
+
+    out: FilePath
+    rows: list[dict[str, Any]]
+    best: list[dict[str, Any]]
+    optima: list[dict[str, Any]]
+    computed: int
+    skipped: int
+    missing: dict[str, str] = field(default_factory=dict)
+    files: list[FilePath] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing
+
+    @property
+    def failed(self) -> int:
+        return sum(r["status"] == "failed" for r in self.rows)
+
+
+def local_client(workers: int | None = None):
+    """A ``dask.distributed.Client`` on a local cluster of process workers, one thread each."""
+    from dask.distributed import Client, LocalCluster
+
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise invalid("workers", f"must be a whole number >= 1; got {workers!r}")
+    cluster = LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    return Client(cluster)
+
+
+def run_sweep(
+    sweep: Sweep | str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    client=None,
+    workers: int | None = None,
+    retry_failed: bool = False,
+    progress: bool | Any = True,
+    on_run: Callable[[SweepRun, dict[str, Any]], None] | None = None,
+) -> SweepResult:
+    """Run a sweep's missing runs on Dask and write its results.
+
+    Parameters
+    ----------
+    sweep : Sweep or path
+        A :class:`Sweep` or a sweep file.
+    out : path
+        The sweep directory (new, empty, or an earlier sweep's).
+    client : dask.distributed.Client, optional
+        Where the runs go (``Client("tcp://host:8786")`` for a running
+        cluster). Default: a local cluster of ``workers`` process workers,
+        closed at the end.
+    workers : int, optional
+        Workers of the default local cluster (default: the machine's cores).
+    retry_failed : bool
+        Run failed runs again (by default a failure record counts as done).
+    progress : bool or text stream
+        One updating line on stderr (or the stream given); False for none.
+    on_run : callable, optional
+        ``on_run(run, row)`` after each run is written (its row of results.csv).
+
+    Returns
+    -------
+    SweepResult
+        Also on an interruption (KeyboardInterrupt) the results of what is
+        written are saved before it propagates.
+
+    Raises
+    ------
+    InputError
+        A bad sweep file or sweep directory, before any work.
+    """
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(sweep)
+    target = check_sweep_dir(out)
+    target.mkdir(parents=True, exist_ok=True)
+    (target / SWEEP_MARKER).write_text("A fieldwatch sweep directory.\n", encoding="utf-8")
+    _write_text(target / "sweep.toml", sweep.text)
+    todo = []
+    for run in sweep.runs:
+        record = read_record(target, run)
+        if record is None or (retry_failed and record["_file"] == FAILURE_FILE):
+            todo.append(run)
+    skipped = len(sweep.runs) - len(todo)
+    bar = SweepProgress(progress, len(sweep.runs), skipped)
+    missing: dict[str, str] = {}
+    computed = 0
+    own = client is None and bool(todo)
+    if own:
+        client = local_client(workers)
+    try:
+        if todo:
+            computed = _run_all(client, sweep, target, todo, bar, missing, on_run)
+    except BaseException:
+        for run in todo:
+            if read_record(target, run) is None:
+                missing.setdefault(run.key, "not run: the sweep was stopped")
+        raise
+    finally:
+        bar.close()
+        if own:
+            _close(client)
+        with interrupts.deferred():
+            result = _finish(sweep, target, computed, skipped, missing)
+    return result
+
+
+def _run_all(client, sweep, target, todo, bar, missing, on_run) -> int:
+    """Submit the runs, write each as it finishes; returns how many were written."""
+    from dask.distributed import CancelledError, KilledWorker
+
+    futures = {}
+    tag = uuid.uuid4().hex[:8]  # Dask keys of this call only (a cancelled key may linger)
+    for run in todo:
+        fut = client.submit(
+            execute, run, sweep.method, sweep.options, key=f"fieldwatch-run-{run.key}-{tag}"
+        )
+        futures[fut] = run
+    pending = set(futures)
+    computed = 0
+    try:
+        while pending:
+            done = [f for f in pending if f.done()]
+            if not done:
+                if client.status in ("closing", "closed"):
+                    raise RuntimeError("the Dask client was closed (scheduler lost?)")
+                bar.show(running=min(len(pending), _threads(client)), waiting=len(pending))
+                time.sleep(0.2)
+                continue
+            for fut in done:
+                pending.discard(fut)
+                run = futures.pop(fut)
+                try:
+                    result = fut.result()
+                except KilledWorker as exc:
+                    missing[run.key] = f"lost: its workers died ({exc})"
+                    bar.lost += 1
+                    continue
+                except CancelledError:
+                    missing[run.key] = "lost: cancelled (scheduler lost?)"
+                    bar.lost += 1
+                    continue
+                except Exception as exc:  # execute() catches the solve's: this is Dask's
+                    missing[run.key] = f"lost: {type(exc).__name__}: {exc}"
+                    bar.lost += 1
+                    continue
+                finally:
+                    fut.release()
+                _write_run(target, sweep, run, result)
+                computed += 1
+                row = sweep_results.row(sweep, run, read_record(target, run))
+                bar.finished(row["status"] == "failed", result["seconds"])
+                bar.show(running=min(len(pending), _threads(client)), waiting=len(pending))
+                if on_run is not None:
+                    on_run(run, row)
+    except BaseException:  # stopped: what is still queued or running is not wanted
+        with contextlib.suppress(Exception):
+            client.cancel(list(pending))
+        raise
+    return computed
+
+
+def _threads(client) -> int:
+    try:
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # a lost scheduler: the loop finds out
+        return 1
+
+
+def _close(client) -> None:
+    cluster = getattr(client, "cluster", None)
+    try:
+        client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def _finish(sweep, target, computed, skipped, missing) -> SweepResult:
+    rows = []
+    for run in sweep.runs:
+        record = read_record(target, run)
+        rows.append(sweep_results.row(sweep, run, record, missing.get(run.key)))
+    best = sweep_results.best_rows(sweep, rows)
+    optima = sweep_results.optima_rows(sweep, rows)
+    files = sweep_results.write_all(sweep, target, rows, best, optima)
+    return SweepResult(
+        out=target, rows=rows, best=best, optima=optima, computed=computed, skipped=skipped,
+        missing={k: v for k, v in missing.items()}, files=files,
+    )
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def sweep_command(
+    file: str,
+    out: str | None = None,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    retry_failed: bool = False,
+    quiet: bool = False,
+) -> SweepResult:
+    """``fieldwatch sweep FILE``: run it, print the report on stdout; returns the result.
+
+    Raises
+    ------
+    InputError
+        A bad sweep file, ``--out`` or ``--workers`` (before any work).
+    RuntimeError
+        The scheduler at ``scheduler`` cannot be reached.
+    """
+    sweep = load_sweep(file)
+    out = out if out is not None else os.path.join("sweeps", sweep.name)
+    check_sweep_dir(out)
+    if scheduler is not None and workers is not None:
+        raise invalid("--workers", "is for the local cluster; with --scheduler the cluster "
+                      "has its own workers")
+    client = None
+    if scheduler is not None:
+        from dask.distributed import Client
+
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise RuntimeError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from None
+    try:
+        result = run_sweep(
+            sweep, out, client=client, workers=workers, retry_failed=retry_failed,
+            progress=not quiet,
+        )
+    finally:
+        if client is not None:
+            client.close()
+    print("\n".join(sweep_results.report(sweep, result)))
+    return result
