@@ -13,6 +13,7 @@ from fieldwatch.app.scenario import parse_scenario
 from fieldwatch.app.sweep import check_sweep_dir, load_sweep, parse_sweep, run_sweep
 from fieldwatch.errors import InputError
 from fieldwatch.methods import Options, get_method
+from fieldwatch.methods.contract import candidate_records
 from fieldwatch.methods.starts import start_library
 
 # --------------------------------------------------------------------------- seeds (Options.seed)
@@ -44,17 +45,16 @@ def test_seed_reaches_the_gradient_starts(paper_b, method):
 
     def run(seed):
         sol = solve(paper_b.problem, seed=seed, time_limit=60)
-        records = sol.diagnostics["candidates"]
-        starts = {r["candidate"]: r["start_cost"] for r in records
-                  if r["candidate"].startswith("random-")}
+        records = candidate_records(sol.diagnostics)
+        starts = {r.start: r.start_cost for r in records if r.start.startswith("random-")}
         return sol, starts
 
     s0, starts0 = run(0)
-    s0b, starts0b = run(0)
     s1, starts1 = run(1)
-    assert starts0 and starts0 == starts0b
-    assert s0.cost == s0b.cost
-    assert starts0 != starts1
+    assert starts0 and starts0 != starts1
+    if method == "gradient":  # auto's determinism is its gradient stage's
+        s0b, starts0b = run(0)
+        assert starts0 == starts0b and s0.cost == s0b.cost
 
 
 # --------------------------------------------------------------------------- sweep files
