@@ -66,7 +66,7 @@ def test_solve_mesh_limit_exits_1_with_message(tmp_path, capsys):
     args = ["solve", str(scen), "--method", "indirect", "--max-nodes", "60", "--quiet"]
     assert main(args + ["--out", str(out)]) == 1
     err = capsys.readouterr().err
-    assert "no verified solution" in err and "max_nodes" in err
+    assert "no verified solution" in err and "--max-nodes" in err  # in the CLI's words
     assert "Traceback" not in err
     assert not out.exists()
 

@@ -241,7 +241,7 @@ def test_save_itself_refuses_what_is_not_a_run(tmp_path, paper_a):
     d.mkdir()
     (d / "x").write_text("y")
     for target in (f, d):
-        with pytest.raises(InputError, match="^--out .* it is not replaced"):
+        with pytest.raises(InputError, match="^out .* it is not replaced"):
             sol.save(target)
     assert f.read_text() == "x" and (d / "x").read_text() == "y"
     assert hidden(tmp_path) == []

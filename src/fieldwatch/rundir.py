@@ -82,7 +82,7 @@ def _contains(outer: FilePath, inner: FilePath) -> bool:
 
 
 def _refuse(out: str, why: str) -> InputError:
-    return invalid("--out", f"{out!r} {why}")
+    return invalid("out", f"{out!r} {why}")
 
 
 def check_replaceable(target: FilePath, shown: str | None = None) -> None:

@@ -32,6 +32,36 @@ from .scenario import builtin_names, load_scenario, scenario_to_toml
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
+#: the library's parameter names as this command line spells them
+FLAGS = {
+    "time_limit": "--time-limit",
+    "max_nodes": "--max-nodes",
+    "tol": "--tol",
+    "out": "--out",
+    "times": "--times",
+    "what": "--what",
+    "animate": "--animate",
+}
+#: names that are not English words, so safe to re-word anywhere in a message
+_CODE_NAMES = ("time_limit", "max_nodes", "tol")
+
+
+def cli_words(text: str) -> str:
+    """A library message in the command line's words: ``time_limit`` -> ``--time-limit``,
+    ``method 'direct'`` -> ``--method direct``."""
+    text = re.sub(r"\bmethod '([\w-]+)' or '([\w-]+)'", r"--method \1 or \2", text)
+    text = re.sub(r"\bmethod '([\w-]+)'", r"--method \1", text)
+    names = "|".join(_CODE_NAMES)
+    return re.sub(rf"(?<![\w.-])({names})\b(?![.\w])", lambda m: FLAGS[m[1]], text)
+
+
+def error_words(exc: InputError) -> str:
+    """An input error's message with its parameter named as the flag that sets it."""
+    text = str(exc)
+    if exc.param in FLAGS and text.startswith(exc.param):
+        text = FLAGS[exc.param] + text[len(exc.param) :]
+    return cli_words(text)
+
 
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors and exit status 2."""
@@ -248,7 +278,7 @@ def _number(value) -> bool:
 
 def _nothing_written(solution) -> str:
     """Why no run directory is written, with the solver's own cost when there is a path."""
-    text = f"{solution.message}; nothing written"
+    text = f"{cli_words(solution.message)}; nothing written"
     own = solution.verification.get("cost_solver")
     has_path = solution.t is not None and solution.t.size > 1
     if has_path and _number(own) and math.isfinite(own) and f"{own:.10g}" not in text:
@@ -338,7 +368,7 @@ def solve_summary(name: str, solution, run_dir) -> list[str]:
     """
     v = solution.verification or {}
     kind = verification_kind(solution)
-    head = solution.message
+    head = cli_words(solution.message)
     if solution.success:
         verified = _VERIFIED_AS[kind]
     else:
@@ -633,7 +663,7 @@ def _failure(exc: BaseException) -> int:
     if isinstance(exc, SystemExit):
         raise exc
     if isinstance(exc, InputError):
-        print(f"fieldwatch: error: {exc}", file=sys.stderr)
+        print(f"fieldwatch: error: {error_words(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if isinstance(exc, (RuntimeError, OSError)):  # a numerical failure, or the disk
         print(f"fieldwatch: failed: {exc}", file=sys.stderr)

@@ -68,10 +68,10 @@ def plot_times(scenario: Scenario, times: Any = None, end: float | None = None) 
     pr = scenario.problem
     end = pr.tf if end is None else end
     if times is not None:
-        tau = as_array(list(times), "--times").reshape(-1)
+        tau = as_array(list(times), "times").reshape(-1)
         bad = tau[(tau < pr.t0) | (tau > end)]
         if tau.size == 0 or bad.size:
-            raise invalid("--times", f"must lie in [{pr.t0}, {end:g}]; got {tau.tolist()}")
+            raise invalid("times", f"must lie in [{pr.t0}, {end:g}]; got {tau.tolist()}")
         return tau
     own = np.array([t for t in scenario.plot_times if pr.t0 <= t <= end])
     return own if own.size else np.linspace(pr.t0, end, 5)[1:]
@@ -97,7 +97,7 @@ def write_outputs(out_dir, scenario: Scenario, sim: Simulation, times: Any, repo
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise invalid("--out", f"cannot create {str(out)!r}: {exc}") from None
+        raise invalid("out", f"cannot create {str(out)!r}: {exc}") from None
     files = []
     ax = plot_error(sim)
     ax.figure.savefig(out / "error.png", dpi=120)
@@ -140,7 +140,7 @@ def write_estimate_outputs(out_dir, scenario: Scenario, est: Estimate, times: An
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise invalid("--out", f"cannot create {str(out)!r}: {exc}") from None
+        raise invalid("out", f"cannot create {str(out)!r}: {exc}") from None
     pr = scenario.problem
     expected = np.einsum("ij,kji->k", pr.gram, est.P)
     names = ",".join(f"xhat_{i + 1}" for i in range(pr.n))

@@ -727,8 +727,7 @@ def _no_answer(
     why = f" ({stops[0]})" if stops else ""
     fewer = "" if stops and "not built" in stops[0] else ", or give fewer starts"
     message = (
-        f"time limit reached before any full-horizon solve{why}; raise time_limit "
-        f"(fieldwatch solve --time-limit){fewer}"
+        f"time limit reached before any full-horizon solve{why}; raise time_limit{fewer}"
     )
     if raise_:
         raise SolverError(message)
@@ -823,7 +822,7 @@ def _solution(
                 f"stopped by the time limit of {budget.limit:g} s: IPOPT "
                 + ("did not converge" if not res.converged else "converged")
                 + f" from {best.name!r} (status {res.status}); {recost}; raise the time "
-                "limit (fieldwatch solve --time-limit)"
+                "limit (time_limit)"
             ),
         )
     elif not res.converged:

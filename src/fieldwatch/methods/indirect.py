@@ -503,7 +503,7 @@ def solve_indirect(
     if problem.has_constraints:
         raise InputError(
             "the indirect method solves the unconstrained problem (16); this scenario sets "
-            "constraints (u_max / stay_in_domain): use --method direct",
+            "constraints (u_max / stay_in_domain): use method 'gradient' or 'direct'",
             param="method",
         )
     progress = progress or no_progress
@@ -603,7 +603,7 @@ def solve_indirect(
             else (
                 f"Try a larger max_nodes (now {max_nodes}), a looser tol (now {tol:g}), "
                 + (f"a longer time limit (now {budget.limit:g} s), " if budget.limit else "")
-                + "a [guess] in the scenario, or --method auto (direct collocation first, "
+                + "a [guess] in the scenario, or method 'auto' (the gradient method first, "
                 + "then this method from its answer)."
             )
         )

@@ -69,7 +69,7 @@ def animate(
     out = FilePath(filename)
     suffix = out.suffix.lower()
     if suffix not in (".gif", ".mp4"):
-        raise invalid("--animate", f"must name a .gif or .mp4 file; got {str(out)!r}")
+        raise invalid("animate", f"must name a .gif or .mp4 file; got {str(out)!r}")
     if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)):
         raise invalid("frames", f"must be a whole number; got {frames!r}")
     if not 2 <= frames <= MAX_FRAMES:
@@ -85,7 +85,7 @@ def animate(
     fps = frames / duration
     if suffix == ".mp4":
         if not animation.writers.is_available("ffmpeg"):
-            raise invalid("--animate", f"{str(out)!r}: an .mp4 needs ffmpeg, not on PATH; use .gif")
+            raise invalid("animate", f"{str(out)!r}: an .mp4 needs ffmpeg, not on PATH; use .gif")
         writer = animation.FFMpegWriter(fps=fps, codec="h264", extra_args=["-pix_fmt", "yuv420p"])
     else:
         writer = animation.PillowWriter(fps=fps)

@@ -47,13 +47,13 @@ def write_figures(
     list of pathlib.Path
     """
     if what not in WHAT_CHOICES:
-        raise invalid("--what", f"must be one of {list(WHAT_CHOICES)}; got {what!r}")
+        raise invalid("what", f"must be one of {list(WHAT_CHOICES)}; got {what!r}")
     kinds = list(FIGURE_FILES) if what == "all" else [what]
     out = FilePath(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise invalid("--out", f"cannot create {str(out)!r}: {exc}") from None
+        raise invalid("out", f"cannot create {str(out)!r}: {exc}") from None
     field_at = times if field_at is None else field_at
     makers = {
         "maps": lambda: plot_uncertainty_panels(run, times),
