@@ -424,15 +424,21 @@ def sweep_command(
     if scheduler is not None and workers is not None:
         raise invalid("--workers", "is for the local cluster; with --scheduler the cluster "
                       "has its own workers")
+    # a lost scheduler is reported in the summary, not by the client's reconnection tracebacks
+    log = logging.getLogger("distributed.client")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
     client = None
-    if scheduler is not None:
-        from dask.distributed import Client
-
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise RuntimeError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from None
     try:
+        if scheduler is not None:
+            from dask.distributed import Client
+
+            try:
+                client = Client(scheduler, timeout="20s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise RuntimeError(
+                    f"cannot reach the Dask scheduler at {scheduler!r}: {exc}"
+                ) from None
         result = run_sweep(
             sweep, out, client=client, workers=workers, retry_failed=retry_failed,
             progress=not quiet,
@@ -440,5 +446,6 @@ def sweep_command(
     finally:
         if client is not None:
             client.close()
+        log.setLevel(level)
     print("\n".join(sweep_results.report(sweep, result)))
     return result

@@ -201,7 +201,7 @@ def write_all(sweep: Sweep, out: FilePath, rows, best, optima) -> list[FilePath]
     ]
     png = out / "summary.png"
     tmp = out / ".summary.tmp.png"
-    plot_summary(sweep, rows, best, tmp)
+    plot_summary(sweep, rows, best, tmp, out)
     os.replace(tmp, png)
     files.append(png)
     return files
@@ -215,69 +215,116 @@ def _label(value: Any) -> str:
     return f"{value:g}" if _numeric([value]) else json.dumps(value)
 
 
-def plot_summary(sweep: Sweep, rows, best, filename) -> None:
-    """J against each axis, one line per value of the other axes; no axis: J of each seed."""
+#: the paths panel shows the best run of at most this many points
+PATHS_MAX_POINTS = 12
+
+
+def plot_summary(sweep: Sweep, rows, best, filename, out: FilePath | None = None) -> None:
+    """J against each axis, one line per value of the other axes (no axis: J of each seed),
+    and, with ``out`` (the sweep directory), the best path of each point."""
     from matplotlib.figure import Figure
 
     axes = list(sweep.axes)
-    panels = max(1, len(axes))
-    fig = Figure(figsize=(5.2 * panels, 4.0), layout="constrained")
-    points = sweep.points
-    title = f"sweep {sweep.name}: {sweep.method} on {sweep.scenario}"
+    paths = _best_paths(sweep, best, out) if out is not None else []
+    panels = max(1, len(axes)) + bool(paths)
+    fig = Figure(figsize=(5.0 * panels, 4.2), layout="constrained")
     if not axes:
-        ax = fig.add_subplot(1, 1, 1)
-        seeds = [r["seed"] if r["seed"] is not None else 0 for r in rows]
-        ok = [r["status"] == "verified" for r in rows]
-        J = [r["J"] for r in rows]
-        ax.scatter([s for s, k in zip(seeds, ok, strict=True) if k],
-                   [j for j, k in zip(J, ok, strict=True) if k], label="verified")
-        ax.scatter([s for s, k in zip(seeds, ok, strict=True) if not k],
-                   [j for j, k in zip(J, ok, strict=True) if not k], marker="x", color="tab:red",
-                   label="not verified")
-        for g in cluster(rows, sweep.optima_rtol):
-            ax.axhline(g[0]["J"], color="0.7", lw=0.8, zorder=0)
-        ax.set_xlabel("seed")
-        ax.set_ylabel("J")
-        ax.legend(fontsize=8)
-        ax.set_title(title, fontsize=9)
-        fig.savefig(filename, dpi=110)
-        return
+        _plot_seeds(fig.add_subplot(1, panels, 1), sweep, rows)
     for i, key in enumerate(axes):
-        ax = fig.add_subplot(1, panels, i + 1)
-        values = sweep.axes[key]
-        numeric = _numeric(values)
-        xs = {json.dumps(v): (v if numeric else j) for j, v in enumerate(values)}
-        others = [k for k in axes if k != key]
-        lines: dict[str, list[tuple[float, float]]] = {}
-        for values_at, b in zip(points, best, strict=True):
-            label = ", ".join(f"{k} = {_label(values_at[k])}" for k in others) or "best per point"
-            lines.setdefault(label, []).append((xs[json.dumps(values_at[key])], b["J"]))
-        for label, pts in lines.items():
-            pts.sort()
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label)
-        dots = [(xs[json.dumps(r[key])], r["J"]) for r in rows
-                if r["status"] == "verified" and math.isfinite(r["J"])]
-        if dots:
-            ax.scatter(*zip(*dots, strict=True), s=10, color="0.45", zorder=3,
-                       label="every verified run")
-        positive = numeric and min(values) > 0
-        if positive and max(values) / min(values) >= 20:
-            ax.set_xscale("log")
-        if not numeric:
-            ax.set_xticks(range(len(values)), [_label(v) for v in values], fontsize=8)
-        finite = [b["J"] for b in best if math.isfinite(b["J"])]
-        if finite and min(finite) > 0 and max(finite) / min(finite) >= 20:
-            ax.set_yscale("log")
-        ax.set_xlabel(key)
-        ax.set_ylabel("J (best verified per point)")
-        failed = sorted({xs[json.dumps(v[key])] for v, b in zip(points, best, strict=True)
-                         if b["verified"] == 0})
-        if failed:  # at the foot of the panel: a point with no verified run
-            ax.plot(failed, [0.03] * len(failed), "x", color="tab:red", ms=8,
-                    transform=ax.get_xaxis_transform(), label="a point with none verified")
-        ax.legend(fontsize=7)
-    fig.suptitle(title, fontsize=10)
+        _plot_axis(fig.add_subplot(1, panels, i + 1), sweep, rows, best, key)
+    if paths:
+        _plot_paths(fig.add_subplot(1, panels, panels), sweep, paths)
+    fig.suptitle(f"sweep {sweep.name}: {sweep.method} on {sweep.scenario}", fontsize=10)
     fig.savefig(filename, dpi=110)
+
+
+def _plot_seeds(ax, sweep: Sweep, rows) -> None:
+    """No axis (a global search): J of each seed's run, the distinct optima as lines."""
+    for verified, style in ((True, {"label": "verified"}),
+                            (False, {"marker": "x", "color": "tab:red", "label": "not verified"})):
+        pts = [(r["seed"] or 0, r["J"]) for r in rows
+               if (r["status"] == "verified") is verified and math.isfinite(r["J"])]
+        if pts:
+            ax.scatter(*zip(*pts, strict=True), **style)
+    for g in cluster(rows, sweep.optima_rtol):
+        ax.axhline(g[0]["J"], color="0.7", lw=0.8, zorder=0)
+    ax.set_xlabel("seed")
+    ax.set_ylabel("J (grey lines: the distinct optima)")
+    ax.legend(fontsize=8)
+
+
+def _plot_axis(ax, sweep: Sweep, rows, best, key: str) -> None:
+    """J (best verified per point) against one axis, a line per value of the others."""
+    values = sweep.axes[key]
+    numeric = _numeric(values)
+    xs = {json.dumps(v): (v if numeric else j) for j, v in enumerate(values)}
+    others = [k for k in sweep.axes if k != key]
+    lines: dict[str, list[tuple[float, float]]] = {}
+    for values_at, b in zip(sweep.points, best, strict=True):
+        label = ", ".join(f"{k} = {_label(values_at[k])}" for k in others) or "best per point"
+        lines.setdefault(label, []).append((xs[json.dumps(values_at[key])], b["J"]))
+    for label, pts in lines.items():
+        pts.sort()
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label)
+    dots = [(xs[json.dumps(r[key])], r["J"]) for r in rows
+            if r["status"] == "verified" and math.isfinite(r["J"])]
+    if dots:
+        ax.scatter(*zip(*dots, strict=True), s=10, color="0.45", zorder=3,
+                   label="every verified run")
+    if numeric and min(values) > 0 and max(values) / min(values) >= 20:
+        ax.set_xscale("log")
+    if not numeric:
+        ax.set_xticks(range(len(values)), [_label(v) for v in values], fontsize=8)
+    finite = [b["J"] for b in best if math.isfinite(b["J"])]
+    if finite and min(finite) > 0 and max(finite) / min(finite) >= 20:
+        ax.set_yscale("log")
+    failed = sorted({xs[json.dumps(v[key])] for v, b in zip(sweep.points, best, strict=True)
+                     if b["verified"] == 0})
+    if failed:  # at the foot of the panel: a point with no verified run
+        ax.plot(failed, [0.03] * len(failed), "x", color="tab:red", ms=8,
+                transform=ax.get_xaxis_transform(), label="a point with none verified")
+    ax.set_xlabel(key)
+    ax.set_ylabel("J (best verified per point)")
+    ax.legend(fontsize=7)
+
+
+def _best_paths(sweep: Sweep, best, out: FilePath) -> list[tuple[str, Any]]:
+    """(label, positions (N, 2)) of each point's best verified run, from its trajectory.csv."""
+    import numpy as np
+
+    if len(best) > PATHS_MAX_POINTS:
+        return []
+    paths = []
+    for values, b in zip(sweep.points, best, strict=True):
+        if not b["run"]:
+            continue
+        try:
+            data = np.loadtxt(out / b["run"] / "trajectory.csv", delimiter=",", skiprows=1,
+                              usecols=(1, 2), ndmin=2)
+        except (OSError, ValueError):
+            continue
+        label = ", ".join(f"{k} = {_label(v)}" for k, v in values.items()) or "best"
+        paths.append((label, data))
+    return paths
+
+
+def _plot_paths(ax, sweep: Sweep, paths) -> None:
+    """The best path of each point over the base scenario's domain and basis centres."""
+    from .scenario import parse_scenario
+
+    problem = parse_scenario(sweep.runs[0].scenario_toml).problem
+    centres = problem.basis.centres
+    ax.scatter(centres[:, 0], centres[:, 1], marker="+", s=80, color="k", label="basis centres")
+    ax.plot(*problem.p0, "s", color="k", ms=5, label="p0")
+    for label, p in paths:
+        ax.plot(p[:, 0], p[:, 1], lw=1.2, label=label)
+        ax.plot(p[-1, 0], p[-1, 1], "o", ms=4, color=ax.lines[-1].get_color())
+    (x0, x1), (y0, y1) = problem.domain.x, problem.domain.y
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_title("best path per point (dot: at tf)", fontsize=9)
+    ax.legend(fontsize=7)
 
 
 def report(sweep: Sweep, result: SweepResult) -> list[str]:
