@@ -282,12 +282,14 @@ def test_killed_worker_loses_no_finished_run(client, tmp_path):
         killed["first"] = run.key
         killed["mtime"] = _solved(out)[run.key]
         pids = client.run(os.getpid)
-        busy = [addr for addr, keys in client.processing().items() if keys] or list(pids)
-        os.kill(pids[busy[0]], signal.SIGKILL)
-        killed["pid"] = pids[busy[0]]
+        busy = [addr for addr, keys in client.processing().items() if keys]
+        killed["busy"] = bool(busy)  # it was running (or holding) a run
+        victim = (busy or list(pids))[0]
+        os.kill(pids[victim], signal.SIGKILL)
+        killed["pid"] = pids[victim]
 
     result = run_sweep(sweep, out, client=client, progress=False, on_run=kill_a_busy_worker)
-    assert killed["pid"] not in client.run(os.getpid).values()  # it did die
+    assert killed["busy"] and killed["pid"] not in client.run(os.getpid).values()  # it died
     assert result.complete and result.computed == 6
     assert [r["status"] for r in result.rows] == ["verified"] * 6
     assert _solved(out)[killed["first"]] == killed["mtime"]  # the finished run is untouched
