@@ -346,3 +346,22 @@ def test_cli_sweep_on_a_running_scheduler(client, tmp_path, capsys):
     assert main(["sweep", str(tmp_path / "bad.toml"), "--out", str(out)]) == 2
     assert "seeds must be >= 1" in capsys.readouterr().err
     assert main(["sweep", str(path), "--workers", "1", "--scheduler", address]) == 2
+
+
+def test_global_search_without_axes_counts_the_optima(client, tmp_path):
+    path = _write(tmp_path, """
+        scenario = "paper-b"
+        seeds = [0, 5]
+        [method]
+        name = "gradient"
+        time_limit = 60
+        """)
+    out = tmp_path / "out"
+    result = run_sweep(path, out, client=client, progress=False)
+    assert result.complete and [r["status"] for r in result.rows] == ["verified"] * 2
+    optima = _csv(out / "optima.csv")
+    assert sum(int(o["count"]) for o in optima) == 2
+    assert {s for o in optima for s in o["seeds"].split()} == {"0", "5"}
+    J = sorted(r["J"] for r in result.rows)
+    assert len(optima) == (1 if J[1] - J[0] <= 1e-5 * J[0] else 2)
+    assert (out / "summary.png").stat().st_size > 5_000
