@@ -9,6 +9,10 @@ Solvers:
 
 Baselines (:mod:`.baselines`): simple patrols, costed exactly.
 
+Periodic (kind ``"periodic"``, for periodic scenarios): :mod:`.periodic_gradient`,
+the loop of least average cost by gradient descent on the periodic problem,
+polished by Newton on (16) with periodic boundary conditions (:mod:`.periodic`).
+
 Also here: :mod:`.periodic` (the periodic loop of least average cost),
 :mod:`.verify` (verification shared by every method), :mod:`.starts` and
 :mod:`.guess` (starting paths), :mod:`.result` (the result type).
@@ -49,6 +53,7 @@ _ENTRIES: dict[str, tuple[str, str]] = {
     "gradient": (".gradient", "solver"),
     "direct": (".direct", "solver"),
     "indirect": (".indirect", "solver"),
+    "periodic": (".periodic_gradient", "periodic"),
     "stay": (".baselines", "baseline"),
     "best-spot": (".baselines", "baseline"),
     "loop": (".baselines", "baseline"),
@@ -77,7 +82,7 @@ class _Registry(Mapping[str, Method]):
         return len(_ENTRIES)
 
     def kind(self, name: str) -> str:
-        """``"solver"`` or ``"baseline"``, without importing the module."""
+        """``"solver"``, ``"baseline"`` or ``"periodic"``, without importing the module."""
         return _ENTRIES[name][1]
 
 

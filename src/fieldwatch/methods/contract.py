@@ -73,6 +73,9 @@ class Options:
         Seed of a method's random starts (the gradient method's random loops,
         :func:`fieldwatch.methods.starts.start_library`; auto passes it on);
         default the method's (0). A sweep's seeded starts come through here.
+    period_bounds : (float, float), optional
+        ``(T_min, T_max)``: the bounds on the period of a periodic method's
+        loop (a scenario's ``[horizon] period_min, period_max``).
     """
 
     guess: Guess | None = None
@@ -83,8 +86,24 @@ class Options:
     verbose: bool = False
     progress: Progress | None = None
     seed: int | None = None
+    period_bounds: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        bounds = self.period_bounds
+        if bounds is not None:
+            try:
+                lo, hi = (float(b) for b in bounds)
+            except (TypeError, ValueError):
+                raise InputError(
+                    f"period_bounds must be two numbers (T_min, T_max); got {bounds!r}",
+                    param="period_bounds",
+                ) from None
+            if not (0 < lo <= hi < math.inf):
+                raise InputError(
+                    f"period_bounds must satisfy 0 < T_min <= T_max < inf; got {bounds!r}",
+                    param="period_bounds",
+                )
+            object.__setattr__(self, "period_bounds", (lo, hi))
         seed = self.seed
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise InputError(f"seed must be a whole number >= 0; got {seed!r}", param="seed")
@@ -117,8 +136,9 @@ class Method:
     ----------
     name : str
         As the command line and ``compare`` name it (``--method NAME``).
-    kind : {"solver", "baseline"}
-        A solver searches for an optimum; a baseline is a simple patrol, costed.
+    kind : {"solver", "baseline", "periodic"}
+        A solver searches for an optimum; a baseline is a simple patrol, costed;
+        a periodic method finds the loop of least average cost (periodic scenarios).
     summary : str
         One line for ``--help`` and the README.
     needs : tuple of str
@@ -134,8 +154,8 @@ class Method:
     run: Callable[[Problem, Options], Solution]
 
     def __post_init__(self) -> None:
-        if self.kind not in ("solver", "baseline"):
-            raise ValueError(f"Method {self.name!r}: kind must be solver or baseline")
+        if self.kind not in ("solver", "baseline", "periodic"):
+            raise ValueError(f"Method {self.name!r}: kind must be solver, baseline or periodic")
         unknown = set(self.needs) - set(Options.names())
         if unknown:
             raise ValueError(f"Method {self.name!r}: needs unknown options {sorted(unknown)}")

@@ -20,7 +20,16 @@ with the unknown parameter T and the running cost ``z`` as an extra state,
     p_y(0) = phase,  H(y(0)) = z(1) / T.
 
 λ_y's periodicity is dropped because it follows from the others (H is
-conserved), and the phase condition removes the shift along the loop.
+conserved), and the phase condition removes the shift along the loop. It
+follows only up to sign (H is even in λ_y once the rest is periodic), so the
+seam is put where |u_y| is largest and a velocity jump at the seam fails
+verification (``seam_velocity_jump``): with the seam at u_y ≈ 0, Newton can
+converge to the spurious root λ_y(T) = −λ_y(0), a loop with a kink.
+
+The loop's Σ-map (Floquet multipliers, :func:`floquet_multipliers`) and how
+fast Σ settles from any Σ0 (:func:`lap_contraction`) are measured here; the
+gradient method on the periodic problem (:mod:`.periodic_gradient`) finds
+starts for :func:`polish_loop` from plain loops.
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ from scipy.interpolate import CubicHermiteSpline, CubicSpline
 from ..errors import InputError
 from ..model.pmp import Layout, NecessaryConditions
 from ..model.problem import Problem
-from ..model.riccati import evaluate, riccati_rhs
+from ..model.riccati import Evaluation, evaluate, riccati_jacobian, riccati_rhs
 from ..model.symmetric import pack, trace_weights, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
 from .verify import COST_RTOL, Progress, Stopwatch, no_progress
@@ -61,7 +70,10 @@ class PeriodicOrbit:
     verification : dict
         ``lap_cost_relative_error`` (evaluator's cost of one lap vs ρT),
         ``periodicity_error`` (‖Σ(T) − Σ(0)‖ / ‖Σ(0)‖ by the evaluator),
-        ``hamiltonian_relative_drift``, ``hamiltonian_minus_rho``.
+        ``hamiltonian_relative_drift``, ``hamiltonian_minus_rho``,
+        ``seam_velocity_jump`` (‖u(T) − u(0)‖ / max ‖u‖: the loop is smooth).
+    evaluation : Evaluation or None
+        The evaluator's lap from Σ(0) along the loop (the judge's cost ρT and Σ).
     """
 
     success: bool
@@ -76,6 +88,7 @@ class PeriodicOrbit:
     lam: np.ndarray
     H: np.ndarray
     verification: dict = field(default_factory=dict)
+    evaluation: Evaluation | None = None
 
     def path(self, t0: float, tf: float, start: np.ndarray | None = None) -> Trajectory:
         """The loop repeated over [t0, tf]; with ``start``, a smooth 1-unit-of-time
@@ -111,8 +124,6 @@ class PeriodicOrbit:
 
 def _circle_guess(problem: Problem, radius: float, period: float, nodes: int):
     """Σ, Λ swept to periodicity along a circle about the centres' centroid."""
-    nc = NecessaryConditions(problem)
-    L = nc.layout
     centre = problem.basis.centres.mean(axis=0)
     w = 2 * np.pi / period
 
@@ -124,26 +135,45 @@ def _circle_guess(problem: Problem, radius: float, period: float, nodes: int):
         a = w * np.asarray(t, dtype=float)
         return radius * w * np.stack([-np.sin(a), np.cos(a)], axis=-1)
 
-    def fwd(t, s):
-        return pack(
-            riccati_rhs(unpack(s, problem.n), problem.C(pos(t)), problem.A, problem.Q, problem.R)
-        )
-
-    laps = 12
-    s0 = solve_ivp(
-        fwd, (0, laps * period), pack(problem.Sigma0), method="Radau", rtol=1e-8, atol=1e-10
-    ).y[:, -1]
     t = np.linspace(0.0, period, nodes)
-    Sig = solve_ivp(fwd, (0, period), s0, method="Radau", t_eval=t, rtol=1e-8, atol=1e-10).y.T
+    return t, _loop_guess(problem, pos, vel, period, t, problem.Sigma0, laps_sigma=12, laps_lam=12)
+
+
+def _loop_guess(problem, pos, vel, period, t, Sigma_start, *, laps_sigma: int, laps_lam: int):
+    """The BVP's start along a closed path: Σ swept to periodicity, Λ swept back, λ = −w_u u.
+
+    Σ: ``laps_sigma`` laps of the Riccati equation (6) from ``Sigma_start``
+    (Radau with the analytic Jacobian); the last lap is kept. Λ: the adjoint
+    equation of (16) integrated backwards over ``laps_lam`` laps from 0 along
+    that periodic Σ. Both converge at the rate of the lap map's Floquet
+    multipliers (:func:`floquet_multipliers`). Returns ``y`` on the times ``t``
+    of one lap (solve_bvp's layout).
+    """
+    nc = NecessaryConditions(problem)
+    L = nc.layout
+    n = problem.n
+
+    def fwd(tt, s):
+        C = problem.C(pos(tt % period))
+        return pack(riccati_rhs(unpack(s, n), C, problem.A, problem.Q, problem.R))
+
+    def fwd_jac(tt, s):
+        return riccati_jacobian(unpack(s, n), problem.C(pos(tt % period)), problem.A, problem.R)
+
+    opts = dict(method="Radau", jac=fwd_jac, rtol=1e-8, atol=1e-10)
+    s0 = pack(np.asarray(Sigma_start, dtype=float))
+    if laps_sigma > 1:
+        s0 = solve_ivp(fwd, (0, (laps_sigma - 1) * period), s0, **opts).y[:, -1]
+    Sig = solve_ivp(fwd, (0, period), s0, t_eval=t, **opts).y.T
     Sig_of_t = CubicSpline(t, np.vstack([Sig[:-1], Sig[:1]]), axis=0, bc_type="periodic")
 
     def back(tt, z):
-        y = np.concatenate([Sig_of_t(tt % period), pos(tt), z]).reshape(-1, 1)
+        y = np.concatenate([Sig_of_t(tt % period), pos(tt % period), z]).reshape(-1, 1)
         return nc.rhs(None, y)[L.m + 2 :, 0]
 
     zs = solve_ivp(
         back,
-        (laps * period, 0.0),
+        (laps_lam * period, 0.0),
         np.zeros(L.m + 2),
         method="LSODA",
         rtol=1e-8,
@@ -152,7 +182,7 @@ def _circle_guess(problem: Problem, radius: float, period: float, nodes: int):
     )
     Lam = zs.sol(t)[: L.m].T
     lam = -problem.control_weight * vel(t)  # consistent with u = −λ/w_u
-    return t, L.stack(unpack(Sig, problem.n), pos(t), unpack(Lam, problem.n), lam)
+    return L.stack(unpack(Sig, n), pos(t), unpack(Lam, n), lam)
 
 
 class _PeriodicBVP:
@@ -202,7 +232,7 @@ def _verify_orbit(problem: Problem, t, p, u, Sigma, rho):
         "lap_cost_evaluator": ev.cost,
         "lap_cost_relative_error": float(lap_rel),
         "periodicity_error": per,
-    }
+    }, ev
 
 
 def solve_periodic(
@@ -258,43 +288,100 @@ def solve_periodic(
     for rf in radii:
         for T0 in periods:
             clock = Stopwatch()
+            what = f"r={rf * scale:.3g}, T0={T0:g}"
             progress(f"periodic loop from a circle r = {rf * scale:.3g}, T = {T0:g}")
             s_t, y = _circle_guess(problem, rf * scale, T0, nodes)
-            bvp = _PeriodicBVP(problem, phase_y=float(y[Layout(problem.n).p.start + 1, 0]))
-            z = np.concatenate([[0.0], np.cumsum(np.diff(s_t) * bvp.nc.running_cost(y)[1:])])
-            try:
-                sol = solve_bvp(
-                    bvp.fun,
-                    bvp.bc,
-                    s_t / T0,
-                    np.vstack([y, z]),
-                    p=[T0],
-                    fun_jac=bvp.jac,
-                    tol=tol,
-                    max_nodes=max_nodes,
-                )
-            except (MemoryError, np.linalg.LinAlgError) as exc:
-                tried.append(f"r={rf * scale:.3g}, T0={T0:g}: {type(exc).__name__}")
-                continue
-            if sol.status != 0 or not np.all(np.isfinite(sol.y)) or not sol.p[0] > 0:
-                tried.append(f"r={rf * scale:.3g}, T0={T0:g}: {sol.message}")
-                continue
-            orbit = _orbit_from(problem, bvp, sol)
-            tried.append(
-                f"r={rf * scale:.3g}, T0={T0:g}: T={orbit.period:.4g}, "
-                f"rho={orbit.average_cost:.6g}, "
-                f"{'verified' if orbit.success else orbit.message} "
-                f"({clock.elapsed:.1f} s)"
-            )
+            orbit, note = _newton(problem, s_t, y, T0, tol=tol, max_nodes=max_nodes)
+            tried.append(f"{what}: {note} ({clock.elapsed:.1f} s)")
             progress("  " + tried[-1])
-            if orbit.success and (best is None or orbit.average_cost < best.average_cost):
-                best = orbit
+            if orbit is not None and orbit.success:
+                if best is None or orbit.average_cost < best.average_cost:
+                    best = orbit
     if best is None:
         message = "no periodic loop converged and verified: " + "; ".join(tried)
         return PeriodicOrbit(False, message, np.nan, np.nan, *(np.empty(0),) * 7)
     return PeriodicOrbit(
         **{**best.__dict__, "message": best.message + " | tried: " + "; ".join(tried)}
     )
+
+
+def polish_loop(
+    problem: Problem,
+    t: np.ndarray,
+    Sigma: np.ndarray,
+    p: np.ndarray,
+    Lam: np.ndarray,
+    u: np.ndarray,
+    *,
+    tol: float = 1e-6,
+    max_nodes: int = 5_000,
+) -> tuple[PeriodicOrbit | None, str]:
+    """Newton on the periodic necessary conditions (16) from a loop (the module docstring's BVP).
+
+    Parameters
+    ----------
+    problem : Problem
+    t : ndarray, shape (N,)
+        Times of one lap, 0 to T (T = ``t[-1]``), the BVP's first mesh.
+    Sigma, Lam : ndarray, shape (N, n, n)
+        Periodic Σ and its costate Λ along the loop (a start: e.g. the
+        discrete ones of :func:`fieldwatch.methods.periodic_gradient.discrete_lap`).
+    p, u : ndarray, shape (N, 2)
+        The loop and its velocity (λ starts at ``−w_u u``).
+    tol, max_nodes
+        solve_bvp's tolerance and mesh cap.
+
+    Returns
+    -------
+    orbit : PeriodicOrbit or None
+        None when solve_bvp did not converge; else the orbit, ``success``
+        when it passed verification.
+    note : str
+        One line on the outcome.
+    """
+    t = np.asarray(t, dtype=float)
+    T = float(t[-1] - t[0])
+    # the seam where |u_y| is largest: the dropped λ_y(T) = λ_y(0) then follows from H's
+    # conservation (which leaves λ_y(T) = ±λ_y(0)); at a seam with u_y ≈ 0 both signs are
+    # near and Newton can settle on the spurious one, a loop with a kink in its velocity
+    k = int(np.argmax(np.abs(np.asarray(u)[:-1, 1])))
+    order = np.r_[k : t.size - 1, 0 : k + 1]
+    t = np.r_[t[k:-1], t[: k + 1] + T] - t[k]
+    Sigma, p, Lam, u = (np.asarray(a)[order] for a in (Sigma, p, Lam, u))
+    L = Layout(problem.n)
+    y = L.stack(Sigma, p, Lam, -problem.control_weight * u)
+    return _newton(problem, t, y, T, tol=tol, max_nodes=max_nodes)
+
+
+def _newton(problem: Problem, t, y, T0: float, *, tol: float, max_nodes: int):
+    """solve_bvp on the periodic BVP from ``y`` on the times ``t`` of one lap of period T0.
+
+    Returns ``(orbit, note)``: the orbit (verified or not) when solve_bvp
+    converged, else None, and a one-line note of the outcome.
+    """
+    bvp = _PeriodicBVP(problem, phase_y=float(y[Layout(problem.n).p.start + 1, 0]))
+    z = np.concatenate([[0.0], np.cumsum(np.diff(t) * bvp.nc.running_cost(y)[1:])])
+    try:
+        sol = solve_bvp(
+            bvp.fun,
+            bvp.bc,
+            t / T0,
+            np.vstack([y, z]),
+            p=[T0],
+            fun_jac=bvp.jac,
+            tol=tol,
+            max_nodes=max_nodes,
+        )
+    except (MemoryError, np.linalg.LinAlgError) as exc:
+        return None, type(exc).__name__
+    if sol.status != 0 or not np.all(np.isfinite(sol.y)) or not sol.p[0] > 0:
+        return None, sol.message
+    orbit = _orbit_from(problem, bvp, sol)
+    note = (
+        f"T={orbit.period:.4g}, rho={orbit.average_cost:.6g}, "
+        f"{'verified' if orbit.success else orbit.message}"
+    )
+    return orbit, note
 
 
 def _orbit_from(problem: Problem, bvp: _PeriodicBVP, sol) -> PeriodicOrbit:
@@ -306,9 +393,11 @@ def _orbit_from(problem: Problem, bvp: _PeriodicBVP, sol) -> PeriodicOrbit:
     u = nc.control(lam)
     rho = float(sol.y[bvp.ny, -1] / T)
     H = nc.hamiltonian(y)
-    figures = _verify_orbit(problem, t, p, u, Sigma, rho)
+    figures, ev = _verify_orbit(problem, t, p, u, Sigma, rho)
     drift = float(np.ptp(H) / np.max(np.abs(H)))
+    jump = float(np.max(np.abs(u[-1] - u[0])) / max(float(np.max(np.abs(u))), 1e-300))
     figures.update(
+        seam_velocity_jump=jump,
         hamiltonian_relative_drift=drift,
         hamiltonian_minus_rho=float(abs(H[0] - rho) / rho),
         bvp_max_rms_residual=float(np.max(sol.rms_residuals)),
@@ -321,10 +410,137 @@ def _orbit_from(problem: Problem, bvp: _PeriodicBVP, sol) -> PeriodicOrbit:
         failures.append(f"Σ is not periodic ({figures['periodicity_error']:.2e})")
     if drift > 1e-4:
         failures.append(f"Hamiltonian drifts by {drift:.2e}")
+    if jump > COST_RTOL:  # λ_y(T) = −λ_y(0): the spurious root of the dropped condition
+        failures.append(f"the velocity jumps at the seam by {jump:.2e} (relative)")
     ok = not failures
     msg = (
         f"periodic loop: period {T:.6g}, average cost {rho:.8g}"
         if ok
         else "loop not verified: " + "; ".join(failures)
     )
-    return PeriodicOrbit(ok, msg, T, rho, t, p, u, Sigma, Lam, lam, H, figures)
+    return PeriodicOrbit(ok, msg, T, rho, t, p, u, Sigma, Lam, lam, H, figures, ev)
+
+
+# --------------------------------------------------------------------------- the loop's Σ-map
+
+
+def floquet_multipliers(problem: Problem, orbit: PeriodicOrbit, *, rtol: float = 1e-10):
+    """The Floquet multipliers of the periodic Riccati solution: the lap map's linearisation.
+
+    Along the loop, a perturbation of Σ follows the linearised Riccati
+    equation (6), ``δΣ̇ = F δΣ + δΣ Fᵀ`` with ``F = A − Σ Cᵀ R⁻¹ C``, so over one
+    lap ``δΣ(T) = Ψ δΣ(0) Ψᵀ`` where ``Ψ̇ = F Ψ``, ``Ψ(0) = I``. The
+    multipliers of that map on symmetric matrices are the products
+    ``μ_i μ_j`` (i ≤ j) of Ψ's eigenvalues ``μ_i``; all inside the unit
+    circle means the loop's Σ is the stabilising periodic solution (and the
+    lap map contracts near it at the rate of the largest modulus).
+
+    Σ and Ψ are integrated together (Radau) from the orbit's Σ(0) along its path.
+
+    Returns
+    -------
+    multipliers : ndarray, shape (n(n+1)/2,), complex
+        By decreasing modulus.
+    Psi : ndarray, shape (n, n)
+    """
+    n = problem.n
+    m = n * (n + 1) // 2
+    T = orbit.period
+    curve = CubicHermiteSpline(orbit.t, orbit.p, orbit.u, axis=0)
+    A, Q, R = problem.A, problem.Q, problem.R
+
+    def rhs(t, y):
+        Sigma = unpack(y[:m], n)
+        Psi = y[m:].reshape(n, n)
+        C = problem.C(curve(t))
+        F = A - np.outer(Sigma @ C, C) / R
+        return np.concatenate([pack(riccati_rhs(Sigma, C, A, Q, R)), (F @ Psi).ravel()])
+
+    y0 = np.concatenate([pack(orbit.Sigma[0]), np.eye(n).ravel()])
+    scale = max(float(np.max(np.abs(orbit.Sigma[0]))), 1.0)
+    atol = np.concatenate([np.full(m, rtol * scale), np.full(n * n, rtol)])
+    sol = solve_ivp(rhs, (0.0, T), y0, method="Radau", rtol=rtol, atol=atol, max_step=T / 50)
+    if sol.status != 0:
+        raise RuntimeError(f"the Floquet integration failed: {sol.message}")
+    Psi = sol.y[m:, -1].reshape(n, n)
+    mu = np.linalg.eigvals(Psi)
+    i, j = np.triu_indices(n)
+    products = mu[i] * mu[j]
+    return products[np.argsort(-np.abs(products), kind="stable")], Psi
+
+
+def lap_contraction(
+    problem: Problem,
+    orbit: PeriodicOrbit,
+    starts: dict[str, np.ndarray],
+    *,
+    laps: int = 6,
+    steps_per_lap: int = 1024,
+):
+    """How fast Σ settles onto the loop's periodic Σ from any Σ0, lap by lap.
+
+    Σ is integrated over ``laps`` laps of the loop from each start at once
+    by the exact-flow (Strang) splitting of the Riccati equation (6) on
+    ``steps_per_lap`` steps (half-step predictions ``e^{AΔ/2}``,
+    ``Q_{Δ/2}``, and the exact flow of ``Σ̇ = −ΣCᵀR⁻¹CΣ`` with C frozen at
+    the step's midpoint, which is the rank-one update with noise ``R/Δ``):
+    second order in Δ and independent of the BVP. The contraction of lap k is
+    ``‖Σ_k − Σ*‖ / ‖Σ_{k−1} − Σ*‖`` (Frobenius), Σ* the splitting's own periodic
+    Σ (where every start ends), counted while the distance is above round-off;
+    ``‖Σ* − Σ_orbit(0)‖`` is the splitting's error (``splitting_error``).
+
+    Parameters
+    ----------
+    starts : dict of name -> ndarray, shape (n, n)
+        Symmetric positive definite Σ0.
+
+    Returns
+    -------
+    dict
+        ``per_start``: {name: {"distances" (relative, at lap ends), "ratios",
+        "laps_to_1e-9"}}, ``worst`` (the largest ratio met, any start, any
+        lap), ``splitting_error``, ``spread`` (how far apart the starts end),
+        and ``last``: {name: Σ after the last lap}.
+    """
+    from ..model.kalman import discretize
+
+    T = orbit.period
+    N = int(steps_per_lap)
+    dt = T / N
+    curve = CubicHermiteSpline(orbit.t, orbit.p, orbit.u, axis=0)
+    C = problem.C(curve((np.arange(N) + 0.5) * dt))  # (N, n) at the steps' midpoints
+    F, Qh = discretize(np.asarray(problem.A), np.asarray(problem.Q), dt / 2)
+    r = problem.R / dt
+    names = list(starts)
+    S = np.array([np.asarray(starts[k], dtype=float) for k in names])  # (k, n, n)
+    history = [S.copy()]
+    for _ in range(laps):
+        for k in range(N):
+            S = F @ S @ F.T + Qh  # Σ ← FΣFᵀ + Q_{Δ/2}
+            v = S @ C[k]  # Σcᵀ, (k, n)
+            S = S - v[:, :, None] * v[:, None, :] / (v @ C[k] + r)[:, None, None]
+            S = F @ (0.5 * (S + np.swapaxes(S, 1, 2))) @ F.T + Qh
+        history.append(S.copy())
+    H = np.array(history)  # (laps + 1, k, n, n)
+    ref = H[-1, 0]
+    scale = float(np.linalg.norm(ref))
+    D = np.linalg.norm((H - ref).reshape(laps + 1, len(names), -1), axis=2) / scale
+    out: dict = {
+        "per_start": {},
+        "last": dict(zip(names, S, strict=True)),
+        "splitting_error": float(np.linalg.norm(ref - orbit.Sigma[0]) / scale),
+        "spread": float(np.max(D[-1])),
+    }
+    worst = 0.0
+    for j, name in enumerate(names):
+        d = D[:, j]
+        ratios = [float(d[k] / d[k - 1]) for k in range(1, laps + 1) if d[k] > 1e-12]
+        settled = np.nonzero(d < 1e-9)[0]
+        out["per_start"][name] = {
+            "distances": d.tolist(),
+            "ratios": ratios,
+            "laps_to_1e-9": int(settled[0]) if settled.size else None,
+        }
+        worst = max([worst, *ratios])
+    out["worst"] = worst
+    return out
