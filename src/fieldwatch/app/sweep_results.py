@@ -248,6 +248,9 @@ def _plot_seeds(ax, sweep: Sweep, rows) -> None:
             ax.scatter(*zip(*pts, strict=True), **style)
     for g in cluster(rows, sweep.optima_rtol):
         ax.axhline(g[0]["J"], color="0.7", lw=0.8, zorder=0)
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("seed")
     ax.set_ylabel("J (grey lines: the distinct optima)")
     ax.legend(fontsize=8)
@@ -334,7 +337,8 @@ def report(sweep: Sweep, result: SweepResult) -> list[str]:
     unverified = len(result.rows) - sum(counts.values())
     seeds = f" x {len(sweep.seeds)} seeds" if sweep.seeds else ""
     lines = [
-        f"sweep {sweep.name}: {len(sweep.runs)} runs ({len(sweep.points)} points{seeds}), "
+        f"sweep {sweep.name}: {len(sweep.runs)} runs "
+        f"({_count(len(sweep.points), 'point')}{seeds}), "
         f"{sweep.method} on {sweep.scenario}",
         f"  {result.computed} run now, {result.skipped} already written; "
         f"{counts['verified']} verified, {unverified} not verified, {counts['failed']} failed, "
@@ -364,6 +368,10 @@ def report(sweep: Sweep, result: SweepResult) -> list[str]:
         lines.append(f"  {len(result.missing)} runs not written: run the sweep again to do them")
     lines.append(f"  wrote {result.out}: " + ", ".join(f.name for f in result.files))
     return lines
+
+
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
 
 
 def _point_index(sweep: Sweep, row: Mapping[str, Any]) -> int:
