@@ -69,7 +69,8 @@ def test_scenarios(capsys):
     code, out, err = _run(capsys, "scenarios")
     assert code == 0 and err == ""
     lines = out.splitlines()
-    assert [line.split()[0] for line in lines] == ["paper-a", "paper-b", "paper-c"]
+    names = ["paper-a", "paper-b", "paper-c", "paper-c-periodic"]
+    assert [line.split()[0] for line in lines] == names
     assert "case C" in lines[2]
 
 

@@ -388,9 +388,44 @@ def solve_summary(name: str, solution, run_dir) -> list[str]:
     for key, label, fmt in _FIGURES[kind] + _EVERY_KIND:
         if _number(v.get(key)):
             lines.append(f"    {label:28s} {_figure(v[key], fmt)}")
+    lines.extend(periodic_lines(solution.diagnostics))
     speed = float(np.max(np.linalg.norm(solution.u, axis=1)))
     lines.append(f"  ends at {_point(solution.p[-1])}; fastest speed {speed:.4g}")
     lines.append(f"  wall time {solution.wall_time:.1f} s; files in {run_dir}")
+    return lines
+
+
+def _multiplier(z) -> str:
+    re_, im = (float(v) for v in z)
+    return f"{re_:.3g}" if abs(im) <= 1e-12 * max(abs(re_), 1e-300) else f"{re_:.3g}{im:+.3g}i"
+
+
+def periodic_lines(diagnostics) -> list[str]:
+    """A periodic loop's figures (``diagnostics["periodic"]``): T, ρ, Floquet, contraction."""
+    per = (diagnostics or {}).get("periodic")
+    if not isinstance(per, dict) or not _number(per.get("period")):
+        return []
+    lines = [
+        f"  periodic loop: period T = {per['period']:.7g} s, average cost rho = "
+        f"{per['average_cost']:.10g} (J above: one lap, rho T)"
+    ]
+    mu = per.get("floquet_multipliers") or []
+    radius = per.get("floquet_spectral_radius")
+    if mu and _number(radius):
+        inside = "all inside the unit circle" if radius < 1 else "NOT all inside the unit circle"
+        lines.append(
+            f"    Floquet multipliers (Sigma-map over a lap): {', '.join(map(_multiplier, mu))}"
+        )
+        lines.append(f"      {inside} (largest |mu| = {radius:.3g}): the stabilising Sigma")
+    contraction = per.get("contraction_per_lap")
+    if _number(contraction):
+        starts = per.get("contraction") or {}
+        laps = [v.get("laps_to_1e-9") for v in starts.values() if isinstance(v, dict)]
+        settled = f", settled to 1e-9 within {max(laps)} laps" if laps and None not in laps else ""
+        lines.append(
+            f"    Sigma contracts per lap from any Sigma0: at most {contraction:.3g} "
+            f"({len(starts)} starts{settled})"
+        )
     return lines
 
 

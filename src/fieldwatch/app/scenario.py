@@ -9,12 +9,17 @@ A scenario file has these tables (``*`` = required)::
     [dynamics]*    A = scalar or matrix, Q = scalar or matrix (SPD)
     [sensor]*      R = noise intensity (> 0)
     [initial]*     p0 = [x, y], Sigma0 = scalar or matrix (SPD)
-    [horizon]*     t0 = 0.0 (optional), tf
+    [horizon]*     t0 = 0.0 (optional), tf; or kind = "periodic", period_min, period_max
     [cost]         kind = "running" | "terminal", control_weight, estimation_weight
     [constraints]  u_max = speed limit, stay_in_domain = true | false
     [guess]        p = [x, y] or { centre, radii, omega, phase }, lam, Sigma, Lam
     [plot]         times = [t, ...]
     [solver]       max_nodes, initial_nodes, tol
+
+A periodic horizon (``kind = "periodic"``, default ``"finite"``) asks for the
+loop of least average cost (4) with its period in ``[period_min, period_max]``
+(the ``periodic`` method; ``tf`` is then optional, default ``t0 + period_max``,
+the horizon a finite-horizon method or a plot would use); it needs the running cost.
 
 A scalar where a matrix is expected means ``s·I``. Unknown keys, missing
 keys, wrong shapes and invalid values raise :class:`~fieldwatch.errors.ScenarioError`
@@ -74,6 +79,9 @@ class Scenario:
         Times of the panel figures (the paper's, for the built-ins).
     solver : dict
         Solver settings (``max_nodes``, ``initial_nodes``, ``tol``).
+    periodic : dict, optional
+        For a periodic horizon: ``{"period_min": T_min, "period_max": T_max}``;
+        None for a finite one.
     """
 
     problem: Problem
@@ -81,10 +89,18 @@ class Scenario:
     guess: Guess | None = None
     plot_times: tuple[float, ...] = ()
     solver: Mapping[str, Any] = field(default_factory=dict)
+    periodic: Mapping[str, float] | None = None
 
     @property
     def name(self) -> str:
         return self.problem.name
+
+    @property
+    def period_bounds(self) -> tuple[float, float] | None:
+        """``(period_min, period_max)`` of a periodic horizon; None for a finite one."""
+        if self.periodic is None:
+            return None
+        return (float(self.periodic["period_min"]), float(self.periodic["period_max"]))
 
 
 # --------------------------------------------------------------------------- reading
@@ -150,7 +166,7 @@ _SECTIONS: dict[str, tuple[bool, set[str], set[str]]] = {
     "dynamics": (True, {"A", "Q"}, set()),
     "sensor": (True, {"R"}, set()),
     "initial": (True, {"p0", "Sigma0"}, set()),
-    "horizon": (True, {"tf"}, {"t0"}),
+    "horizon": (True, set(), {"t0", "tf", "kind", "period_min", "period_max"}),
     "cost": (False, set(), {"kind", "control_weight", "estimation_weight"}),
     "constraints": (False, set(), {"u_max", "stay_in_domain"}),
     "guess": (False, {"p"}, {"lam", "Sigma", "Lam"}),
@@ -208,6 +224,44 @@ _SOLVER_KEYS: dict[str, Callable[[Any, str], Any]] = {
 }
 
 
+HORIZON_KINDS = ("finite", "periodic")
+
+
+def _horizon(h: Mapping[str, Any], cost_kind: Any) -> tuple[Any, dict[str, float] | None]:
+    """``tf`` and the periodic settings of ``[horizon]`` (None for a finite horizon)."""
+    kind = h.get("kind", "finite")
+    if not isinstance(kind, str):
+        raise invalid("horizon.kind", f"must be a string; got {kind!r}")
+    if kind not in HORIZON_KINDS:
+        raise invalid("horizon.kind", f"must be one of {list(HORIZON_KINDS)}; got {kind!r}")
+    if kind == "finite":
+        for key in ("period_min", "period_max"):
+            if key in h:
+                raise invalid(f"horizon.{key}", 'applies only to kind = "periodic"')
+        if "tf" not in h:
+            raise invalid("horizon.tf", "is missing: the key is required")
+        return h["tf"], None
+    bounds = {}
+    for key in ("period_min", "period_max"):
+        if key not in h:
+            raise invalid(f"horizon.{key}", "is missing: a periodic horizon needs it")
+        bounds[key] = as_float(h[key], f"horizon.{key}", positive=True)
+        if bounds[key] > LIMIT:
+            raise invalid(f"horizon.{key}", f"is too large: up to {LIMIT:g}; got {h[key]!r}")
+    if bounds["period_min"] > bounds["period_max"]:
+        raise invalid(
+            "horizon.period_max",
+            f"must be >= period_min = {bounds['period_min']:g}; got {bounds['period_max']:g}",
+        )
+    if cost_kind != "running":
+        raise invalid(
+            "cost.kind",
+            f'must be "running" for a periodic horizon (an average cost); got {cost_kind!r}',
+        )
+    t0 = as_float(h.get("t0", 0.0), "horizon.t0")
+    return h.get("tf", t0 + bounds["period_max"]), bounds
+
+
 def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
     _check_keys(doc)
     d, b = doc["domain"], doc["basis"]
@@ -219,6 +273,7 @@ def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
     if not isinstance(kind, str):
         raise invalid("cost.kind", f"must be a string; got {kind!r}")
     constraints = doc.get("constraints", {})
+    tf, periodic = _horizon(doc["horizon"], kind)
     problem = Problem(
         domain=domain,
         basis=basis,
@@ -228,7 +283,7 @@ def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
         Sigma0=doc["initial"]["Sigma0"],
         p0=doc["initial"]["p0"],
         t0=doc["horizon"].get("t0", 0.0),
-        tf=doc["horizon"]["tf"],
+        tf=tf,
         cost=kind,
         control_weight=cost.get("control_weight", 1.0),
         estimation_weight=cost.get("estimation_weight", 1.0),
@@ -256,6 +311,7 @@ def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
         guess=guess,
         plot_times=plot_times,
         solver=solver,
+        periodic=periodic,
     )
 
 
@@ -328,6 +384,9 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     doc["sensor"] = {"R": pr.R}
     doc["initial"] = {"p0": pr.p0.tolist(), "Sigma0": _matrix_value(pr.Sigma0)}
     doc["horizon"] = {"t0": pr.t0, "tf": pr.tf}
+    if scenario.periodic is not None:
+        doc["horizon"]["kind"] = "periodic"
+        doc["horizon"].update({k: float(v) for k, v in scenario.periodic.items()})
     doc["cost"] = {
         "kind": pr.cost,
         "control_weight": pr.control_weight,
@@ -370,7 +429,7 @@ _COMMENTS = {
     "dynamics": "weights: dx/dt = A x + w, w ~ N(0, Q); a scalar s means s*I",
     "sensor": "y = C(p) x + v, v ~ N(0, R)",
     "initial": "robot start p0 and covariance Sigma(t0)",
-    "horizon": "t0 < tf",
+    "horizon": 't0 < tf; kind = "periodic": the loop of least average cost, period bounds',
     "cost": 'kind = "running" (eq. 4) or "terminal" (eq. 5); M = estimation_weight * int C^T C',
     "constraints": "not in the paper: speed limit |u| <= u_max, keep the robot in the domain",
     "guess": "optional initial guess for the indirect solver (constant, or p as an ellipse)",

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from ..budget import Budget
-from ..methods import Progress, Solution, get_method
+from ..errors import InputError
+from ..methods import REGISTRY, Progress, Solution, get_method
 from .scenario import Scenario
 
 
@@ -21,15 +22,28 @@ def solve_scenario(
 
     Arguments given here override the scenario's ``[solver]`` settings
     (``tol``, ``max_nodes``, ``initial_nodes``); the scenario's ``[guess]``
-    goes to the methods that take one. ``time_limit`` (seconds, or a
+    goes to the methods that take one. A periodic scenario (``[horizon] kind =
+    "periodic"``) is solved by the ``periodic`` method (what ``"auto"`` picks
+    there), with its period bounds. ``time_limit`` (seconds, or a
     :class:`~fieldwatch.budget.Budget`) bounds everything from here on:
     building, solving and verifying return within it plus its ``slack``.
 
     Raises
     ------
     InputError
-        Unknown method, or a setting out of range (before any work).
+        Unknown method, or a setting out of range (before any work); a
+        finite-horizon method asked to solve a periodic scenario.
     """
+    periodic = {}
+    if scenario.periodic is not None:
+        if method == "auto":
+            method = "periodic"
+        if method in REGISTRY and REGISTRY.kind(method) != "periodic":
+            raise InputError(
+                f"a periodic scenario is solved by method 'periodic' (or 'auto'); got {method!r}",
+                param="method",
+            )
+        periodic["period_bounds"] = scenario.period_bounds
     chosen = get_method(method)
     settings = dict(scenario.solver)
     if tol is not None:
@@ -45,4 +59,5 @@ def solve_scenario(
         time_limit=time_limit,
         verbose=verbose,
         progress=progress,
+        **periodic,
     )
