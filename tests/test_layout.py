@@ -109,18 +109,20 @@ def test_an_unknown_option_or_method_is_refused_before_any_work(paper_a):
 
 
 @pytest.mark.parametrize("name", list(REGISTRY))
-def test_every_registered_method_keeps_the_contract_on_paper_a(paper_a, name):
-    sol = REGISTRY[name].solve(paper_a.problem, time_limit=60)
+def test_every_registered_method_keeps_the_contract_on_paper_a(paper_a, paper_b, name):
+    # a periodic method needs the running cost and two bases or more: paper-b's field
+    problem = paper_b.problem if REGISTRY.kind(name) == "periodic" else paper_a.problem
+    sol = REGISTRY[name].solve(problem, time_limit=60)
     assert isinstance(sol, Solution) and isinstance(sol.status, Status)
     assert sol.method == name and sol.success == (sol.status is Status.VERIFIED)
     assert sol.t.shape[0] == sol.p.shape[0] == sol.Sigma.shape[0] >= 2
-    if sol.success:
+    if sol.success and REGISTRY.kind(name) != "periodic":  # a loop's cost is its average
         assert sol.cost == pytest.approx(
-            fieldwatch.evaluate(paper_a.problem, sol.t, sol.p, sol.u).cost, rel=1e-6
+            fieldwatch.evaluate(problem, sol.t, sol.p, sol.u).cost, rel=1e-6
         )
     fields = set(CandidateRecord.__dataclass_fields__)
     for rec in sol.diagnostics.get("candidates", []):
         assert set(rec) == fields, rec
         CandidateRecord(**rec)  # the outcome is one the contract knows
-    if REGISTRY.kind(name) == "solver":
+    if REGISTRY.kind(name) != "baseline":
         assert sol.diagnostics["candidates"], "a solver lists the starts it tried"
