@@ -124,10 +124,10 @@ class RadauScheme:
         """Lagrange basis on the nodes at points ``s``: shape (k,) -> (k, d + 1)."""
         s = np.asarray(s, dtype=float)[:, None]
         L = np.ones((s.shape[0], self.degree + 1))
-        for r, tr in enumerate(self.tau):
+        for r, tau_r in enumerate(self.tau):
             for q, tq in enumerate(self.tau):
                 if q != r:
-                    L[:, r] *= (s[:, 0] - tq) / (tr - tq)
+                    L[:, r] *= (s[:, 0] - tq) / (tau_r - tq)
         return L
 
 
@@ -657,24 +657,30 @@ class NLPResult:
 
 @one_line_out_of_memory("IPOPT on the collocation NLP")
 def solve_nlp(
-    tr: Transcription,
+    nlp: Transcription,
     w0: np.ndarray,
     *,
     label: str = "",
     deadline: float | None = None,
 ) -> NLPResult:
     """Solve the NLP from ``w0``; stop at ``deadline`` (a ``time.perf_counter()`` value)."""
-    tr.callback.reset(label, tr.obj_scale, tr.lbg, tr.ubg, deadline)
-    args: dict[str, Any] = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
+    nlp.callback.reset(label, nlp.obj_scale, nlp.lbg, nlp.ubg, deadline)
+    args: dict[str, Any] = {
+        "x0": w0,
+        "lbx": nlp.lbx,
+        "ubx": nlp.ubx,
+        "lbg": nlp.lbg,
+        "ubg": nlp.ubg,
+    }
     clock = Stopwatch()
     with guard():  # SIGINT/SIGTERM inside IPOPT end the solve (CasADi would swallow them)
-        out = tr.solver(**args)
-    stats = tr.solver.stats()
+        out = nlp.solver(**args)
+    stats = nlp.solver.stats()
     return NLPResult(
         w=np.asarray(out["x"]).ravel(),
         lam_g=np.asarray(out["lam_g"]).ravel(),
         lam_x=np.asarray(out["lam_x"]).ravel(),
-        cost=float(out["f"]) / tr.obj_scale,
+        cost=float(out["f"]) / nlp.obj_scale,
         status=str(stats.get("return_status", "unknown")),
         iterations=int(stats.get("iter_count", -1)),
         time=clock.elapsed,
@@ -706,32 +712,32 @@ class Samples:
     Lam: np.ndarray
 
 
-def samples(tr: Transcription, res: NLPResult) -> Samples:
+def samples(nlp: Transcription, res: NLPResult) -> Samples:
     """Node values, velocities and multiplier costates of a solve."""
-    sch, n, N, d, nx = tr.scheme, tr.problem.n, tr.N, tr.scheme.degree, tr.nx
-    X, _ = tr.split(res.w)
-    h = np.diff(tr.mesh)
-    T = tr.node_times()
+    sch, n, N, d, nx = nlp.scheme, nlp.problem.n, nlp.N, nlp.scheme.degree, nlp.nx
+    X, _ = nlp.split(res.w)
+    h = np.diff(nlp.mesh)
+    T = nlp.node_times()
     P = X[..., :2]  # (N, d + 1, 2)
     pdot = np.einsum("krc,rj->kjc", P, sch.C) / h[:, None, None]  # (N, d, 2)
     pdot0 = sch.dx0 @ P[0] / h[0]
     # λ(t_kj) = −μ_kj / (B_j s); packed off-diagonal multipliers are 2 Λ_ij
-    mu = res.lam_g[: tr.n_defect].reshape(N, d, nx)
-    costate = -mu / (sch.B[None, :, None] * tr.obj_scale)
+    mu = res.lam_g[: nlp.n_defect].reshape(N, d, nx)
+    costate = -mu / (sch.B[None, :, None] * nlp.obj_scale)
     i, j = triu(n)
     costate[..., 2:] *= np.where(i == j, 1.0, 0.5)
     # at t0: the degree-(d − 1) interpolant of interval 0's Radau values
     L0 = _interpolation_weights(sch.tau[1:], 0.0)
     c0 = L0 @ costate[0]
     flat = np.concatenate([c0[None], costate.reshape(N * d, nx)])
-    Sigma = from_state(np.concatenate([X[0, :1, 2:], X[:, 1:, 2:].reshape(N * d, -1)]), n, tr.form)
+    Sigma = from_state(np.concatenate([X[0, :1, 2:], X[:, 1:, 2:].reshape(N * d, -1)]), n, nlp.form)
     return Samples(
         t=np.concatenate([[T[0, 0]], T[:, 1:].ravel()]),
         p=np.concatenate([P[0, :1], P[:, 1:].reshape(N * d, 2)]),
         u=np.concatenate([pdot0[None], pdot.reshape(N * d, 2)]),
         Sigma=Sigma,
         lam=flat[:, :2],
-        Lam=costate_from_state(unpack(flat[:, 2:], n), Sigma, tr.form),
+        Lam=costate_from_state(unpack(flat[:, 2:], n), Sigma, nlp.form),
     )
 
 
@@ -789,34 +795,34 @@ def default_mesh(problem: Problem, intervals: int | None = None, *, grading: flo
     return np.concatenate([[t0], graded, uniform])
 
 
-def extended_guess(tr: Transcription, S: Samples, time_map) -> np.ndarray:
-    """Decision vector for ``tr`` from a solution ``S`` on another horizon or mesh.
+def extended_guess(nlp: Transcription, nodes: Samples, time_map) -> np.ndarray:
+    """Decision vector for ``nlp`` from a solution ``nodes`` on another horizon or mesh.
 
     Parameters
     ----------
-    tr : Transcription
-    S : Samples
+    nlp : Transcription
+    nodes : Samples
     time_map : callable
-        ``t -> (s(t), ds/dt)``: the times of ``S`` that stand in for the node
+        ``t -> (s(t), ds/dt)``: the times of ``nodes`` that stand in for the node
         times ``t`` (e.g. :meth:`fieldwatch.methods.direct.SteadyMotion.time_map`,
         or a uniform rescaling). p and Σ are interpolated at ``s(t)`` (cubic
         Hermite, cubic spline), ``u`` is ``ds/dt`` times the path's velocity there.
     """
     from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
-    T = tr.node_times()
-    path = CubicHermiteSpline(S.t, S.p, S.u, axis=0)
-    state = CubicSpline(S.t, to_state(S.Sigma, tr.form), axis=0)
+    T = nlp.node_times()
+    path = CubicHermiteSpline(nodes.t, nodes.p, nodes.u, axis=0)
+    state = CubicSpline(nodes.t, to_state(nodes.Sigma, nlp.form), axis=0)
     s, rate = time_map(T)
     X = np.concatenate([path(s), state(s)], axis=-1)
     U = rate[:, 1:, None] * path.derivative()(s[:, 1:])
-    return tr.join(X, U)
+    return nlp.join(X, U)
 
 
 # --------------------------------------------------------------------------- checks on the answer
 
 
-def costate_figures(problem: Problem, tr: Transcription, S: Samples) -> dict[str, float]:
+def costate_figures(problem: Problem, nlp: Transcription, nodes: Samples) -> dict[str, float]:
     """How well the multiplier costates satisfy the necessary conditions (16).
 
     - ``costate_u_residual``: ``max ‖u + λ/w_u‖ / max ‖u‖`` (the minimiser of
@@ -827,13 +833,13 @@ def costate_figures(problem: Problem, tr: Transcription, S: Samples) -> dict[str
     - ``hamiltonian_drift``: ``(max H − min H) / |mean H|`` of the Hamiltonian
       (8) with the actual ``u`` (constant along an optimum: autonomous, fixed tf).
     """
-    pr, sch = problem, tr.scheme
-    d, N = sch.degree, tr.N
+    pr, sch = problem, nlp.scheme
+    d, N = sch.degree, nlp.N
     nc = NecessaryConditions(pr)
     L = nc.layout
-    y = L.stack(S.Sigma, S.p, S.Lam, S.lam)
-    dy = nc.rhs(S.t, y)
-    h = np.diff(tr.mesh)
+    y = L.stack(nodes.Sigma, nodes.p, nodes.Lam, nodes.lam)
+    dy = nc.rhs(nodes.t, y)
+    h = np.diff(nlp.mesh)
     idx = np.arange(N)[:, None] * d + np.arange(d + 1)  # samples of interval k: τ_0..τ_d
     out: dict[str, float] = {}
     for key, rows in (("lam", L.lam), ("Lam", L.Lam)):
@@ -842,23 +848,23 @@ def costate_figures(problem: Problem, tr: Transcription, S: Samples) -> dict[str
         ref = dy[rows].T[idx[:, 1:]]
         scale = max(float(np.max(np.abs(ref))), np.finfo(float).tiny)
         out[f"costate_ode_residual_{key}"] = float(np.max(np.abs(est - ref)) / scale)
-    speed = float(np.max(np.linalg.norm(S.u, axis=1)))
+    speed = float(np.max(np.linalg.norm(nodes.u, axis=1)))
     out["costate_u_residual"] = float(
-        np.max(np.linalg.norm(S.u + S.lam / pr.control_weight, axis=1)) / max(speed, 1e-300)
+        np.max(np.linalg.norm(nodes.u + nodes.lam / pr.control_weight, axis=1)) / max(speed, 1e-300)
     )
-    H = hamiltonian(pr, S)
+    H = hamiltonian(pr, nodes)
     out["hamiltonian_drift"] = float((H.max() - H.min()) / max(abs(float(H.mean())), 1e-300))
     return out
 
 
-def hamiltonian(problem: Problem, S: Samples) -> np.ndarray:
+def hamiltonian(problem: Problem, nodes: Samples) -> np.ndarray:
     """Hamiltonian (8) ``tr(Σ̇Λ) + λᵀu + ½ w_u ‖u‖² + tr(MΣ)`` at the samples, shape (K,)."""
     pr = problem
-    dSigma = riccati_rhs(S.Sigma, pr.C(S.p), np.asarray(pr.A), np.asarray(pr.Q), pr.R)
-    H = np.einsum("kij,kji->k", dSigma, S.Lam) + np.sum(S.lam * S.u, axis=1)
-    H = H + 0.5 * pr.control_weight * np.sum(S.u**2, axis=1)
+    dSigma = riccati_rhs(nodes.Sigma, pr.C(nodes.p), np.asarray(pr.A), np.asarray(pr.Q), pr.R)
+    H = np.einsum("kij,kji->k", dSigma, nodes.Lam) + np.sum(nodes.lam * nodes.u, axis=1)
+    H = H + 0.5 * pr.control_weight * np.sum(nodes.u**2, axis=1)
     if pr.cost == "running":
-        H = H + np.einsum("ij,kji->k", np.asarray(pr.M), S.Sigma)
+        H = H + np.einsum("ij,kji->k", np.asarray(pr.M), nodes.Sigma)
     return H
 
 

@@ -216,7 +216,7 @@ class SteadyMotion:
         return s, rate
 
 
-def steady_motion(problem: Problem, S: Samples) -> SteadyMotion:
+def steady_motion(problem: Problem, nodes: Samples) -> SteadyMotion:
     """Find the period of a short-horizon solution's motion (or that it is parked).
 
     The window is ``[t0 + 0.3 H, tf − 0.15 H]`` (``H`` the short horizon),
@@ -231,21 +231,21 @@ def steady_motion(problem: Problem, S: Samples) -> SteadyMotion:
     """
     from scipy.interpolate import CubicHermiteSpline
 
-    t0, tf = S.t[0], S.t[-1]
+    t0, tf = nodes.t[0], nodes.t[-1]
     H = tf - t0
     w0, w1 = t0 + 0.3 * H, tf - 0.15 * H
-    path = CubicHermiteSpline(S.t, S.p, S.u, axis=0)
+    path = CubicHermiteSpline(nodes.t, nodes.p, nodes.u, axis=0)
     tw = np.linspace(w0, w1, 1201)
     pw = path(tw)
     var = float(np.mean(np.sum((pw - pw.mean(axis=0)) ** 2, axis=1)))
-    ell = _running_cost(problem, S)
+    ell = _running_cost(problem, nodes)
 
     def mean_rate(a: float, b: float) -> float:
-        k = (S.t >= a) & (S.t <= b)
-        return float(np.trapezoid(ell[k], S.t[k]) / max(S.t[k][-1] - S.t[k][0], 1e-300))
+        k = (nodes.t >= a) & (nodes.t <= b)
+        return float(np.trapezoid(ell[k], nodes.t[k]) / max(nodes.t[k][-1] - nodes.t[k][0], 1e-300))
 
     if var <= (1e-3 * problem.domain.size) ** 2:
-        return SteadyMotion(w1, tf, None, math.sqrt(var), float(np.interp(w1, S.t, ell)))
+        return SteadyMotion(w1, tf, None, math.sqrt(var), float(np.interp(w1, nodes.t, ell)))
     dt = tw[1] - tw[0]
     shifts = np.arange(3, tw.size // 2)
     E = np.array([np.mean(np.sum((pw[s:] - pw[:-s]) ** 2, axis=1)) for s in shifts])
@@ -255,7 +255,7 @@ def steady_motion(problem: Problem, S: Samples) -> SteadyMotion:
         if E[i] <= E[i - 1] and E[i] <= E[i + 1] and E[i] < 0.05 * var
     ]
     if not minima:
-        return SteadyMotion(w1, tf, None, math.sqrt(var), float(np.interp(w1, S.t, ell)))
+        return SteadyMotion(w1, tf, None, math.sqrt(var), float(np.interp(w1, nodes.t, ell)))
     best = min(E[i] for i in minima)
     i = next(i for i in minima if E[i] <= max(2 * best, 1e-3 * var))
 
@@ -275,11 +275,11 @@ def steady_motion(problem: Problem, S: Samples) -> SteadyMotion:
     return SteadyMotion(w1, tf, T, math.sqrt(float(opt.fun)), mean_rate(w1 - T, w1))
 
 
-def _running_cost(problem: Problem, S: Samples) -> np.ndarray:
+def _running_cost(problem: Problem, nodes: Samples) -> np.ndarray:
     """``½ w_u ‖u‖² + tr(MΣ)`` (running cost) or ``½ w_u ‖u‖²`` at the samples."""
-    ell = 0.5 * problem.control_weight * np.sum(S.u**2, axis=1)
+    ell = 0.5 * problem.control_weight * np.sum(nodes.u**2, axis=1)
     if problem.cost == "running":
-        ell = ell + np.einsum("ij,kji->k", np.asarray(problem.M), S.Sigma)
+        ell = ell + np.einsum("ij,kji->k", np.asarray(problem.M), nodes.Sigma)
     return ell
 
 
@@ -322,11 +322,11 @@ def _resolve_starts(problem: Problem, starts: Any) -> list[tuple[str, Trajectory
     return out
 
 
-def _record(name: str, horizon: float, tr: Transcription, res: NLPResult) -> dict[str, Any]:
+def _record(name: str, horizon: float, nlp: Transcription, res: NLPResult) -> dict[str, Any]:
     return {
         "start": name,
         "horizon": horizon,
-        "intervals": tr.N,
+        "intervals": nlp.N,
         "nlp_cost": res.cost,
         "status": res.status,
         "iterations": res.iterations,
@@ -339,9 +339,9 @@ class _Final:
     """A full-horizon candidate, verified."""
 
     name: str
-    tr: Transcription
+    nlp: Transcription
     res: NLPResult
-    S: Samples
+    nodes: Samples
     ev: Any
     figures: dict[str, Any]
     failures: list[str]
@@ -493,10 +493,10 @@ def solve_direct(
         stops.append(f"time limit of {budget.limit:g} s reached")
         return True
 
-    def start_guess(tr: Transcription, name: str, path: Trajectory, horizon: float):
+    def start_guess(nlp: Transcription, name: str, path: Trajectory, horizon: float):
         """The start's decision vector, or None (recorded) if it could not be integrated."""
         try:
-            return tr.guess(path, deadline)
+            return nlp.guess(path, deadline)
         except TooLargeError:
             raise
         except RuntimeError as exc:  # the time limit, or an integrator failure: this start only
@@ -539,17 +539,17 @@ def solve_direct(
             say(f"direct: {exc}")
             return None
 
-    def finish(name: str, tr: Transcription, res: NLPResult, record: dict[str, Any]) -> _Final:
-        S = samples(tr, res)
+    def finish(name: str, nlp: Transcription, res: NLPResult, record: dict[str, Any]) -> _Final:
+        nodes = samples(nlp, res)
         say(f"direct {name}: verifying J = {res.cost:.10g} with the evaluator")
         try:
             ev, figures, failures = verify_trajectory(
-                problem, S.t, S.p, S.u, res.cost, deadline=budget.final
+                problem, nodes.t, nodes.p, nodes.u, res.cost, deadline=budget.final
             )
         except TooLargeError:
             raise
         except RuntimeError as exc:  # stopped by the time limit, or the evaluator failed
-            speed = np.linalg.norm(S.u, axis=1)
+            speed = np.linalg.norm(nodes.u, axis=1)
             ev, failures = None, [f"not re-costed: {exc}"]
             figures = {
                 "cost_solver": res.cost,
@@ -563,67 +563,67 @@ def solve_direct(
             verified=res.converged and not failures,
             failures=list(failures),
         )
-        return _Final(name, tr, res, S, ev, figures, failures, record)
+        return _Final(name, nlp, res, nodes, ev, figures, failures, record)
 
     if not use_continuation:
-        tr = try_build(problem, default_mesh(problem, intervals))
+        nlp = try_build(problem, default_mesh(problem, intervals))
         for k, (name, path) in enumerate(paths):
-            if tr is None:
+            if nlp is None:
                 skip(name, problem.duration, f"not tried: {stops[-1]}")
                 continue
             if out_of_time(name, problem.duration):
                 continue
-            say(f"direct: start {name} ({k + 1}/{len(paths)}), {tr.N} intervals")
-            w0 = start_guess(tr, name, path, problem.duration)
+            say(f"direct: start {name} ({k + 1}/{len(paths)}), {nlp.N} intervals")
+            w0 = start_guess(nlp, name, path, problem.duration)
             if w0 is None:
                 continue
-            res = solve_nlp(tr, w0, label=f"direct {name}: ", deadline=deadline)
-            rec = _record(name, problem.duration, tr, res)
+            res = solve_nlp(nlp, w0, label=f"direct {name}: ", deadline=deadline)
+            rec = _record(name, problem.duration, nlp, res)
             records.append(rec)
-            finals.append(finish(name, tr, res, rec))
+            finals.append(finish(name, nlp, res, rec))
     else:
         short = problem.replace(tf=problem.t0 + H_short)
-        tr_s = try_build(short, default_mesh(short), min(max_iter, SHORT_MAX_ITER))
+        nlp_short = try_build(short, default_mesh(short), min(max_iter, SHORT_MAX_ITER))
         shorts = []
         for k, (name, path) in enumerate(paths):
-            if tr_s is None:
+            if nlp_short is None:
                 skip(name, H_short, f"not tried: {stops[-1]}")
                 continue
             if out_of_time(name, H_short):
                 continue
             say(
                 f"direct: start {name} ({k + 1}/{len(paths)}) on the short horizon "
-                f"{H_short:g} s, {tr_s.N} intervals"
+                f"{H_short:g} s, {nlp_short.N} intervals"
             )
             sp = path_from_callables(path.p, path.u, short.t0, short.tf)
-            w0 = start_guess(tr_s, name, sp, H_short)
+            w0 = start_guess(nlp_short, name, sp, H_short)
             if w0 is None:
                 continue
-            res = solve_nlp(tr_s, w0, label=f"direct {name} (short): ", deadline=deadline)
-            S = samples(tr_s, res)
-            motion = steady_motion(short, S)
+            res = solve_nlp(nlp_short, w0, label=f"direct {name} (short): ", deadline=deadline)
+            nodes = samples(nlp_short, res)
+            motion = steady_motion(short, nodes)
             # the short solution's cost, plus its steady rate over the added time
             estimate = res.cost + motion.rate * (problem.tf - short.tf)
-            rec = _record(name, H_short, tr_s, res)
+            rec = _record(name, H_short, nlp_short, res)
             rec.update(period=motion.period, rate=motion.rate, estimated_cost=estimate)
             records.append(rec)
-            shorts.append((estimate, name, S, motion, res.converged))
+            shorts.append((estimate, name, nodes, motion, res.converged))
         shorts.sort(key=lambda c: (not c[4], c[0]))
-        tr = None  # the full-horizon NLP, built once it is needed (not after the deadline)
-        if tr_s is not None:
-            diag["continuation"] = {"short_horizon": H_short, "short_intervals": tr_s.N}
-        for estimate, name, S, motion, _ in shorts[:extend]:
+        nlp = None  # the full-horizon NLP, built once it is needed (not after the deadline)
+        if nlp_short is not None:
+            diag["continuation"] = {"short_horizon": H_short, "short_intervals": nlp_short.N}
+        for estimate, name, nodes, motion, _ in shorts[:extend]:
             if out_of_time(name, problem.duration):
                 continue
-            if tr is None:
-                tr = try_build(problem, default_mesh(problem))
-                if tr is None:
+            if nlp is None:
+                nlp = try_build(problem, default_mesh(problem))
+                if nlp is None:
                     skip(name, problem.duration, f"not extended: {stops[-1]}")
                     break
             if motion.period is not None:
-                S, motion = _match_periods(
+                nodes, motion = _match_periods(
                     problem,
-                    S,
+                    nodes,
                     motion,
                     lambda pr, mesh: build(pr, mesh, min(max_iter, SHORT_MAX_ITER)),
                     records,
@@ -634,14 +634,14 @@ def solve_direct(
             what = "parked" if motion.period is None else f"period {motion.period:.6g} s"
             say(
                 f"direct: extending {name} ({what}, estimated J = {estimate:.8g}) to "
-                f"{problem.duration:g} s, {tr.N} intervals"
+                f"{problem.duration:g} s, {nlp.N} intervals"
             )
-            w0 = extended_guess(tr, S, lambda t, m=motion: m.time_map(t, problem.tf))
-            res = solve_nlp(tr, w0, label=f"direct {name}: ", deadline=deadline)
-            rec = _record(name, problem.duration, tr, res)
-            rec["extended_from"] = float(S.t[-1] - S.t[0])
+            w0 = extended_guess(nlp, nodes, lambda t, m=motion: m.time_map(t, problem.tf))
+            res = solve_nlp(nlp, w0, label=f"direct {name}: ", deadline=deadline)
+            rec = _record(name, problem.duration, nlp, res)
+            rec["extended_from"] = float(nodes.t[-1] - nodes.t[0])
             records.append(rec)
-            finals.append(finish(name, tr, res, rec))
+            finals.append(finish(name, nlp, res, rec))
 
     if not finals:
         return _no_answer(problem, diag, clock.elapsed, raise_on_failure, budget, stops)
@@ -654,19 +654,20 @@ def solve_direct(
         )
         if not only_mesh or out_of_time(best.name, problem.duration):
             break
-        mesh = np.sort(np.concatenate([best.tr.mesh, 0.5 * (best.tr.mesh[1:] + best.tr.mesh[:-1])]))
+        old = best.nlp.mesh
+        mesh = np.sort(np.concatenate([old, 0.5 * (old[1:] + old[:-1])]))
         try:
-            tr = build(problem, mesh)
+            nlp = build(problem, mesh)
         except (OutOfTimeError, TooLargeError) as exc:  # keep the answer found
             skip(best.name, problem.duration, f"not refined: {exc}")
             break
-        say(f"direct {best.name}: refining the mesh to {tr.N} intervals")
-        w0 = extended_guess(tr, best.S, lambda t: (t, np.ones_like(t)))
-        res = solve_nlp(tr, w0, label=f"direct {best.name} (refined): ", deadline=deadline)
-        rec = _record(best.name, problem.duration, tr, res)
+        say(f"direct {best.name}: refining the mesh to {nlp.N} intervals")
+        w0 = extended_guess(nlp, best.nodes, lambda t: (t, np.ones_like(t)))
+        res = solve_nlp(nlp, w0, label=f"direct {best.name} (refined): ", deadline=deadline)
+        rec = _record(best.name, problem.duration, nlp, res)
         rec["refined"] = True
         records.append(rec)
-        finals.append(finish(best.name, tr, res, rec))
+        finals.append(finish(best.name, nlp, res, rec))
         best = _choose(finals)
 
     sol = _solution(problem, best, diag, clock.elapsed, budget)
@@ -675,7 +676,7 @@ def solve_direct(
     return sol
 
 
-def _match_periods(problem, S, motion, build, records, name, say, deadline):
+def _match_periods(problem, nodes, motion, build, records, name, say, deadline):
     """Re-solve the short problem on ``tf − k T`` so that tiling it adds whole periods.
 
     Returns the new short solution and its steady motion, or the old ones if
@@ -688,28 +689,28 @@ def _match_periods(problem, S, motion, build, records, name, say, deadline):
     valley) for hundreds of iterations on case C. A uniform rescaling of the
     short solution by up to ``T / 2H`` (≈ 5 %) converges in a few tens.
     """
-    t0, H = problem.t0, float(S.t[-1] - S.t[0])
+    t0, H = problem.t0, float(nodes.t[-1] - nodes.t[0])
     k = max(1, round((problem.tf - t0 - H) / motion.period))
     H1 = problem.tf - t0 - k * motion.period
     if abs(H1 - H) <= 1e-9 * problem.duration or H1 <= 0.5 * H:
-        return S, motion
+        return nodes, motion
     matched = problem.replace(tf=t0 + H1)
     try:
-        tr_m = build(matched, default_mesh(matched))
+        nlp_matched = build(matched, default_mesh(matched))
     except OutOfTimeError as exc:
         say(f"direct {name}: not matching the short horizon to {k} periods: {exc}")
-        return S, motion
+        return nodes, motion
     say(f"direct {name}: matching the short horizon to {k} periods: {H1:.6g} s")
     r = H / H1
-    w0 = extended_guess(tr_m, S, lambda t: (t0 + (t - t0) * r, np.full_like(t, r)))
-    res = solve_nlp(tr_m, w0, label=f"direct {name} (matched): ", deadline=deadline)
-    rec = _record(name, H1, tr_m, res)
-    S1 = samples(tr_m, res)
+    w0 = extended_guess(nlp_matched, nodes, lambda t: (t0 + (t - t0) * r, np.full_like(t, r)))
+    res = solve_nlp(nlp_matched, w0, label=f"direct {name} (matched): ", deadline=deadline)
+    rec = _record(name, H1, nlp_matched, res)
+    S1 = samples(nlp_matched, res)
     m1 = steady_motion(matched, S1)
     rec.update(period=m1.period, rate=m1.rate)
     records.append(rec)
     if not res.converged or m1.period is None:
-        return S, motion
+        return nodes, motion
     return S1, m1
 
 
@@ -788,19 +789,19 @@ def _choose(finals: list[_Final]) -> _Final:
 def _solution(
     problem: Problem, best: _Final, diag: dict[str, Any], wall: float, budget: Budget
 ) -> Solution:
-    tr, res, S, ev = best.tr, best.res, best.S, best.ev
+    nlp, res, nodes, ev = best.nlp, best.res, best.nodes, best.ev
     verification = dict(best.figures)
     verification.update(
         ipopt_status=res.status,
         ipopt_iterations=res.iterations,
-        nlp_min_eig_Sigma=float(np.min(np.linalg.eigvalsh(S.Sigma)[:, 0])),
+        nlp_min_eig_Sigma=float(np.min(np.linalg.eigvalsh(nodes.Sigma)[:, 0])),
     )
-    verification.update(costate_figures(problem, tr, S))
+    verification.update(costate_figures(problem, nlp, nodes))
     diag.update(
         chosen=best.name,
-        intervals=tr.N,
-        h_min=float(np.min(np.diff(tr.mesh))),
-        h_max=float(np.max(np.diff(tr.mesh))),
+        intervals=nlp.N,
+        h_min=float(np.min(np.diff(nlp.mesh))),
+        h_max=float(np.max(np.diff(nlp.mesh))),
     )
     if ev is None:  # not re-costed (the time limit, or the evaluator failed): the NLP's own Σ
         recost = f"its last iterate {best.failures[0]} (the NLP's own J = {res.cost:.10g})"
@@ -848,13 +849,13 @@ def _solution(
         status,
         message,
         ev,
-        t=S.t,
-        p=S.p,
-        u=S.u,
-        Sigma=S.Sigma if ev is None else None,
-        Lam=S.Lam,
-        lam=S.lam,
-        H=hamiltonian(problem, S),
+        t=nodes.t,
+        p=nodes.p,
+        u=nodes.u,
+        Sigma=nodes.Sigma if ev is None else None,
+        Lam=nodes.Lam,
+        lam=nodes.lam,
+        H=hamiltonian(problem, nodes),
         verification=verification,
         diagnostics=_with_candidates(diag),
         wall_time=wall,
