@@ -503,7 +503,7 @@ def best_speed(
 # --------------------------------------------------------------------------- baselines
 
 
-#: Radau (its (m+1)² Jacobian, m = n(n+1)/2) re-costs the chosen path up to this n, the
+#: Radau (its (k+1)² Jacobian, k = n(n+1)/2) re-costs the chosen path up to this n, the
 #: scalable evaluator above (as the gradient method's judge)
 RADAU_MAX_N = 12
 

@@ -4,7 +4,7 @@ The pieces of the direct method (:mod:`fieldwatch.methods.direct` drives them):
 the optimal control problem, cost (4) or (5) with ``ṗ = u`` and the Riccati
 equation (6), becomes an NLP on a mesh of intervals ``[t_k, t_k + h_k]``:
 
-- **States** ``x = [p (2), pack(Σ) (m)]`` (upper triangle of Σ,
+- **States** ``x = [p (2), pack(Σ) (k)]`` (upper triangle of Σ,
   :mod:`fieldwatch.model.symmetric`), **control** ``u`` at the Radau points. In each
   interval ``x`` is the degree-``d`` polynomial through its values at ``τ = 0``
   and the ``d`` Radau IIA points (``τ_d = 1``, shared with the next interval),
@@ -212,12 +212,12 @@ def _casadi_trace(problem: Problem, s: ca.SX, form: str) -> ca.SX:
 
 
 def to_state(Sigma: np.ndarray, form: str) -> np.ndarray:
-    """Packed NLP state from Σ: shape (..., n, n) -> (..., m)."""
+    """Packed NLP state from Σ: shape (..., n, n) -> (..., k)."""
     return pack(Sigma if form == "covariance" else np.linalg.inv(Sigma))
 
 
 def from_state(s: np.ndarray, n: int, form: str) -> np.ndarray:
-    """Σ from the packed NLP state: shape (..., m) -> (..., n, n)."""
+    """Σ from the packed NLP state: shape (..., k) -> (..., n, n)."""
     S = unpack(s, n)
     return S if form == "covariance" else np.linalg.inv(S)
 
@@ -276,15 +276,15 @@ def nlp_size(problem: Problem, intervals: int, degree: int) -> NLPSize:
     each) and of each entry ``(a, b)`` of Σ, which depends on its own value
     at the ``d + 1`` nodes and, through ``ΣCᵀR⁻¹CΣ``, on rows a and b of Σ
     and on p (at most ``d + 2n + 1``); the C¹ condition (2 rows of ``d + 2``).
-    The Hessian couples every pair of Σ's entries at a node (``m(m + 1)/2``),
+    The Hessian couples every pair of Σ's entries at a node (``k(k + 1)/2``),
     Σ with p (``2m``), p and u (5). Exact for one basis function (paper-a),
     an overestimate by < 10 % for three (paper-c).
     """
     n, N, d = problem.n, int(intervals), int(degree)
-    m = packed_size(n)
-    nx = 2 + m
-    jac = N * d * (2 * (d + 2) + m * (d + 2 * n + 1)) + (N - 1) * 2 * (d + 2)
-    hess = N * (d * (m * (m + 1) // 2 + 2 * m + 5) + 12) + 2
+    k = packed_size(n)  # entries of Σ per node
+    nx = 2 + k
+    jac = N * d * (2 * (d + 2) + k * (d + 2 * n + 1)) + (N - 1) * 2 * (d + 2)
+    hess = N * (d * (k * (k + 1) // 2 + 2 * k + 5) + 12) + 2
     nnz = jac + hess
     return NLPSize(
         intervals=N,
@@ -444,8 +444,7 @@ def transcribe(
 def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Transcription:
     """:func:`transcribe`'s work, once the size is known to fit."""
     n, d = problem.n, scheme.degree
-    m = packed_size(n)
-    nx = 2 + m
+    nx = 2 + packed_size(n)
     N = mesh.size - 1
     h = np.diff(mesh)
     running = problem.cost == "running"

@@ -65,7 +65,7 @@ MIN_STEPS = 200
 MAX_STEPS = 200_000
 #: first-order optimality: ‖∇J_Δ‖ (scaled variables) relative to |J| at most this
 FIRST_ORDER_RTOL = 1e-5
-#: the judge: Radau with its (m+1)² Jacobian (m = n(n+1)/2) up to this n, the scalable
+#: the judge: Radau with its (k+1)² Jacobian (k = n(n+1)/2) up to this n, the scalable
 #: explicit evaluator (:mod:`fieldwatch.model.riccati_scalable`) above it
 RADAU_MAX_N = 12
 #: starts descended on the coarsest grid

@@ -71,7 +71,7 @@ def sweep_guess(
 
     def backward(s: float, z: np.ndarray) -> np.ndarray:
         y = np.concatenate([Sigma_of_t(s), path.p(s), z]).reshape(-1, 1)
-        return nc.rhs(np.array([s]), y)[L.m + 2 :, 0]
+        return nc.rhs(np.array([s]), y)[L.packed + 2 :, 0]
 
     zf = np.concatenate([pack(nc.Lam_final()), np.zeros(2)])
     sol = solve_ivp(
@@ -86,7 +86,7 @@ def sweep_guess(
     if sol.status != 0:
         raise RuntimeError(f"backward costate sweep failed: {sol.message}")
     z = sol.y[:, ::-1]
-    return L.stack(ev.Sigma, path.p(t), unpack(z[: L.m].T, problem.n), z[L.m :].T)
+    return L.stack(ev.Sigma, path.p(t), unpack(z[: L.packed].T, problem.n), z[L.packed :].T)
 
 
 # --------------------------------------------------------------------------- candidates

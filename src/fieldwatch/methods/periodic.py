@@ -169,18 +169,18 @@ def _loop_guess(problem, pos, vel, period, t, Sigma_start, *, laps_sigma: int, l
 
     def back(tt, z):
         y = np.concatenate([Sig_of_t(tt % period), pos(tt % period), z]).reshape(-1, 1)
-        return nc.rhs(None, y)[L.m + 2 :, 0]
+        return nc.rhs(None, y)[L.packed + 2 :, 0]
 
     zs = solve_ivp(
         back,
         (laps_lam * period, 0.0),
-        np.zeros(L.m + 2),
+        np.zeros(L.packed + 2),
         method="LSODA",
         rtol=1e-8,
         atol=1e-12,
         dense_output=True,
     )
-    Lam = zs.sol(t)[: L.m].T
+    Lam = zs.sol(t)[: L.packed].T
     lam = -problem.control_weight * vel(t)  # consistent with u = −λ/w_u
     return L.stack(unpack(Sig, n), pos(t), unpack(Lam, n), lam)
 
@@ -474,12 +474,13 @@ def lap_contraction(
     orbit: PeriodicOrbit,
     starts: dict[str, np.ndarray],
     *,
-    laps: int = 6,
-    steps_per_lap: int = 1024,
+    max_laps: int = 200,
+    steps_per_lap: int = 2048,
 ):
     """How fast Σ settles onto the loop's periodic Σ from any Σ0, lap by lap.
 
-    Σ is integrated over ``laps`` laps of the loop from each start at once
+    Σ is integrated over laps of the loop from each start at once, until every
+    start's Σ moves less than 1e-13 (relative) over a lap (at most ``max_laps``),
     by the exact-flow (Strang) splitting of the Riccati equation (6) on
     ``steps_per_lap`` steps (half-step predictions ``e^{AΔ/2}``,
     ``Q_{Δ/2}``, and the exact flow of ``Σ̇ = −ΣCᵀR⁻¹CΣ`` with C frozen at
@@ -500,6 +501,7 @@ def lap_contraction(
         ``per_start``: {name: {"distances" (relative, at lap ends), "ratios",
         "laps_to_1e-9"}}, ``worst`` (the largest ratio met, any start, any
         lap), ``splitting_error``, ``spread`` (how far apart the starts end),
+        ``laps`` (integrated),
         and ``last``: {name: Σ after the last lap}.
     """
     from ..model.kalman import discretize
@@ -514,14 +516,18 @@ def lap_contraction(
     names = list(starts)
     S = np.array([np.asarray(starts[k], dtype=float) for k in names])  # (k, n, n)
     history = [S.copy()]
-    for _ in range(laps):
+    for _ in range(max_laps):
         for k in range(N):
             S = F @ S @ F.T + Qh  # Σ ← FΣFᵀ + Q_{Δ/2}
             v = S @ C[k]  # Σcᵀ, (k, n)
             S = S - v[:, :, None] * v[:, None, :] / (v @ C[k] + r)[:, None, None]
             S = F @ (0.5 * (S + np.swapaxes(S, 1, 2))) @ F.T + Qh
         history.append(S.copy())
+        step = np.abs(history[-1] - history[-2]).reshape(len(names), -1).max(axis=1)
+        if np.all(step <= 1e-13 * np.abs(S).reshape(len(names), -1).max(axis=1)):
+            break
     H = np.array(history)  # (laps + 1, k, n, n)
+    laps = H.shape[0] - 1
     ref = H[-1, 0]
     scale = float(np.linalg.norm(ref))
     D = np.linalg.norm((H - ref).reshape(laps + 1, len(names), -1), axis=2) / scale
@@ -530,6 +536,7 @@ def lap_contraction(
         "last": dict(zip(names, S, strict=True)),
         "splitting_error": float(np.linalg.norm(ref - orbit.Sigma[0]) / scale),
         "spread": float(np.max(D[-1])),
+        "laps": laps,
     }
     worst = 0.0
     for j, name in enumerate(names):

@@ -16,7 +16,7 @@ minimised by ``u = −λ / w_u``, and eq. (16) reads, with ``S = CᵀR⁻¹C`` a
     λ̇ = (2/R) (∂C/∂p) ΣΛΣ Cᵀ               λ(tf) = 0
 
 The unknown ``y`` of ``scipy.integrate.solve_bvp`` stacks, per mesh column,
-``[pack(Σ) (m), p (2), pack(Λ) (m), λ (2)]`` with ``m = n(n+1)/2``
+``[pack(Σ) (k), p (2), pack(Λ) (k), λ (2)]`` with ``k = n(n+1)/2``
 (:mod:`fieldwatch.model.symmetric`). Everything here is vectorised over columns.
 """
 
@@ -37,28 +37,28 @@ class Layout:
     n: int
 
     @property
-    def m(self) -> int:
+    def packed(self) -> int:
         return packed_size(self.n)
 
     @property
     def size(self) -> int:
-        return 2 * self.m + 4
+        return 2 * self.packed + 4
 
     @property
     def Sigma(self) -> slice:
-        return slice(0, self.m)
+        return slice(0, self.packed)
 
     @property
     def p(self) -> slice:
-        return slice(self.m, self.m + 2)
+        return slice(self.packed, self.packed + 2)
 
     @property
     def Lam(self) -> slice:
-        return slice(self.m + 2, 2 * self.m + 2)
+        return slice(self.packed + 2, 2 * self.packed + 2)
 
     @property
     def lam(self) -> slice:
-        return slice(2 * self.m + 2, 2 * self.m + 4)
+        return slice(2 * self.packed + 2, 2 * self.packed + 4)
 
     def split(self, y: np.ndarray):
         """``Sigma (k, n, n), p (k, 2), Lam (k, n, n), lam (k, 2)`` from ``y (size, k)``."""
@@ -125,7 +125,7 @@ class NecessaryConditions:
         """``∂(dy/dt)/∂y``, shape (size, size, k), in solve_bvp's layout."""
         pr, L = self.problem, self.layout
         R = pr.R
-        B = self._B[:, None]  # (m, 1, n, n): packed basis of symmetric matrices
+        B = self._B[:, None]  # (k, 1, n, n): packed basis of symmetric matrices
         Sigma, p, Lam, lam = L.split(y)
         k = Sigma.shape[0]
         C, dC = self._basis(p)
@@ -162,7 +162,7 @@ class NecessaryConditions:
         #   dp_b ↦ (2/R) [∂_b∂_aC W Cᵀ + ∂_aC W ∂_bCᵀ]
         LSC = np.einsum("kij,kj->ki", LS, C)  # ΛΣCᵀ
         dCSL = np.einsum("kai,kij->kaj", dC, np.swapaxes(LS, -1, -2))  # ∂_aC ΣΛ
-        Bm = self._B  # (m, n, n)
+        Bm = self._B  # (k, n, n)
         t1 = np.einsum("kai,lij,kj->kal", dC, Bm, LSC)
         t2 = np.einsum("kai,lij,kj->kal", dCSL, Bm, C)
         put(L.lam, L.Sigma, (2.0 / R) * (t1 + t2))
@@ -195,9 +195,9 @@ class NecessaryConditions:
         L = self.layout
         Ja = np.zeros((L.size, L.size))
         Jb = np.zeros((L.size, L.size))
-        first = np.arange(L.m + 2)  # Σ and p are fixed at t0
+        first = np.arange(L.packed + 2)  # Σ and p are fixed at t0
         Ja[first, first] = 1.0
-        last = np.arange(L.m + 2, L.size)  # Λ and λ are fixed at tf
+        last = np.arange(L.packed + 2, L.size)  # Λ and λ are fixed at tf
         Jb[last, last] = 1.0
         return Ja, Jb
 

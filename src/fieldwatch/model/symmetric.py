@@ -1,7 +1,7 @@
 """Packing of symmetric matrices as their upper triangles.
 
 Σ and Λ are symmetric (n, n) matrices; the ODEs carry only their
-``m = n (n + 1) / 2`` upper-triangle entries, row by row
+``k = n (n + 1) / 2`` upper-triangle entries, row by row
 (``numpy.triu_indices`` order). All functions accept a leading batch shape.
 """
 
@@ -27,14 +27,14 @@ def triu(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def pack(S: np.ndarray) -> np.ndarray:
-    """Upper triangle of ``S``: shape (..., n, n) -> (..., m)."""
+    """Upper triangle of ``S``: shape (..., n, n) -> (..., k)."""
     S = np.asarray(S)
     i, j = triu(S.shape[-1])
     return S[..., i, j]
 
 
 def unpack(s: np.ndarray, n: int) -> np.ndarray:
-    """Symmetric matrix from its upper triangle: shape (..., m) -> (..., n, n)."""
+    """Symmetric matrix from its upper triangle: shape (..., k) -> (..., n, n)."""
     s = np.asarray(s)
     i, j = triu(n)
     S = np.empty(s.shape[:-1] + (n, n), dtype=s.dtype)
@@ -45,7 +45,7 @@ def unpack(s: np.ndarray, n: int) -> np.ndarray:
 
 @lru_cache(maxsize=64)
 def duplication(n: int) -> np.ndarray:
-    """Matrix D, shape (n*n, m), with ``vec(S) = D @ pack(S)`` for symmetric S.
+    """Matrix D, shape (n*n, k), with ``vec(S) = D @ pack(S)`` for symmetric S.
 
     ``vec`` is row-major (``S.reshape(-1)``).
     """
@@ -60,7 +60,7 @@ def duplication(n: int) -> np.ndarray:
 
 @lru_cache(maxsize=64)
 def selection(n: int) -> np.ndarray:
-    """Matrix E, shape (m, n*n), with ``pack(S) = E @ vec(S)``."""
+    """Matrix E, shape (k, n*n), with ``pack(S) = E @ vec(S)``."""
     i, j = triu(n)
     E = np.zeros((packed_size(n), n * n))
     E[np.arange(packed_size(n)), i * n + j] = 1.0
@@ -69,7 +69,7 @@ def selection(n: int) -> np.ndarray:
 
 
 def trace_weights(M: np.ndarray) -> np.ndarray:
-    """Vector w, shape (m,), with ``tr(M S) = w @ pack(S)`` for symmetric M and S.
+    """Vector w, shape (k,), with ``tr(M S) = w @ pack(S)`` for symmetric M and S.
 
     Diagonal entries carry ``M_ii``, off-diagonal ones ``2 M_ij``.
     """
@@ -81,7 +81,7 @@ def trace_weights(M: np.ndarray) -> np.ndarray:
 
 @lru_cache(maxsize=64)
 def basis_matrices(n: int) -> np.ndarray:
-    """Symmetric matrices ``B_l`` with ``S = Σ_l pack(S)_l B_l``, shape (m, n, n).
+    """Symmetric matrices ``B_l`` with ``S = Σ_l pack(S)_l B_l``, shape (k, n, n).
 
     The Jacobian of a linear map ``L`` of symmetric matrices in packed
     coordinates has columns ``pack(L(B_l))``.
