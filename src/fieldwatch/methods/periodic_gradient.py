@@ -871,7 +871,7 @@ def periodic_solution(
     On top of the orbit's checks (BVP residual, lap cost ρT by the evaluator
     from Σ(0), Σ periodic, H constant and = ρ):
 
-    - **ρ re-evaluated**: Σ carried from the problem's Σ0 over 6 laps by an
+    - **ρ re-evaluated**: Σ carried from the problem's Σ0 over laps (until it settles) by an
       independent integration of (6) (:func:`~.periodic.lap_contraction`),
       then one lap costed by the evaluator from there; it must agree with ρ
       within ``COST_RTOL``;
@@ -931,6 +931,7 @@ def periodic_solution(
         "contraction_per_lap": contraction["worst"],
         "contraction": per_start,
         "contraction_splitting_error": contraction["splitting_error"],
+        "contraction_laps": contraction["laps"],
         "rho_reevaluated": rho_re,
     }
     ok = not failures
