@@ -322,4 +322,4 @@ def test_compare_refuses_a_time_limit_not_above_zero(capsys, limit):
     code = main(["compare", "paper-a", "--methods", "stay", "--time-limit", limit])
     out, err = capsys.readouterr()
     assert code == 2 and out == ""
-    assert "time_limit must be a number > 0" in err and "Traceback" not in err
+    assert "--time-limit must be a number > 0" in err and "Traceback" not in err

@@ -48,9 +48,8 @@ _CODE_NAMES = ("time_limit", "max_nodes", "tol")
 
 def cli_words(text: str) -> str:
     """A library message in the command line's words: ``time_limit`` -> ``--time-limit``,
-    ``method 'direct'`` -> ``--method direct``."""
-    text = re.sub(r"\bmethod '([\w-]+)' or '([\w-]+)'", r"--method \1 or \2", text)
-    text = re.sub(r"\bmethod '([\w-]+)'", r"--method \1", text)
+    ``method='direct'`` -> ``--method direct``."""
+    text = re.sub(r"\bmethod='([\w-]+)'", r"--method \1", text)
     names = "|".join(_CODE_NAMES)
     return re.sub(rf"(?<![\w.-])({names})\b(?![.\w])", lambda m: FLAGS[m[1]], text)
 

@@ -59,6 +59,7 @@ from ..model.riccati import Evaluation, evaluate
 from ..model.riccati_scalable import evaluate_scalable
 from ..model.trajectory import Trajectory, path_from_samples
 from .contract import Method, Options, Status
+from .paths import smoothstep
 from .result import Solution
 from .verify import Stopwatch
 
@@ -199,12 +200,6 @@ def _samples(problem: Problem, distance: float = 0.0) -> np.ndarray:
     return np.linspace(problem.t0, problem.tf, min(k, 20001))
 
 
-def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cubic ``s = 3x² − 2x³`` on [0, 1] (rest to rest, least ``∫ s''²``) and ``ds/dx``."""
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3 - 2 * x), 6 * x * (1 - x)
-
-
 def flight_energy(distance: np.ndarray, duration: np.ndarray) -> np.ndarray:
     """``∫ ½‖u‖² dt`` of the cubic rest-to-rest flight: ``0.6 d² / T`` (1.2 × constant speed)."""
     return 0.6 * np.asarray(distance) ** 2 / np.asarray(duration)
@@ -215,7 +210,7 @@ def flight_positions(problem: Problem, q: np.ndarray, T: np.ndarray) -> Position
     q, T = np.atleast_2d(q), np.atleast_1d(T)
 
     def at(t: np.ndarray) -> np.ndarray:
-        s, _ = _smoothstep((t[None, :] - problem.t0) / T[:, None])
+        s, _ = smoothstep((t[None, :] - problem.t0) / T[:, None])
         return problem.p0 + s[..., None] * (q - problem.p0)[:, None, :]
 
     return at
@@ -238,7 +233,7 @@ def flight_path(problem: Problem, target: np.ndarray, duration: float) -> Trajec
     t = _samples(problem)
     if duration < problem.duration:
         t = np.union1d(t, [problem.t0 + duration])
-    s, ds = _smoothstep((t - problem.t0) / duration)
+    s, ds = smoothstep((t - problem.t0) / duration)
     return path_from_samples(t, problem.p0 + s[:, None] * d, (ds / duration)[:, None] * d)
 
 

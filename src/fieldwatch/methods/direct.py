@@ -52,6 +52,7 @@ from .collocation import (
     transcribe,
 )
 from .contract import Method, Options, Status, candidate_record
+from .paths import smoothstep
 from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
 
@@ -72,12 +73,6 @@ SHORT_MAX_ITER = 150
 
 
 # --------------------------------------------------------------------------- plain starts
-
-
-def _smoothstep(t: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """``s = 3x² − 2x³`` with ``x = clip(t / T, 0, 1)``, and ``ds/dt``."""
-    x = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
-    return 3 * x**2 - 2 * x**3, (6 * x - 6 * x**2) / T
 
 
 def plain_starts(problem: Problem) -> list[tuple[str, Trajectory]]:
@@ -123,12 +118,12 @@ def plain_starts(problem: Problem) -> list[tuple[str, Trajectory]]:
             T = max(T, 1.5 * dist / (0.95 * pr.u_max))  # smoothstep peaks at 1.5 dist / T
 
         def line_p(t, q=q, T=T):
-            s, _ = _smoothstep(np.asarray(t) - t0, T)
+            s, _ = smoothstep((np.asarray(t) - t0) / T)
             return p0 + s[..., None] * (q - p0)
 
         def line_u(t, q=q, T=T):
-            _, ds = _smoothstep(np.asarray(t) - t0, T)
-            return ds[..., None] * (q - p0)
+            _, ds = smoothstep((np.asarray(t) - t0) / T)
+            return (ds / T)[..., None] * (q - p0)
 
         starts.append((f"line-{i}", path_from_callables(line_p, line_u, t0, tf)))
     if pr.n >= 2:
@@ -148,14 +143,14 @@ def plain_starts(problem: Problem) -> list[tuple[str, Trajectory]]:
             )
 
         def loop_p(t):
-            s, _ = _smoothstep(np.asarray(t) - t0, T_in)
+            s, _ = smoothstep((np.asarray(t) - t0) / T_in)
             q, _ = circle(t)
             return (1 - s[..., None]) * p0 + s[..., None] * q
 
         def loop_u(t):
-            s, ds = _smoothstep(np.asarray(t) - t0, T_in)
+            s, ds = smoothstep((np.asarray(t) - t0) / T_in)
             q, dq = circle(t)
-            return ds[..., None] * (q - p0) + s[..., None] * dq
+            return (ds / T_in)[..., None] * (q - p0) + s[..., None] * dq
 
         starts.append(("loop", path_from_callables(loop_p, loop_u, t0, tf)))
     return starts

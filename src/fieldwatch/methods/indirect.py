@@ -37,6 +37,7 @@ from ..model.symmetric import pack, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
 from .contract import Method, Options, Status, candidate_record
 from .guess import Guess
+from .paths import smootherstep
 from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
 
@@ -107,13 +108,6 @@ HAMILTONIAN_RTOL = 1e-4
 BVP_BYTES_PER_ENTRY = 150.0
 
 
-def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Quintic ``s(x)`` rising from 0 to 1 on [0, 1] with zero slope and curvature at both
-    ends, and its derivative."""
-    x = np.clip(x, 0.0, 1.0)
-    return x**3 * (10 - 15 * x + 6 * x**2), 30 * x**2 * (1 - x) ** 2
-
-
 def transfer_path(problem: Problem, target: np.ndarray, duration: float) -> Trajectory:
     """Fly from p0 to ``target`` in ``duration`` (smooth start and stop), then stay."""
     p0 = problem.p0
@@ -121,11 +115,11 @@ def transfer_path(problem: Problem, target: np.ndarray, duration: float) -> Traj
     t0 = problem.t0
 
     def p(t):
-        s, _ = _smoothstep((t - t0) / duration)
+        s, _ = smootherstep((t - t0) / duration)
         return p0 + np.multiply.outer(s, d)
 
     def u(t):
-        _, ds = _smoothstep((t - t0) / duration)
+        _, ds = smootherstep((t - t0) / duration)
         return np.multiply.outer(ds / duration, d)
 
     return path_from_callables(p, u, problem.t0, problem.tf, knots=401)
@@ -503,7 +497,7 @@ def solve_indirect(
     if problem.has_constraints:
         raise InputError(
             "the indirect method solves the unconstrained problem (16); this scenario sets "
-            "constraints (u_max / stay_in_domain): use method 'gradient' or 'direct'",
+            "constraints (u_max / stay_in_domain): use method='gradient' or method='direct'",
             param="method",
         )
     progress = progress or no_progress
@@ -603,7 +597,7 @@ def solve_indirect(
             else (
                 f"Try a larger max_nodes (now {max_nodes}), a looser tol (now {tol:g}), "
                 + (f"a longer time limit (now {budget.limit:g} s), " if budget.limit else "")
-                + "a [guess] in the scenario, or method 'auto' (the gradient method first, "
+                + "a [guess] in the scenario, or method='auto' (the gradient method first, "
                 + "then this method from its answer)."
             )
         )

@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 from ..model.problem import Problem
+from .paths import smoothstep
 
 #: points per axis of the spot grid
 SPOT_GRID = 6
@@ -39,12 +40,6 @@ PER_CENTRE_MAX = 16
 TWO_OPT_MAX = 60
 #: fraction of the domain's diagonal flown per second by the reference speed
 REFERENCE_SPEED = 0.1
-
-
-def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``s = 3x² − 2x³`` on ``x`` clipped to [0, 1], and ``ds/dx``."""
-    x = np.clip(x, 0.0, 1.0)
-    return 3 * x**2 - 2 * x**3, 6 * x - 6 * x**2
 
 
 class _Builder:
@@ -82,13 +77,13 @@ class _Builder:
             moving = (self.t < d / v).astype(float)
             self.add(name, (v * moving / d)[:, None] * (q - self.p0))
             return
-        _, ds = _smoothstep(self.t / T)
+        _, ds = smoothstep(self.t / T)
         self.add(name, (ds / T)[:, None] * (q - self.p0))
 
     def loop(self, name: str, position, velocity) -> None:
         """``position(t)``, ``velocity(t)`` of a periodic motion, entered from p0 within 1 s."""
         T_in = min(1.0, 0.2 * self.pr.duration)
-        s, ds = _smoothstep(self.t / T_in)
+        s, ds = smoothstep(self.t / T_in)
         q, dq = position(self.t), velocity(self.t)
         self.add(name, (ds / T_in)[:, None] * (q - self.p0) + s[:, None] * dq)
 
