@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import __version__, interrupts
 from ..errors import InputError, NonFiniteError
-from ..methods import METHODS
+from ..methods import REGISTRY
 from ..model.riccati import evaluate
 from ..model.trajectory import path_from_samples
 from ..rundir import check_output, remove_temporaries
@@ -533,11 +533,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/NAME)")
     p.add_argument(
         "--method",
-        choices=list(METHODS),
+        choices=[name for name in REGISTRY if REGISTRY.kind(name) != "baseline"],
         default="auto",
         help="auto (default): the gradient method for the basin, then (n <= 10, no "
         "constraints) the indirect method to polish it; gradient: L-BFGS with the adjoint "
-        "gradient only (any n); direct: CasADi + IPOPT only; indirect: solve_bvp only",
+        "gradient only (any n); direct: CasADi + IPOPT only; indirect: solve_bvp only; "
+        "periodic: the loop of least average cost (what auto picks for a periodic scenario)",
     )
     p.add_argument(
         "--tol",
