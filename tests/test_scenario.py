@@ -26,7 +26,8 @@ BUILTINS = ["paper-a", "paper-b", "paper-c"]
 
 
 def test_builtin_names():
-    assert builtin_names() == [*BUILTINS, "paper-c-periodic"]  # the periodic one: test_periodic
+    # the periodic one: test_periodic; the team: test_team
+    assert builtin_names() == [*BUILTINS, "paper-c-periodic", "team-3"]
 
 
 def test_builtins_are_the_papers_cases():
@@ -119,7 +120,7 @@ def test_load_scenario_files(tmp_path):
     with pytest.raises(
         ScenarioError,
         match=r"^scenario 'nope': no built-in scenario or file of that name "
-        r"\(built-ins: paper-a, paper-b, paper-c, paper-c-periodic\)",
+        r"\(built-ins: paper-a, paper-b, paper-c, paper-c-periodic, team-3\)",
     ):
         load_scenario("nope")
     with pytest.raises(ScenarioError, match=r"no built-in scenario or file"):

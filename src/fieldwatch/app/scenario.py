@@ -7,11 +7,14 @@ A scenario file has these tables (``*`` = required)::
     [domain]*      x = [x0, x1], y = [y0, y1]
     [basis]*       centres = [[x, y], ...], sigma = σ_c, K = 1.0 (optional)
     [dynamics]*    A = scalar or matrix, Q = scalar or matrix (SPD)
-    [sensor]*      R = noise intensity (> 0)
-    [initial]*     p0 = [x, y], Sigma0 = scalar or matrix (SPD)
+    [sensor]*      R = noise intensity (> 0); a team: one per robot [R1, ...] or an m×m matrix
+    [initial]*     p0 = [x, y] or, a team of m robots, [[x1, y1], ...]; Sigma0 = scalar or
+                   matrix (SPD)
     [horizon]*     t0 = 0.0 (optional), tf; or kind = "periodic", period_min, period_max
-    [cost]         kind = "running" | "terminal", control_weight, estimation_weight
-    [constraints]  u_max = speed limit, stay_in_domain = true | false
+    [cost]         kind = "running" | "terminal", control_weight (a team: or one per
+                   robot), estimation_weight
+    [constraints]  u_max = speed limit (a team: or one per robot), stay_in_domain = true |
+                   false, min_separation = least distance between two robots of a team
     [guess]        p = [x, y] or { centre, radii, omega, phase }, lam, Sigma, Lam
     [plot]         times = [t, ...]
     [solver]       max_nodes, initial_nodes, tol
@@ -61,6 +64,7 @@ _PROBLEM_KEYS = {
     "estimation_weight": "cost.estimation_weight",
     "u_max": "constraints.u_max",
     "stay_in_domain": "constraints.stay_in_domain",
+    "min_separation": "constraints.min_separation",
     "name": "name",
 }
 
@@ -168,7 +172,7 @@ _SECTIONS: dict[str, tuple[bool, set[str], set[str]]] = {
     "initial": (True, {"p0", "Sigma0"}, set()),
     "horizon": (True, set(), {"t0", "tf", "kind", "period_min", "period_max"}),
     "cost": (False, set(), {"kind", "control_weight", "estimation_weight"}),
-    "constraints": (False, set(), {"u_max", "stay_in_domain"}),
+    "constraints": (False, set(), {"u_max", "stay_in_domain", "min_separation"}),
     "guess": (False, {"p"}, {"lam", "Sigma", "Lam"}),
     "plot": (False, set(), {"times"}),
     "solver": (False, set(), {"max_nodes", "initial_nodes", "tol"}),
@@ -290,6 +294,7 @@ def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
         u_max=constraints.get("u_max"),
         stay_in_domain=constraints.get("stay_in_domain", False),
         name=check_run_name(doc.get("name", default_name)),  # it names runs/<name>
+        min_separation=constraints.get("min_separation"),
     )
     guess = _build_guess(doc["guess"], problem.n) if "guess" in doc else None
     plot_times: tuple[float, ...] = ()
@@ -372,6 +377,16 @@ def _matrix_value(S: np.ndarray) -> Any:
     return S.tolist()
 
 
+def _noise_value(R: Any) -> Any:
+    """``R`` as a file holds it: a number, one per robot (a diagonal), or the matrix."""
+    R = np.asarray(R, dtype=float)
+    if R.ndim == 0:
+        return float(R)
+    if np.array_equal(R, np.diag(np.diag(R))):
+        return np.diag(R).tolist()
+    return R.tolist()
+
+
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     """The scenario as the nested dict a scenario file holds."""
     pr = scenario.problem
@@ -381,7 +396,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     doc["domain"] = {"x": list(pr.domain.x), "y": list(pr.domain.y)}
     doc["basis"] = {"centres": pr.basis.centres.tolist(), "sigma": pr.basis.sigma, "K": pr.basis.K}
     doc["dynamics"] = {"A": _matrix_value(pr.A), "Q": _matrix_value(pr.Q)}
-    doc["sensor"] = {"R": pr.R}
+    doc["sensor"] = {"R": _noise_value(pr.R)}
     doc["initial"] = {"p0": pr.p0.tolist(), "Sigma0": _matrix_value(pr.Sigma0)}
     doc["horizon"] = {"t0": pr.t0, "tf": pr.tf}
     if scenario.periodic is not None:
@@ -392,10 +407,12 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
         "control_weight": pr.control_weight,
         "estimation_weight": pr.estimation_weight,
     }
-    if pr.has_constraints:
+    if pr.has_constraints or pr.min_separation is not None:
         cons: dict[str, Any] = {"stay_in_domain": bool(pr.stay_in_domain)}
         if pr.u_max is not None:
             cons["u_max"] = pr.u_max
+        if pr.min_separation is not None:
+            cons["min_separation"] = pr.min_separation
         doc["constraints"] = cons
     g = scenario.guess
     if g is not None:
@@ -428,7 +445,7 @@ _COMMENTS = {
     "basis": "Gaussian RBFs c_i(q) = K exp(-|q - q_i|^2 / (2 sigma^2)), eq. (1)",
     "dynamics": "weights: dx/dt = A x + w, w ~ N(0, Q); a scalar s means s*I",
     "sensor": "y = C(p) x + v, v ~ N(0, R)",
-    "initial": "robot start p0 and covariance Sigma(t0)",
+    "initial": "robot start p0 (a team: one [x, y] per robot) and covariance Sigma(t0)",
     "horizon": 't0 < tf; kind = "periodic": the loop of least average cost, period bounds',
     "cost": 'kind = "running" (eq. 4) or "terminal" (eq. 5); M = estimation_weight * int C^T C',
     "constraints": "not in the paper: speed limit |u| <= u_max, keep the robot in the domain",

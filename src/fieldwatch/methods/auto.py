@@ -18,6 +18,9 @@ The polished answer is returned when it verifies and costs no more than the
 gradient one (to 1e-6 relative); otherwise the gradient answer, saying why
 and which verification it has. The chosen path and every candidate of both
 stages are in the diagnostics.
+
+A team of robots (``problem.m > 1``) is solved by the gradient method alone:
+the baselines and the indirect polish plan for one robot.
 """
 
 from __future__ import annotations
@@ -86,6 +89,8 @@ def solve_auto(
     progress = progress or no_progress
     clock = Stopwatch()
     budget = Budget.of(time_limit)
+    if problem.m > 1:
+        return _team(problem, budget, progress, gradient_options, clock)
     baselines = _baselines(problem, budget, progress)
     progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
     options = dict(gradient_options or {})
@@ -168,6 +173,31 @@ def solve_auto(
     else:
         why = "the polish did not converge"
     return finish(first, "gradient (polish rejected)", f"{first.message}; {why}")
+
+
+def _team(problem: Problem, budget: Budget, progress: Progress, options, clock) -> Solution:
+    """A team of robots: the gradient method alone (no baselines, no PMP polish: both plan
+    for one robot)."""
+    from . import gradient
+
+    progress(f"auto: a team of {problem.m} robots: the gradient method (no PMP polish)")
+    options = dict(options or {})
+    options.setdefault("time_limit", budget)
+    first = gradient.solve_gradient(problem, progress=progress, **options)
+    diagnostics = dict(first.diagnostics)
+    diagnostics.update(
+        path=f"gradient (a team of {problem.m} robots: no PMP polish)",
+        gradient=_stage_record(first),
+        baselines={},
+        polish=None,
+    )
+    return dataclasses.replace(
+        first,
+        method="auto",
+        message=f"{first.message}; not polished: the indirect method plans for one robot",
+        diagnostics=diagnostics,
+        wall_time=clock.elapsed,
+    )
 
 
 def _baselines(problem: Problem, budget: Budget, progress: Progress) -> list[Solution]:

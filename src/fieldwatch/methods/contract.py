@@ -166,7 +166,8 @@ class Method:
         Raises
         ------
         InputError
-            An option that no method takes, or a value out of range.
+            An option that no method takes, or a value out of range; a team of
+            robots (``problem.m > 1``) given to a method not in ``TEAM_METHODS``.
         """
         unknown = sorted(set(options) - set(Options.names()))
         if unknown:
@@ -174,7 +175,22 @@ class Method:
                 f"unknown option {unknown[0]!r} (options: {', '.join(Options.names())})",
                 param=unknown[0],
             )
+        require_one_robot(problem, self.name)
         return self.run(problem, Options(**options))
+
+
+#: the methods that plan for a team of robots (``p0`` of shape (m, 2), m > 1)
+TEAM_METHODS = ("gradient", "auto")
+
+
+def require_one_robot(problem: Problem, method: str) -> None:
+    """Refuse a team for a method that plans for one robot (an InputError naming ``p0``)."""
+    if problem.m > 1 and method not in TEAM_METHODS:
+        raise InputError(
+            f"p0 holds {problem.m} robots; method {method!r} plans for one robot only. "
+            f"Methods that take teams: {', '.join(TEAM_METHODS)}",
+            param="p0",
+        )
 
 
 # --------------------------------------------------------------------------- candidate records

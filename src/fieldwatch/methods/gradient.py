@@ -27,6 +27,13 @@ independent of the discrete filter. Its verification is *first order*: the
 gradient of ``J_Δ`` (projected for the constraints) is small and the
 refinement has converged; ``--method auto`` polishes it into a PMP-verified
 one where the problem is small.
+
+A team of m robots (``problem.m > 1``, ``docs/model.md``): the controls are
+``(N + 1, m, 2)``, the discrete filter's update has rank m, the starts give each
+robot its own part of the domain (:func:`fieldwatch.methods.starts.team_library`),
+each robot has its own scale, weight and speed limit, and a minimum separation is
+a penalty raised until it holds, checked on the returned path
+(``verification["least_separation"]``).
 """
 
 from __future__ import annotations
@@ -47,7 +54,7 @@ from ..model.riccati import evaluate
 from ..model.riccati_scalable import evaluate_scalable
 from .contract import Method, Options, Status, candidate_record
 from .result import Solution
-from .starts import start_library
+from .starts import start_library, team_library
 from .verify import (
     VERIFY_RTOL,
     Progress,
@@ -225,6 +232,197 @@ class _Objective:
         u = self.to_u(x)
         return max(0.0, float(np.linalg.norm(u, axis=1).max() / self.problem.u_max - 1.0))
 
+    @property
+    def penalised(self) -> bool:
+        """Whether a constraint is a penalty (a speed limit on the B-spline path)."""
+        return self.mode == "hull" and self.problem.u_max is not None
+
+    def initial_weight(self, J0: float) -> float:
+        """The penalty's first weight, from the start's ``J_Δ``."""
+        pr = self.problem
+        return 10.0 * max(abs(J0), 1.0) / (pr.u_max**4 * pr.duration)
+
+    def penalty_excess(self, x: np.ndarray) -> float:
+        """How far the penalised constraints are broken, relative (0: they hold)."""
+        return self.speed_excess(x)
+
+
+#: the separation penalty aims this fraction beyond ``min_separation``, so that the
+#: penalised optimum (which breaks its target by O(1/weight)) holds the real one
+SEPARATION_MARGIN = 1e-3
+#: points per step at which the returned path's separation is checked (each robot's
+#: path is quadratic on a step, so their distance is smooth there)
+SEPARATION_SAMPLES = 16
+
+
+def team_positions(p: np.ndarray, u: np.ndarray, dt: float, samples: int, xp=np):
+    """A team's piecewise-quadratic paths at ``samples`` points per step (nodes included).
+
+    ``p, u`` of shape (N + 1, m, 2) at the nodes; returns shape (N·samples + 1, m, 2).
+    """
+    tau = xp.arange(samples) / samples * dt  # offsets within a step
+    a = (u[1:] - u[:-1]) / (2.0 * dt)  # p(t_k + τ) = p_k + τ u_k + τ² a_k
+    q = (p[:-1, None] + tau[None, :, None, None] * u[:-1, None]
+         + (tau**2)[None, :, None, None] * a[:, None])
+    return xp.concatenate([q.reshape(-1, *p.shape[1:]), p[-1:]], axis=0)
+
+
+def pair_distances(q: np.ndarray, xp=np) -> np.ndarray:
+    """Distances between every two robots, shape (..., m, 2) -> (..., m (m − 1) / 2)."""
+    m = q.shape[-2]
+    i, j = np.triu_indices(m, 1)
+    return xp.sqrt(xp.sum((q[..., i, :] - q[..., j, :]) ** 2, axis=-1))
+
+
+def least_separation(problem: Problem, t: np.ndarray, p: np.ndarray, u: np.ndarray) -> float:
+    """The least distance between two robots on the returned path (samples of the cubic
+    Hermite spline through ``t, p, u``, ``SEPARATION_SAMPLES`` per step)."""
+    from ..model.trajectory import path_from_samples
+
+    path = path_from_samples(t, p, u)
+    k = np.arange(t.size - 1)[:, None] + np.arange(SEPARATION_SAMPLES)[None] / SEPARATION_SAMPLES
+    tt = np.interp(np.append(k.ravel(), t.size - 1), np.arange(t.size), t)
+    return float(np.min(pair_distances(path.p(tt))))
+
+
+class _TeamObjective(_Objective):
+    """:class:`_Objective` for a team of m robots: ``u`` of shape (N + 1, m, 2).
+
+    The same three forms, robot by robot, each robot scaled by ``s_j = √(Δ w_j)``:
+    free velocities; polar coordinates boxed by each robot's ``u_max``; the
+    B-spline control points boxed in the domain (a speed limit on top is a
+    penalty). A minimum separation is a penalty in every form,
+    ``weight Δ Σ_k Σ_{i<j} (max(s'² − d²_ij, 0) / s'²)²`` over the nodes and three
+    points inside each step, with ``s' = (1 + SEPARATION_MARGIN) s``, its weight
+    raised until the separation holds at the nodes and the step's points.
+    """
+
+    def __init__(self, dc, problem: Problem):  # noqa: C901 (one closure per form)
+        import jax
+        import jax.numpy as jnp
+
+        self.dc = dc
+        self.problem = problem
+        self.N = dc.grid.N
+        m, K, dt = problem.m, dc.grid.N + 1, dc.dt
+        self.m = m
+        s = np.sqrt(dt * np.asarray(problem.weights))  # (m,)
+        self.scale = float(np.sqrt(dt * np.mean(problem.weights)))
+        self.scales = s
+        self.weight = 0.0
+        self.seconds = 0.0
+        limits = problem.speed_limits
+        self.limits = limits
+        sep = problem.min_separation
+        self.separation = sep
+        self.mode = "hull" if problem.stay_in_domain else "polar" if limits is not None else "free"
+        lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
+        if self.mode == "hull":
+            self.bounds = [(lo[c], hi[c]) for _ in range(K) for _ in range(m) for c in range(2)]
+        elif self.mode == "polar":
+            top = np.tile(limits * s, K)
+            self.bounds = [(-b, b) for b in top] + [(None, None)] * (K * m)
+        else:
+            self.bounds = None
+        s_j = jnp.asarray(s)
+        P0 = jnp.asarray(problem.P0)
+
+        def to_u(x, xp=jnp):
+            sj = s_j if xp is jnp else s
+            if self.mode == "free":
+                return x.reshape(K, m, 2) / sj[None, :, None]
+            if self.mode == "polar":
+                speed = x[: K * m].reshape(K, m) / sj[None, :]
+                angle = x[K * m:].reshape(K, m)
+                return speed[..., None] * xp.stack([xp.cos(angle), xp.sin(angle)], axis=-1)
+            z = x.reshape(K, m, 2)
+            b, pN = z[:-1], z[-1]
+            first = 2.0 * (b[0] - (P0 if xp is jnp else np.asarray(problem.P0))) / dt
+            inner = (b[1:] - b[:-1]) / dt
+            last = 2.0 * (pN - b[-1]) / dt
+            return xp.concatenate([first[None], inner, last[None]])
+
+        def penalty(u):
+            total = 0.0
+            if self.mode == "hull" and limits is not None:
+                lim2 = jnp.asarray(limits) ** 2
+                total = total + jnp.sum((jnp.maximum(jnp.sum(u**2, axis=-1) - lim2, 0.0)
+                                         / lim2) ** 2)
+            if sep is not None:
+                p, _ = dc.positions_fn(u)
+                q = team_positions(p, u, dt, 4, xp=jnp)
+                s2 = (sep * (1.0 + SEPARATION_MARGIN)) ** 2
+                i, j = np.triu_indices(m, 1)
+                d2 = jnp.sum((q[:, i] - q[:, j]) ** 2, axis=-1)
+                total = total + jnp.sum((jnp.maximum(s2 - d2, 0.0) / s2) ** 2) / 4.0
+            return total
+
+        def fun(x, weight):
+            u = to_u(x)
+            J = dc.cost(u)
+            if self.penalised:
+                J = J + weight * dt * penalty(u)
+            return J
+
+        self._to_u = to_u
+        self._vg = jax.jit(jax.value_and_grad(fun))
+
+    def from_u(self, u: np.ndarray) -> np.ndarray:
+        u = np.asarray(u, dtype=float)
+        pr = self.problem
+        s = self.scales
+        if self.mode == "free":
+            return (u * s[None, :, None]).reshape(-1)
+        if self.mode == "polar":
+            speed = np.minimum(np.linalg.norm(u, axis=-1), self.limits[None, :])
+            angle = np.arctan2(u[..., 1], u[..., 0])
+            return np.concatenate([(speed * s[None, :]).reshape(-1), angle.reshape(-1)])
+        p = self.dc.positions(u)
+        z = np.concatenate([p[:-1] + 0.5 * self.dc.dt * u[:-1], p[-1:]])
+        lo, hi = pr.domain.bounds[:, 0], pr.domain.bounds[:, 1]
+        return np.clip(z, lo, hi).reshape(-1)
+
+    def first_order(self, x: np.ndarray, g: np.ndarray) -> float:
+        """‖projected ∇J_Δ‖ in units of the free variables ``s_j u_j``."""
+        pg = self.projected_gradient(x, g)
+        if self.mode == "hull":
+            K = self.N + 1
+            per = np.broadcast_to((self.dc.dt / self.scales)[None, :, None], (K, self.m, 2))
+            return float(np.linalg.norm(pg * per.reshape(-1)))
+        return float(np.linalg.norm(pg))
+
+    @property
+    def penalised(self) -> bool:
+        hull_speed = self.mode == "hull" and self.limits is not None
+        return hull_speed or self.separation is not None
+
+    def initial_weight(self, J0: float) -> float:
+        return 10.0 * max(abs(J0), 1.0) / self.problem.duration
+
+    def speed_excess(self, x: np.ndarray) -> float:
+        """How far the fastest robot's fastest node exceeds its limit, relative."""
+        if self.limits is None:
+            return 0.0
+        speed = np.linalg.norm(self.to_u(x), axis=-1)  # (K, m)
+        return max(0.0, float(np.max(speed / self.limits[None, :])) - 1.0)
+
+    def separation_excess(self, x: np.ndarray) -> float:
+        """How far the robots come closer than ``min_separation``, relative (0: never)."""
+        if self.separation is None:
+            return 0.0
+        u = self.to_u(x)
+        q = team_positions(self.dc.positions(u), u, self.dc.dt, SEPARATION_SAMPLES)
+        return max(0.0, 1.0 - float(np.min(pair_distances(q))) / self.separation)
+
+    def penalty_excess(self, x: np.ndarray) -> float:
+        hull_speed = self.speed_excess(x) if self.mode == "hull" else 0.0
+        return max(hull_speed, self.separation_excess(x))
+
+
+def objective(dc, problem: Problem) -> _Objective:
+    """The optimiser's objective: one robot's, or a team's."""
+    return _TeamObjective(dc, problem) if problem.m > 1 else _Objective(dc, problem)
+
 
 class _DeadlineError(Exception):
     """The next evaluation would end past the deadline."""
@@ -277,7 +475,7 @@ def _descend(
     pr = obj.problem
     x = obj.from_u(u0)
     fun = _Guarded(obj, deadline, estimate)
-    penalised = obj.mode == "hull" and pr.u_max is not None
+    penalised = obj.penalised
     state = {"k": 0, "last": 0.0}
     message = "stopped by the time limit before its first evaluation"
 
@@ -294,7 +492,7 @@ def _descend(
         with threadpool_limits(1):  # L-BFGS-B's small BLAS calls: threads only contend
             if penalised:
                 J0, _ = fun(x)
-                obj.weight = 10.0 * max(abs(J0), 1.0) / (pr.u_max**4 * pr.duration)
+                obj.weight = obj.initial_weight(J0)
             for _ in range(PENALTY_ROUNDS if penalised else 1):
                 result = minimize(
                     fun,
@@ -308,7 +506,7 @@ def _descend(
                 x, message = result.x, str(result.message)
                 if deadline is not None and time.perf_counter() > deadline:
                     break
-                if obj.speed_excess(x) <= 1e-10:
+                if obj.penalty_excess(x) <= 1e-10:
                     break
                 obj.weight *= 100.0
                 fun.best = None  # a new penalty: earlier values are not comparable
@@ -357,6 +555,8 @@ def _start_controls(
 ) -> list[tuple[str, np.ndarray]]:
     """The starts' velocities at the grid's nodes: the given paths, or the start library."""
     if starts is None:
+        if problem.m > 1:
+            return team_library(problem, t, seed=seed)
         return start_library(problem, t, seed=seed)
     return [(name, np.asarray(path.u(t), dtype=float)) for name, path in starts]
 
@@ -364,6 +564,7 @@ def _start_controls(
 def _diverse(order: np.ndarray, paths: np.ndarray, keep: int, distance: float) -> list[int]:
     """The first ``keep`` of ``order`` whose paths differ (RMS distance > ``distance``)."""
     chosen: list[int] = []
+    paths = paths.reshape(paths.shape[0], paths.shape[1], -1)  # a team's robots side by side
     for i in order:
         if all(np.sqrt(np.mean(np.sum((paths[i] - paths[j]) ** 2, axis=1))) > distance
                for j in chosen):
@@ -452,6 +653,10 @@ def _check_memory(problem: Problem, grid) -> None:
 
 def _resample(u: np.ndarray, t_old: np.ndarray, t_new: np.ndarray) -> np.ndarray:
     """Piecewise-linear ``u`` on a finer grid (the same path, up to the new nodes' freedom)."""
+    if u.ndim == 3:  # a team: each robot's
+        flat = u.reshape(u.shape[0], -1)
+        cols = [np.interp(t_new, t_old, flat[:, j]) for j in range(flat.shape[1])]
+        return np.column_stack(cols).reshape(t_new.size, *u.shape[1:])
     return np.column_stack([np.interp(t_new, t_old, u[:, j]) for j in range(2)])
 
 
@@ -523,7 +728,7 @@ def solve_gradient(
     N = int(steps) if steps is not None else initial_steps(problem)
     grid = make_grid(N)
     dc = DiscreteCost(problem, grid)
-    obj = _Objective(dc, problem)
+    obj = objective(dc, problem)
     _check_memory(problem, grid)
     cands = _start_controls(problem, dc.t, starts, seed)
     cands += [(name, np.asarray(path.u(dc.t), dtype=float)) for name, path in extra_starts or []]
@@ -579,7 +784,7 @@ def solve_gradient(
         t_old = dc.t
         grid = make_grid(2 * grid.N)
         dc = DiscreteCost(problem, grid)
-        obj = _Objective(dc, problem)
+        obj = objective(dc, problem)
         u0 = _resample(levels[-1].descent.u, t_old, dc.t)
         d = _descend(
             obj, best.name, u0, deadline=deadline, say=say, label=f"{grid.N} steps: "
@@ -670,7 +875,7 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
     last = levels[-1]
     d = last.descent
     ev = last.evaluation
-    speed = np.linalg.norm(d.u, axis=1)
+    speed = np.linalg.norm(d.u, axis=-1)  # (K,), a team's (K, m)
     change = (
         abs(last.J_eval - levels[-2].J_eval) / max(abs(last.J_eval), 1e-300)
         if len(levels) > 1
@@ -685,11 +890,14 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
         "refinement_change": change,
         "gradient_norm": d.gnorm,
         "gradient_relative": d.gnorm / max(abs(d.J), 1.0),
-        "u_tf_norm": float(speed[-1]),
+        "u_tf_norm": float(np.max(speed[-1])),
         "max_speed": float(speed.max()),
         "min_eig_Sigma": ev.min_eig_Sigma,
         "steps": last.N,
     }
+    if problem.m > 1:
+        verification["robots"] = problem.m
+        verification["max_speed_per_robot"] = speed.max(axis=0).tolist()
     failures = []
     if not d.converged:
         failures.append(
@@ -705,7 +913,10 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
         )
     if not ev.min_eig_Sigma > 0:
         failures.append("Sigma is not positive definite")
-    check_speed_limit(problem, speed, verification, failures, rtol=1e-9)
+    if problem.m > 1:
+        _check_team(problem, last, speed, verification, failures)
+    else:
+        check_speed_limit(problem, speed, verification, failures, rtol=1e-9)
     if problem.stay_in_domain:
         verification["hull_outside_domain"] = d.hull_excess
         if d.hull_excess > 1e-9 * problem.domain.size:
@@ -740,6 +951,26 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
         },
         wall_time=clock.elapsed,
     )
+
+
+def _check_team(problem: Problem, level: _Level, speed, figures: dict, failures: list) -> None:
+    """A team's speed limits (each robot's) and minimum separation on the returned path."""
+    limits = problem.speed_limits
+    if limits is not None:
+        excess = float(np.max(speed / limits[None, :]) - 1.0)
+        figures["speed_limit_excess"] = excess
+        if excess > 1e-9:
+            j = int(np.argmax(np.max(speed / limits[None, :], axis=0)))
+            failures.append(f"robot {j + 1}'s speed exceeds its u_max = {limits[j]:g}")
+    if problem.min_separation is not None:
+        dmin = least_separation(problem, level.t, level.evaluation.p, level.descent.u)
+        figures["min_separation"] = problem.min_separation
+        figures["least_separation"] = dmin
+        if not dmin >= problem.min_separation * (1.0 - 1e-9):
+            failures.append(
+                f"two robots come {dmin:.6g} apart, closer than min_separation = "
+                f"{problem.min_separation:g}"
+            )
 
 
 def _run(problem: Problem, options: Options) -> Solution:

@@ -25,6 +25,17 @@ Riccati equation (6) (the update is the exact flow of ``Σ̇ = −ΣCᵀR⁻¹C�
 second-order accurate in Δ. ``tr(MΣ)`` is integrated by the trapezoidal rule
 (cost (4)), or taken at tf (cost (5)).
 
+A team of m robots (``docs/model.md``, "A team of m robots"): ``u`` has shape
+``(N + 1, m, 2)``, each robot's path as above, and the reading is the team's
+``m`` readings at once, the exact rank-m flow of ``Σ̇ = −ΣHᵀR⁻¹HΣ``:
+
+.. math::
+    Σ ← Σ − Σ H^T (H Σ H^T + R/Δ)^{-1} H Σ \\quad (H: \\text{rows } C(p_{j,k+½})),
+
+an m×m solve per step (the Woodbury form of ``(Σ⁻¹ + Δ HᵀR⁻¹H)⁻¹``). The control
+cost is ``Σ_j w_j`` times each robot's; a minimum separation is a penalty added
+by the gradient method (:mod:`.gradient`), not part of ``J_Δ``.
+
 Cost per step: the rank-one update is O(n²); the prediction is O(n²) for a
 diagonal A (``Σ ∘ f fᵀ``) and O(n³) for a dense one (two n×n products).
 
@@ -111,14 +122,16 @@ class DiscreteCost:
     Notes
     -----
     :meth:`value_and_grad` takes the controls at the nodes, ``u`` of shape
-    ``(N + 1, 2)``; :meth:`batch_value` takes a stack of them,
-    ``(S, N + 1, 2)``, and costs all at once (``vmap``).
+    ``(N + 1, 2)`` (a team's: ``(N + 1, m, 2)``); :meth:`batch_value` takes a stack
+    of them, ``(S, N + 1, 2)`` (``(S, N + 1, m, 2)``), and costs all at once (``vmap``).
     """
 
     def __init__(self, problem: Problem, grid: Grid):
         self.problem = problem
         self.grid = grid
         pr = problem
+        self.m = pr.m
+        self.team = pr.m > 1
         self.dt = pr.duration / grid.N
         self.t = pr.t0 + self.dt * np.arange(grid.N + 1)
         self.t[-1] = pr.tf
@@ -134,6 +147,9 @@ class DiscreteCost:
             "p0": jnp.asarray(pr.p0),
             "centres": jnp.asarray(pr.basis.centres),
         }
+        if self.team:
+            self._data["r"] = jnp.asarray(pr.R_matrix / self.dt)  # R/Δ, shape (m, m)
+            self._data["w"] = jnp.asarray(pr.weights)
         self._fun = jax.jit(self.cost)
         self._value_and_grad = jax.jit(jax.value_and_grad(self.cost))
         self._batch = jax.jit(jax.vmap(self.cost))
@@ -149,6 +165,11 @@ class DiscreteCost:
         """
         dt = self.dt
         steps = 0.5 * dt * (u[:-1] + u[1:])
+        if self.team:  # u: (N + 1, m, 2)
+            p = xp.asarray(self.problem.p0) + xp.concatenate(
+                [xp.zeros((1, self.m, 2)), xp.cumsum(steps, axis=0)]
+            )
+            return p, p[:-1] + dt * (3.0 * u[:-1] + u[1:]) / 8.0
         p = xp.asarray(self.problem.p0) + xp.concatenate(
             [xp.zeros((1, 2)), xp.cumsum(steps, axis=0)]
         )
@@ -167,8 +188,19 @@ class DiscreteCost:
             return Sigma * (d["f"][:, None] * d["f"][None, :]) + d["Qh"]
         return d["F"] @ Sigma @ d["F"].T + d["Qh"]
 
+    def _team_step(self, Sigma, H):
+        """One Strang step of a team: the m readings at the midpoint (H: (m, n)) at once."""
+        Sigma = self._predict(Sigma)
+        V = Sigma @ H.T  # Σ Hᵀ, (n, m)
+        S = H @ V + self._data["r"]  # H Σ Hᵀ + R/Δ
+        Sigma = Sigma - V @ jnp.linalg.solve(S, V.T)  # Σ − ΣHᵀ (HΣHᵀ + R/Δ)⁻¹ HΣ
+        Sigma = self._predict(0.5 * (Sigma + Sigma.T))
+        return Sigma, jnp.sum(self._data["M"] * Sigma)
+
     def _step(self, Sigma, c):
         """One Strang step: half prediction, the reading at the midpoint, half prediction."""
+        if self.team:
+            return self._team_step(Sigma, c)
         r = self.problem.R / self.dt
         Sigma = self._predict(Sigma)
         v = Sigma @ c  # Σ cᵀ
@@ -185,20 +217,30 @@ class DiscreteCost:
         def block(Sigma, cb):
             return jax.lax.scan(self._step, Sigma, cb, unroll=min(UNROLL, g.block))
 
-        Sigma, tr = jax.lax.scan(block, self._data["Sigma0"], c.reshape(g.blocks, g.block, n))
+        shape = (g.blocks, g.block, self.m, n) if self.team else (g.blocks, g.block, n)
+        Sigma, tr = jax.lax.scan(block, self._data["Sigma0"], c.reshape(shape))
         return tr.reshape(-1), Sigma
 
     def cost(self, u):
-        """``J_Δ(u)`` as a pure JAX function of ``u``, shape (N + 1, 2), to compose."""
+        """``J_Δ(u)`` as a pure JAX function of ``u``, shape (N + 1, 2) (a team's
+        (N + 1, m, 2)), to compose."""
         pr = self.problem
         dt = self.dt
         _, mid = self.positions_fn(u)
         tr, _ = self._traces(self._basis(mid))
-        control = (dt / 6.0) * jnp.sum(
-            jnp.sum(u[:-1] ** 2, axis=1) + jnp.sum(u[:-1] * u[1:], axis=1)
-            + jnp.sum(u[1:] ** 2, axis=1)
-        )
-        control = pr.control_weight * control
+        if self.team:  # Σ_j w_j ∫ ½‖u_j‖² dt, each robot's exact for linear u
+            per_robot = (dt / 6.0) * jnp.sum(
+                jnp.sum(u[:-1] ** 2, axis=-1) + jnp.sum(u[:-1] * u[1:], axis=-1)
+                + jnp.sum(u[1:] ** 2, axis=-1),
+                axis=0,
+            )
+            control = jnp.sum(self._data["w"] * per_robot)
+        else:
+            control = (dt / 6.0) * jnp.sum(
+                jnp.sum(u[:-1] ** 2, axis=1) + jnp.sum(u[:-1] * u[1:], axis=1)
+                + jnp.sum(u[1:] ** 2, axis=1)
+            )
+            control = pr.control_weight * control
         if pr.cost == "running":
             tr0 = jnp.sum(self._data["M"] * self._data["Sigma0"])
             return control + dt * (0.5 * tr0 + jnp.sum(tr[:-1]) + 0.5 * tr[-1])
@@ -212,11 +254,11 @@ class DiscreteCost:
     # ------------------------------------------------------------------ public
 
     def value(self, u: np.ndarray) -> float:
-        """``J_Δ(u)``; ``u`` of shape (N + 1, 2)."""
+        """``J_Δ(u)``; ``u`` of shape (N + 1, 2) or, a team's, (N + 1, m, 2)."""
         return float(self._fun(jnp.asarray(u)))
 
     def value_and_grad(self, u: np.ndarray) -> tuple[float, np.ndarray]:
-        """``J_Δ(u)`` and ``∂J_Δ/∂u``, shape (N + 1, 2)."""
+        """``J_Δ(u)`` and ``∂J_Δ/∂u``, shape (N + 1, 2) (a team's (N + 1, m, 2))."""
         J, g = self._value_and_grad(jnp.asarray(u))
         return float(J), np.asarray(g)
 
@@ -225,7 +267,7 @@ class DiscreteCost:
         return np.asarray(self._batch(jnp.asarray(U)))
 
     def positions(self, u: np.ndarray) -> np.ndarray:
-        """The nodes ``p_k``, shape (N + 1, 2)."""
+        """The nodes ``p_k``, shape (N + 1, 2) (a team's (N + 1, m, 2))."""
         return self.positions_fn(np.asarray(u, dtype=float), xp=np)[0]
 
     def trace(self, u: np.ndarray) -> np.ndarray:

@@ -19,6 +19,14 @@ cheapest few are descended. They carry the ideas of the baseline patrols
 
 Speeds are capped to 95 % of ``u_max``; with ``stay_in_domain`` every point
 aimed at is clipped into the domain.
+
+A team (:func:`team_library`, ``problem.m > 1``) gives each robot its own part of
+the domain: the points that matter (the centres, or where there are fewer
+centres than robots a grid of the domain, weighted by their share of the prior
+uncertainty) are split into m parts, by weighted k-means and by sectors of angle
+round their centroid, and the parts are assigned to the robots nearest them
+(least total distance). Each robot then flies to its part, circles it, tours its
+centres or stays, all robots alike or (seeded) each its own pick.
 """
 
 from __future__ import annotations
@@ -43,25 +51,27 @@ REFERENCE_SPEED = 0.1
 
 
 class _Builder:
-    def __init__(self, problem: Problem, t: np.ndarray):
+    def __init__(self, problem: Problem, t: np.ndarray, p0=None, u_max=None):
+        """Starts of one robot: the problem's, or a team's robot at ``p0`` limited to ``u_max``."""
         pr = problem
         self.pr = pr
         self.t = t - pr.t0
-        self.p0 = np.asarray(pr.p0, dtype=float)
+        self.p0 = np.asarray(pr.p0 if p0 is None else p0, dtype=float)
+        self.u_max = pr.u_max if p0 is None else u_max
         self.lo = pr.domain.bounds[:, 0]
         self.hi = pr.domain.bounds[:, 1]
         self.v_ref = REFERENCE_SPEED * pr.domain.size
-        if pr.u_max is not None:
-            self.v_ref = min(self.v_ref, 0.6 * pr.u_max)
+        if self.u_max is not None:
+            self.v_ref = min(self.v_ref, 0.6 * self.u_max)
         self.starts: list[tuple[str, np.ndarray]] = []
 
     def clip(self, q: np.ndarray) -> np.ndarray:
         return np.clip(q, self.lo, self.hi) if self.pr.stay_in_domain else q
 
     def add(self, name: str, u: np.ndarray) -> None:
-        if self.pr.u_max is not None:
+        if self.u_max is not None:
             speed = np.linalg.norm(u, axis=1, keepdims=True)
-            u = u * np.minimum(1.0, 0.95 * self.pr.u_max / np.maximum(speed, 1e-300))
+            u = u * np.minimum(1.0, 0.95 * self.u_max / np.maximum(speed, 1e-300))
         self.starts.append((name, u))
 
     def flight(self, name: str, q: np.ndarray) -> None:
@@ -72,8 +82,8 @@ class _Builder:
         if d == 0.0:
             return
         T = min(1.5 * d / self.v_ref, 0.4 * self.pr.duration)
-        if self.pr.u_max is not None and 1.5 * d / T > 0.95 * self.pr.u_max:
-            v = 0.95 * self.pr.u_max
+        if self.u_max is not None and 1.5 * d / T > 0.95 * self.u_max:
+            v = 0.95 * self.u_max
             moving = (self.t < d / v).astype(float)
             self.add(name, (v * moving / d)[:, None] * (q - self.p0))
             return
@@ -92,8 +102,8 @@ class _Builder:
             inner = self.hi - self.lo > 2 * r
             c = np.where(inner, np.clip(c, self.lo + r, self.hi - r), np.clip(c, self.lo, self.hi))
         om = 2 * math.pi / period
-        if self.pr.u_max is not None:
-            om = min(om, 0.9 * self.pr.u_max / r)
+        if self.u_max is not None:
+            om = min(om, 0.9 * self.u_max / r)
         self.loop(
             name,
             lambda t: c + r * np.stack([np.cos(om * t), np.sin(om * t)], axis=1),
@@ -107,8 +117,8 @@ class _Builder:
         lengths = np.linalg.norm(edges, axis=1)
         if lengths.sum() == 0.0:
             return
-        if self.pr.u_max is not None:
-            speed = min(speed, 0.95 * self.pr.u_max)
+        if self.u_max is not None:
+            speed = min(speed, 0.95 * self.u_max)
         ends = np.cumsum(lengths) / speed
         lap = ends[-1]
         starts = ends - lengths / speed
@@ -222,3 +232,141 @@ def start_library(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[
         vertices = b.lo + rng.uniform(0.1, 0.9, size=(m, 2)) * (b.hi - b.lo)
         b.polygon(f"random-{k}", vertices, float(rng.uniform(0.3, 2.0)) * b.v_ref)
     return b.starts
+
+
+# --------------------------------------------------------------------------- teams
+
+#: grid points per axis of the domain, for parts when there are fewer centres than robots
+PART_GRID = 24
+#: seeded team starts in which each robot picks its own kind of start
+TEAM_MIXES = 12
+
+
+def _points_that_matter(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Points to split among the robots, with weights: the centres (share ``M_ii Σ0_ii``),
+    or, with fewer centres than robots, a grid weighted by the prior ``C(q) Σ0 C(q)ᵀ``."""
+    pr = problem
+    centres = np.asarray(pr.basis.centres, dtype=float)
+    if len(centres) >= pr.m:
+        share = np.diag(np.asarray(pr.M)) * np.diag(np.asarray(pr.Sigma0))
+        return centres, share
+    grid = pr.domain.grid(PART_GRID).reshape(-1, 2)
+    C = pr.basis.C(grid)
+    return grid, np.einsum("ki,ij,kj->k", C, np.asarray(pr.Sigma0), C)
+
+
+def _kmeans(points: np.ndarray, weights: np.ndarray, k: int, iterations: int = 60) -> np.ndarray:
+    """Labels of a weighted k-means of ``points`` (deterministic: farthest-point seeding
+    from the heaviest point, then Lloyd's iterations)."""
+    w = np.maximum(weights, 1e-300)
+    seeds = [int(np.argmax(w))]
+    for _ in range(1, k):
+        d = np.min(np.linalg.norm(points[:, None] - points[seeds][None], axis=-1), axis=1)
+        seeds.append(int(np.argmax(d * np.sqrt(w))))
+    centroids = points[seeds].copy()
+    labels = np.zeros(len(points), dtype=int)
+    for _ in range(iterations):
+        labels = np.argmin(np.linalg.norm(points[:, None] - centroids[None], axis=-1), axis=1)
+        new = centroids.copy()
+        for j in range(k):
+            mine = labels == j
+            if mine.any():
+                new[j] = np.average(points[mine], axis=0, weights=w[mine])
+        if np.allclose(new, centroids):
+            break
+        centroids = new
+    return labels
+
+
+def _sectors(points: np.ndarray, weights: np.ndarray, k: int) -> np.ndarray:
+    """Labels of ``k`` sectors of angle round the weighted centroid, of about equal weight."""
+    w = np.maximum(weights, 1e-300)
+    c = np.average(points, axis=0, weights=w)
+    angle = np.arctan2(points[:, 1] - c[1], points[:, 0] - c[0])
+    order = np.argsort(angle, kind="stable")
+    cum = np.cumsum(w[order]) / np.sum(w)
+    labels = np.empty(len(points), dtype=int)
+    labels[order] = np.minimum((cum * k - 1e-12).astype(int), k - 1)
+    if len(np.unique(labels)) < k:  # too few points for equal weights: equal counts
+        labels[order] = np.arange(len(points)) * k // len(points)
+    return labels
+
+
+def team_parts(problem: Problem, how: str = "kmeans") -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each robot's part of the domain: (points, weights), robot by robot.
+
+    ``how`` is ``"kmeans"`` or ``"sectors"``; the parts go to the robots by least
+    total distance from their starts to the parts' centroids.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    m = problem.m
+    points, weights = _points_that_matter(problem)
+    labels = _kmeans(points, weights, m) if how == "kmeans" else _sectors(points, weights, m)
+    parts = []
+    for j in range(m):
+        mine = labels == j
+        if not mine.any():  # an empty cluster: the point farthest from the others' parts
+            mine = np.zeros(len(points), dtype=bool)
+            mine[j % len(points)] = True
+        parts.append((points[mine], weights[mine]))
+    centroids = np.array([np.average(q, axis=0, weights=np.maximum(w, 1e-300)) for q, w in parts])
+    P0 = np.asarray(problem.P0)
+    cost = np.linalg.norm(P0[:, None] - centroids[None], axis=-1)
+    robots, which = linear_sum_assignment(cost)
+    return [parts[k] for _, k in sorted(zip(robots, which, strict=True))]
+
+
+def _own_starts(b: _Builder, points: np.ndarray, weights: np.ndarray) -> dict[str, np.ndarray]:
+    """One robot's starts on its part: stay, flights, a circle, a tour."""
+    pr = b.pr
+    w = np.maximum(weights, 1e-300)
+    centroid = np.average(points, axis=0, weights=w)
+    top = points[int(np.argmax(w))]
+    spread = float(np.sqrt(np.average(np.sum((points - centroid) ** 2, axis=1), weights=w)))
+    sigma = float(pr.basis.sigma)
+    zero = np.zeros((b.t.size, 2))
+    kinds: dict[str, np.ndarray] = {"stay": zero}
+    for name, build in (
+        ("flight", lambda: b.flight("flight", centroid)),
+        ("flight-top", lambda: b.flight("flight-top", top)),
+        ("circle", lambda: b.circle("circle", centroid, max(spread, 0.5 * sigma), 3.0)),
+        ("circle-wide", lambda: b.circle("circle-wide", centroid, max(spread, sigma), 6.0)),
+    ):
+        b.starts = []
+        build()
+        kinds[name] = b.starts[0][1] if b.starts else zero
+    if len(points) >= 2 and len(points) <= TWO_OPT_MAX:
+        b.starts = []
+        b.polygon("tour", points[shortest_order(points, b.p0)], b.v_ref)
+        if b.starts:
+            kinds["tour"] = b.starts[0][1]
+    return kinds
+
+
+def team_library(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[str, np.ndarray]]:
+    """Starting velocities of a team on the grid ``t``, shape (N + 1, m, 2) each.
+
+    Every robot is given its own part (:func:`team_parts`, by k-means and by
+    sectors); ``team-<how>-<kind>`` has every robot do ``kind`` on its part,
+    ``team-<how>-mix-k`` (seeded) each robot a kind of its own.
+    """
+    t = np.asarray(t, dtype=float)
+    pr = problem
+    limits = pr.speed_limits
+    P0 = np.asarray(pr.P0)
+    rng = np.random.default_rng(seed)
+    out: list[tuple[str, np.ndarray]] = [("team-stay", np.zeros((t.size, pr.m, 2)))]
+    for how in ("kmeans", "sectors"):
+        own = []
+        for j, (points, weights) in enumerate(team_parts(pr, how)):
+            b = _Builder(pr, t, p0=P0[j], u_max=None if limits is None else float(limits[j]))
+            own.append(_own_starts(b, points, weights))
+        common = [k for k in own[0] if k != "stay" and all(k in o for o in own)]
+        for kind in common:
+            out.append((f"team-{how}-{kind}", np.stack([o[kind] for o in own], axis=1)))
+        for k in range(TEAM_MIXES // 2):
+            picks = [list(o)[int(rng.integers(len(o)))] for o in own]
+            u = np.stack([o[c] for o, c in zip(own, picks, strict=True)], axis=1)
+            out.append((f"team-{how}-mix-{k}", u))
+    return out

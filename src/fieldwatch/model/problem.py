@@ -10,6 +10,11 @@ Cost (weights ``w_u`` = ``control_weight``, ``w_M`` = ``estimation_weight``):
 - ``cost="terminal"``, eq. (5): ``J = tr(M Σ(tf)) + ∫ w_u ½‖u‖² dt``
 
 with ``M = w_M ∫_Q CᵀC dq`` (case C of the paper uses ``w_M = 1/900``).
+
+A team of ``m`` robots (``docs/model.md``, "A team of m robots") is a ``p0`` of
+shape ``(m, 2)``; then ``R`` may be one noise level per robot or an ``m × m``
+covariance, and ``control_weight`` and ``u_max`` one value per robot. A ``p0`` of
+shape ``(2,)`` is one robot (``m = 1``), exactly as before.
 """
 
 from __future__ import annotations
@@ -148,20 +153,26 @@ class Problem:
         Weight dynamics ``ẋ = A x + w``; a scalar means ``A·I``.
     Q : float or array_like, shape (n, n)
         Process-noise intensity, symmetric positive definite.
-    R : float
-        Sensor-noise intensity, ``> 0``.
+    R : float or array_like, shape (m,) or (m, m)
+        Sensor-noise intensity, ``> 0``; for a team, one per robot (a diagonal
+        covariance) or an ``m × m`` SPD covariance (a scalar: the same for each).
     Sigma0 : float or array_like, shape (n, n)
         Initial covariance ``Σ(t0)``, symmetric positive definite.
-    p0 : array_like, shape (2,)
-        Start of the robot, inside the domain.
+    p0 : array_like, shape (2,) or (m, 2)
+        Start of the robot (or of each of ``m`` robots), inside the domain.
     t0, tf : float
         Horizon, ``t0 < tf``.
     cost : {"running", "terminal"}
         Eq. (4) or eq. (5).
     control_weight, estimation_weight : float
-        ``w_u > 0`` on ``½‖u‖²`` and ``w_M > 0`` on ``∫CᵀC`` (so ``M = w_M ∫CᵀC``).
-    u_max : float, optional
-        Speed limit ``‖u‖ ≤ u_max`` (not in the paper; used by the direct solver).
+        ``w_u > 0`` on ``½‖u‖²`` and ``w_M > 0`` on ``∫CᵀC`` (so ``M = w_M ∫CᵀC``);
+        for a team ``control_weight`` may be one ``w_j`` per robot, shape (m,).
+    u_max : float or array_like, shape (m,), optional
+        Speed limit ``‖u‖ ≤ u_max`` (not in the paper; used by the direct solver);
+        for a team one per robot may be given.
+    min_separation : float, optional
+        Least distance between any two robots of a team, on the whole path
+        (not in the paper; the gradient method holds it). No effect for one robot.
     stay_in_domain : bool
         Keep the robot inside the domain (not in the paper).
     name : str
@@ -205,6 +216,7 @@ class Problem:
     u_max: float | None = None
     stay_in_domain: bool = False
     name: str = "unnamed"
+    min_separation: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.domain, Domain):
@@ -216,31 +228,39 @@ class Problem:
                 "basis", f"must be a fieldwatch.RBFBasis; got {type(self.basis).__name__}"
             )
         n = self.basis.n
+        p0 = _starts(self.p0)
+        m = 1 if p0.ndim == 1 else p0.shape[0]
         fields: dict[str, Any] = {
             "A": _readonly(as_matrix(self.A, n, "A")),
             "Q": _readonly(as_matrix(self.Q, n, "Q", spd=True)),
-            "R": as_float(self.R, "R", positive=True),
+            "R": _noise(self.R, m),
             "Sigma0": _readonly(as_matrix(self.Sigma0, n, "Sigma0", spd=True)),
-            "p0": _readonly(as_vector(self.p0, 2, "p0")),
+            "p0": _readonly(p0),
             "t0": as_float(self.t0, "t0"),
             "tf": as_float(self.tf, "tf"),
-            "control_weight": as_float(self.control_weight, "control_weight", positive=True),
+            "control_weight": _per_robot(self.control_weight, m, "control_weight"),
             "estimation_weight": as_float(
                 self.estimation_weight, "estimation_weight", positive=True
             ),
         }
         if not fields["tf"] > fields["t0"]:
             raise invalid("tf", f"must be > t0 = {fields['t0']}; got {fields['tf']}")
-        if not self.domain.contains(fields["p0"]):
-            raise invalid(
-                "p0",
-                f"must lie inside the domain x in {list(self.domain.x)}, "
-                f"y in {list(self.domain.y)}; got {fields['p0'].tolist()}",
-            )
+        for j, q in enumerate(fields["p0"].reshape(m, 2)):
+            if not self.domain.contains(q):
+                got = f"robot {j + 1} starts at" if m > 1 else "got"
+                raise invalid(
+                    "p0",
+                    f"must lie inside the domain x in {list(self.domain.x)}, "
+                    f"y in {list(self.domain.y)}; {got} {q.tolist()}",
+                )
         if self.cost not in COST_KINDS:
             raise invalid("cost", f"must be one of {list(COST_KINDS)}; got {self.cost!r}")
         if self.u_max is not None:
-            fields["u_max"] = as_float(self.u_max, "u_max", positive=True)
+            fields["u_max"] = _per_robot(self.u_max, m, "u_max")
+        if self.min_separation is not None:
+            fields["min_separation"] = _separation(
+                self.min_separation, fields["p0"].reshape(m, 2)
+            )
         if not isinstance(self.stay_in_domain, (bool, np.bool_)):
             raise invalid("stay_in_domain", f"must be true or false; got {self.stay_in_domain!r}")
         if not isinstance(self.name, str) or not self.name:
@@ -267,6 +287,39 @@ class Problem:
         """Number of basis functions (dimension of the weights x)."""
         return self.basis.n
 
+    @property
+    def m(self) -> int:
+        """Number of robots (1 for a ``p0`` of shape (2,))."""
+        return 1 if self.p0.ndim == 1 else int(self.p0.shape[0])
+
+    @property
+    def P0(self) -> np.ndarray:
+        """Starts of the robots, shape (m, 2) (for one robot, ``p0`` as a row)."""
+        return self.p0.reshape(self.m, 2)
+
+    @property
+    def R_matrix(self) -> np.ndarray:
+        """The sensors' noise covariance, shape (m, m) (``R·I`` for a scalar ``R``)."""
+        R = np.asarray(self.R, dtype=float)
+        return R * np.eye(self.m) if R.ndim == 0 else R
+
+    @cached_property
+    def R_inv(self) -> np.ndarray:
+        """``R⁻¹``, shape (m, m): the weight of the readings in ``Σ Hᵀ R⁻¹ H Σ``."""
+        return _readonly(np.linalg.inv(self.R_matrix))
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Control weights ``w_j`` of the robots, shape (m,)."""
+        return np.broadcast_to(np.asarray(self.control_weight, dtype=float), (self.m,))
+
+    @property
+    def speed_limits(self) -> np.ndarray | None:
+        """Speed limits of the robots, shape (m,), or None without a limit."""
+        if self.u_max is None:
+            return None
+        return np.broadcast_to(np.asarray(self.u_max, dtype=float), (self.m,))
+
     @cached_property
     def gram(self) -> np.ndarray:
         """``∫_Q CᵀC dq`` (closed form), without the estimation weight, shape (n, n)."""
@@ -284,18 +337,85 @@ class Problem:
 
     @property
     def has_constraints(self) -> bool:
-        """Whether the problem adds a speed limit or the domain constraint."""
-        return self.u_max is not None or bool(self.stay_in_domain)
+        """Whether the problem adds a speed limit, the domain constraint or a separation."""
+        separated = self.min_separation is not None and self.m > 1
+        return self.u_max is not None or bool(self.stay_in_domain) or separated
 
     def C(self, p: np.ndarray) -> np.ndarray:
         """Basis row at ``p``, shape (..., 2) -> (..., n)."""
         return self.basis.C(p)
+
+    def H(self, P: np.ndarray) -> np.ndarray:
+        """The team's measurement matrix: rows ``C(p_j)``, shape (..., m, 2) -> (..., m, n)."""
+        return self.basis.C(P)
 
     def replace(self, **changes: Any) -> Problem:
         """A copy with some parameters changed (validated anew)."""
         kwargs = {name: getattr(self, name) for name in self.__dataclass_fields__}
         kwargs.update(changes)
         return Problem(**kwargs)
+
+
+def _starts(value: Any) -> np.ndarray:
+    """``p0``: shape (2,) for one robot, (m, 2) with m >= 2 for a team."""
+    a = as_array(value, "p0")
+    if a.ndim <= 1:
+        return as_vector(a, 2, "p0")
+    if a.shape == (1, 2):
+        raise invalid(
+            "p0", f"must have shape (2,); got shape (1, 2): one robot's p0 is [x, y], "
+            f"not {a.tolist()} (a team of m robots has m >= 2 rows)"
+        )
+    if a.ndim == 2 and a.shape[1] == 2:
+        return a
+    raise invalid(
+        "p0", f"must have shape (2,) or (m, 2) (one [x, y] per robot); got shape {a.shape}"
+    )
+
+
+def _per_robot(value: Any, m: int, param: str) -> Any:
+    """A positive number, or (a team) one per robot: a float or a read-only array (m,)."""
+    if _is_number(value) or m == 1:
+        return as_float(value, param, positive=True)
+    a = as_array(value, param)
+    if a.shape != (m,):
+        raise invalid(
+            param, f"must be a number or one per robot, shape ({m},); got shape {a.shape}"
+        )
+    if not np.all(a > 0):
+        raise invalid(param, f"must be > 0 for every robot; got {a.tolist()}")
+    return _readonly(a)
+
+
+def _noise(value: Any, m: int) -> Any:
+    """``R``: a float, or (a team) one level per robot (a diagonal) or an SPD (m, m) matrix."""
+    if _is_number(value) or m == 1:
+        return _per_robot(value, m, "R")
+    a = as_array(value, "R")
+    if a.shape == (m,):
+        return _readonly(np.diag(_per_robot(a, m, "R")))
+    if a.shape == (m, m):
+        return _readonly(as_matrix(a, m, "R", spd=True))
+    raise invalid(
+        "R", f"must be a number, one per robot (shape ({m},)) or an ({m}, {m}) covariance; "
+        f"got shape {a.shape}"
+    )
+
+
+def _separation(value: Any, P0: np.ndarray) -> float:
+    """``min_separation`` > 0, met by the starts."""
+    s = as_float(value, "min_separation", positive=True)
+    m = P0.shape[0]
+    for i in range(m):
+        for j in range(i + 1, m):
+            d = float(np.linalg.norm(P0[i] - P0[j]))
+            if d < s:
+                raise invalid(
+                    "min_separation",
+                    f"= {s:g} is not met at the start: robots {i + 1} and {j + 1} start "
+                    f"{d:.6g} apart ({P0[i].tolist()}, {P0[j].tolist()})",
+                )
+    return s
 
 
 def _log10(x: float) -> float:
@@ -320,6 +440,7 @@ def _check_representable(pr: Problem) -> None:
         ("control_weight", pr.control_weight),
         ("estimation_weight", pr.estimation_weight),
         ("u_max", pr.u_max),
+        ("min_separation", pr.min_separation),
         ("domain.x", pr.domain.x),
         ("domain.y", pr.domain.y),
         ("basis.centres", pr.basis.centres),
@@ -332,11 +453,12 @@ def _check_representable(pr: Problem) -> None:
             if top > LIMIT:
                 raise invalid(param, f"is too large: |{param}| = {top:.3g} exceeds {LIMIT:g}")
     small = [
-        ("R", pr.R),
+        ("R", _smallest(pr.R)),
         ("basis.K", pr.basis.K),
-        ("control_weight", pr.control_weight),
+        ("control_weight", _smallest(pr.control_weight)),
         ("estimation_weight", pr.estimation_weight),
-        ("u_max", pr.u_max),
+        ("u_max", None if pr.u_max is None else _smallest(pr.u_max)),
+        ("min_separation", pr.min_separation),
         ("Q", float(np.max(np.abs(pr.Q)))),
         ("Sigma0", float(np.max(np.abs(pr.Sigma0)))),
     ]
@@ -372,12 +494,13 @@ def _check_representable(pr: Problem) -> None:
             f"makes the covariance scale max(|Sigma0|, |Q| T) = {S:.3g} exceed {LIMIT:g} "
             f"(T = min(tf - t0, 1/decay rate of A))",
         )
-    logs = {"basis.K": 2 * _log10(pr.basis.K), "R": -_log10(pr.R), "Sigma0|Q": _log10(S)}
+    R_low = pr.R if pr.m == 1 else float(np.linalg.eigvalsh(pr.R_matrix)[0])
+    logs = {"basis.K": 2 * _log10(pr.basis.K), "R": -_log10(R_low), "Sigma0|Q": _log10(S)}
     if sum(logs.values()) > math.log10(LIMIT):
         raise invalid(
             _largest(logs, pr),
             f"makes the sensor's rate K^2 S / R = {_pow10(sum(logs.values()))} exceed {LIMIT:g} "
-            f"(K = {pr.basis.K:.3g}, R = {pr.R:.3g}, covariance scale S = {S:.3g})",
+            f"(K = {pr.basis.K:.3g}, R = {R_low:.3g}, covariance scale S = {S:.3g})",
         )
     trace_gram = float(np.trace(pr.basis.gram(pr.domain)))
     logs = {
@@ -392,6 +515,12 @@ def _check_representable(pr: Problem) -> None:
             f"makes the cost's scale (tf - t0) w_M tr(int C^T C) S = {_pow10(sum(logs.values()))} "
             f"exceed {LIMIT:g}",
         )
+
+
+def _smallest(value: Any) -> float:
+    """A number, or the smallest entry of an array (the diagonal of a matrix)."""
+    a = np.asarray(value, dtype=float)
+    return float(np.min(np.diag(a))) if a.ndim == 2 else float(np.min(a))
 
 
 def _largest(logs: dict[str, float], pr: Problem) -> str:

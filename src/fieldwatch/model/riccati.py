@@ -9,6 +9,11 @@ the Riccati equation (6) with ``G = Σ Cᵀ R⁻¹`` (Remark 1),
 together with the running integral of ``tr(MΣ)``, and returns the cost (4) or
 (5) with its parts.
 
+A team of m robots (``docs/model.md``, "A team of m robots") has the rank-m
+sensor term ``Σ Hᵀ R⁻¹ H Σ`` in place of ``ΣCᵀR⁻¹CΣ``, with ``H`` the rows
+``C(p_j)`` (:func:`riccati_rhs_team`), and the control cost summed over the
+robots with their weights; the same integrator runs.
+
 Numerics: the state is the upper triangle of Σ plus the cost integral; the
 integrator is Radau IIA (order 5, L-stable: the equation is stiff when the
 sensor is strong, case C has K = 30) with the analytic Jacobian, at
@@ -66,6 +71,41 @@ def riccati_jacobian(Sigma: np.ndarray, C: np.ndarray, A: np.ndarray, R: float) 
     return selection(n) @ (np.kron(F, eye) + np.kron(eye, F)) @ duplication(n)
 
 
+def riccati_rhs_team(
+    Sigma: np.ndarray, H: np.ndarray, A: np.ndarray, Q: np.ndarray, R_inv: np.ndarray
+) -> np.ndarray:
+    """Right-hand side of the Riccati equation (6) for a team of m robots.
+
+    Parameters
+    ----------
+    Sigma : ndarray, shape (..., n, n)
+    H : ndarray, shape (..., m, n)
+        The rows ``C(p_j)`` of the robots.
+    A, Q : ndarray, shape (n, n)
+    R_inv : ndarray, shape (m, m)
+        Inverse of the sensors' noise covariance.
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        ``AΣ + ΣAᵀ − ΣHᵀR⁻¹HΣ + Q`` (the sensor term has rank m).
+    """
+    SH = np.einsum("...ij,...kj->...ik", Sigma, H)  # Σ Hᵀ, shape (..., n, m)
+    AS = A @ Sigma
+    update = SH @ R_inv @ np.swapaxes(SH, -1, -2)  # Σ Hᵀ R⁻¹ H Σ
+    return AS + np.swapaxes(AS, -1, -2) - update + Q
+
+
+def riccati_jacobian_team(
+    Sigma: np.ndarray, H: np.ndarray, A: np.ndarray, R_inv: np.ndarray
+) -> np.ndarray:
+    """:func:`riccati_jacobian` for a team: ``F = A − Σ Hᵀ R⁻¹ H``."""
+    n = A.shape[0]
+    F = A - (Sigma @ H.T) @ R_inv @ H
+    eye = np.eye(n)
+    return selection(n) @ (np.kron(F, eye) + np.kron(eye, F)) @ duplication(n)
+
+
 @dataclass(frozen=True, eq=False)
 class Evaluation:
     """Cost of a trajectory and the covariance along it.
@@ -81,7 +121,7 @@ class Evaluation:
     terminal_cost : float
         ``tr(MΣ(tf))`` for the terminal cost (5); 0 for the running cost (4).
     t : ndarray, shape (N,)
-    p, u : ndarray, shape (N, 2)
+    p, u : ndarray, shape (N, 2), or (N, m, 2) for a team
     Sigma : ndarray, shape (N, n, n)
     trace_MSigma : ndarray, shape (N,)
         ``tr(MΣ(t))`` with the weighted M.
@@ -135,8 +175,9 @@ def evaluate(
         A :class:`~fieldwatch.model.trajectory.Trajectory`, or sample times ``t`` (then
         ``p`` and optionally ``u`` are the samples; see
         :mod:`fieldwatch.model.trajectory` for how ``u`` is obtained from ``p``).
-    p : array_like, shape (N, 2), optional
-    u : array_like, shape (N, 2), optional
+    p : array_like, shape (N, 2) or (N, m, 2), optional
+        A team's samples carry a robot axis (``m = problem.m``).
+    u : array_like, shape (N, 2) or (N, m, 2), optional
     t_eval : array_like, optional
         Output times; default the path's knots.
     rtol, atol : float
@@ -187,19 +228,33 @@ def evaluate(
     A, Q, R, M = problem.A, problem.Q, problem.R, problem.M
     w = trace_weights(M)
     reached = [problem.t0]  # the latest time integrated, for a time-limit message
+    if problem.m > 1:  # a team: the rank-m sensor term Σ Hᵀ R⁻¹ H Σ
+        R_inv = problem.R_inv
+
+        def sensor_rhs(Sigma, t):
+            return riccati_rhs_team(Sigma, problem.H(path.p(t)), A, Q, R_inv)
+
+        def sensor_jac(Sigma, t):
+            return riccati_jacobian_team(Sigma, problem.H(path.p(t)), A, R_inv)
+    else:
+
+        def sensor_rhs(Sigma, t):
+            return riccati_rhs(Sigma, problem.C(path.p(t)), A, Q, R)
+
+        def sensor_jac(Sigma, t):
+            return riccati_jacobian(Sigma, problem.C(path.p(t)), A, R)
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         reached[0] = max(reached[0], t)
         Sigma = unpack(y[:m], n)
-        C = problem.C(path.p(t))
         dy = np.empty(m + 1)
-        dy[:m] = pack(riccati_rhs(Sigma, C, A, Q, R))
+        dy[:m] = pack(sensor_rhs(Sigma, t))
         dy[m] = w @ y[:m]
         return dy
 
     def jac(t: float, y: np.ndarray) -> np.ndarray:
         J = np.zeros((m + 1, m + 1))
-        J[:m, :m] = riccati_jacobian(unpack(y[:m], n), problem.C(path.p(t)), A, R)
+        J[:m, :m] = sensor_jac(unpack(y[:m], n), t)
         J[m, :m] = w
         return J
 
@@ -327,7 +382,7 @@ def cost_parts(
     """Control, estimation and terminal cost of (4)/(5), checked finite.
 
     ``integral`` is ``∫ tr(MΣ) dt`` and ``trace_tf`` is ``tr(MΣ(tf))``; the
-    control cost is ``w_u ∫ ½‖u‖² dt`` of ``path``.
+    control cost is ``w_u ∫ ½‖u‖² dt`` of ``path`` (a team's: ``Σ_j w_j ∫ ½‖u_j‖² dt``).
 
     Raises
     ------
@@ -335,7 +390,10 @@ def cost_parts(
         Their sum overflowed.
     """
     running = problem.cost == "running"
-    control = problem.control_weight * path.control_energy()
+    if problem.m > 1:
+        control = float(problem.weights @ path.control_energies())
+    else:
+        control = problem.control_weight * path.control_energy()
     estimation = float(integral) if running else 0.0
     terminal = 0.0 if running else float(trace_tf)
     if not np.isfinite(control + estimation + terminal):
@@ -378,7 +436,13 @@ def _check_t_eval(problem: Problem, t_eval: Any, start_tol: float) -> np.ndarray
 
 
 def _check_span(problem: Problem, path: Trajectory, start_tol: float) -> None:
-    """The trajectory must run from t0 to tf and start at p0."""
+    """The trajectory must run from t0 to tf and start at p0 (one path per robot)."""
+    if path.m != problem.m:
+        raise invalid(
+            "trajectory",
+            f"must have one path per robot ({problem.m} robots, p0 of shape "
+            f"{problem.p0.shape}); it has {path.m}",
+        )
     tscale = start_tol * max(problem.duration, 1.0)
     if abs(path.t0 - problem.t0) > tscale or abs(path.tf - problem.tf) > tscale:
         raise invalid(

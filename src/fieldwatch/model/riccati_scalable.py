@@ -47,6 +47,9 @@ Why this and not the alternatives:
   stiff sensor term varying in time it lost accuracy, 1e-7 at rtol 1e-11,
   and was slower.)
 
+A team (``problem.m > 1``) has the rank-m term ``ΣHᵀR⁻¹HΣ`` (H: the rows
+``C(p_j)``) in place of the rank-one one, O(n² m) per right-hand side.
+
 Σ is symmetric to rounding in the integrator (every stage is symmetric; BLAS
 sums do not keep it bitwise) and symmetrised at the output times, where its
 positive definiteness is checked, and ``deadline`` (a :func:`time.perf_counter` value) is
@@ -151,6 +154,8 @@ def evaluate_scalable(
     norm_A = float(np.max(np.abs(a_diag))) if diagonal_A else float(np.linalg.norm(A, 2))
     t0, tf = problem.t0, problem.tf
     rho_max = [0.0]  # largest stiffness bound seen
+    team = problem.m > 1  # a team of m robots: H = rows C(p_j), the sensor term has rank m
+    R_inv = problem.R_inv if team else None
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         if deadline is not None and time.perf_counter() > deadline:
@@ -160,15 +165,21 @@ def evaluate_scalable(
             )
         Sigma = y[:nn].reshape(n, n)
         C = problem.C(path.p(t))
-        SC = Sigma @ C  # Σ Cᵀ
         AS = a_diag[:, None] * Sigma if diagonal_A else A @ Sigma
         dy = np.empty(nn + 1)
         dS = dy[:nn].reshape(n, n)
         np.add(AS, AS.T, out=dS)  # AΣ + ΣAᵀ, exactly symmetric
-        dS -= np.multiply.outer(SC, SC / R)  # − ΣCᵀ R⁻¹ CΣ (rank one)
+        if team:  # C is H, shape (m, n): − ΣHᵀ R⁻¹ HΣ (rank m)
+            SH = Sigma @ C.T
+            G = SH @ R_inv
+            dS -= G @ SH.T
+            rho = 2.0 * (norm_A + float(np.trace(C @ G)))  # tr(HΣHᵀR⁻¹) bounds its norm
+        else:
+            SC = Sigma @ C  # Σ Cᵀ
+            dS -= np.multiply.outer(SC, SC / R)  # − ΣCᵀ R⁻¹ CΣ (rank one)
+            rho = 2.0 * (norm_A + float(C @ SC) / R)
         dS += Q
         dy[nn] = np.vdot(M, Sigma)  # tr(MΣ), M and Σ symmetric
-        rho = 2.0 * (norm_A + float(C @ SC) / R)
         if rho > rho_max[0]:
             rho_max[0] = rho
         return dy

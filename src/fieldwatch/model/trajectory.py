@@ -15,6 +15,11 @@ How ``u`` is obtained from samples:
 
 Either way ``u`` is ``ṗ`` exactly, so the control energy ``∫ ½‖u‖² dt`` is
 integrated exactly (Gauss–Legendre of sufficient order on each piece).
+
+A team of ``m`` robots (``docs/model.md``, "A team of m robots") is one
+:class:`Trajectory` with ``m > 1``: samples ``p, u`` of shape ``(N, m, 2)``, and
+``p(t)``, ``u(t)`` of shape ``(..., m, 2)``; each robot's path is built as above,
+and :meth:`Trajectory.control_energies` gives each robot's energy.
 """
 
 from __future__ import annotations
@@ -41,6 +46,9 @@ class Trajectory:
     knots : ndarray, shape (N,)
         Sample times (for paths from samples) or a fine grid (for callables);
         the evaluator reports Σ at these times by default.
+    m : int
+        Number of robots; for ``m > 1`` positions and controls carry a robot
+        axis, shape (..., m, 2).
     """
 
     t0: float
@@ -49,14 +57,35 @@ class Trajectory:
     _p: Callable[[np.ndarray], np.ndarray]
     _u: Callable[[np.ndarray], np.ndarray]
     _energy: Callable[[], float]
+    m: int = 1
+    _energies: Callable[[], np.ndarray] | None = None
 
     def p(self, t: np.ndarray | float) -> np.ndarray:
-        """Position, shape (...,) -> (..., 2)."""
+        """Position, shape (...,) -> (..., 2), or (..., m, 2) for a team."""
         return self._p(np.asarray(t, dtype=float))
 
     def u(self, t: np.ndarray | float) -> np.ndarray:
-        """Control ``u = ṗ``, shape (...,) -> (..., 2)."""
+        """Control ``u = ṗ``, shape (...,) -> (..., 2), or (..., m, 2) for a team."""
         return self._u(np.asarray(t, dtype=float))
+
+    def control_energies(self) -> np.ndarray:
+        """Each robot's ``∫ ½‖u_j‖² dt`` (unweighted), shape (m,).
+
+        Raises
+        ------
+        NonFiniteError
+            An integral overflows.
+        """
+        if self._energies is None:
+            return np.array([self.control_energy()])
+        with np.errstate(over="ignore", invalid="ignore"):
+            energies = np.asarray(self._energies(), dtype=float)
+        if not np.all(np.isfinite(energies)):
+            raise NonFiniteError(
+                f"the control energies ∫ ½‖u_j‖² dt of the team overflow ({energies.tolist()}): "
+                f"positions or speeds too large for float arithmetic"
+            )
+        return energies
 
     def control_energy(self) -> float:
         """``∫_{t0}^{tf} ½‖u‖² dt`` (unweighted).
@@ -87,6 +116,18 @@ def check_times(t: np.ndarray, param: str = "t") -> None:
         )
 
 
+def _ppoly_energies(pp: PPoly) -> np.ndarray:
+    """Exact ``∫ ½‖ṗ_j‖² dt`` of each robot for a piecewise polynomial with values (m, 2)."""
+    dp = pp.derivative()
+    g = dp.c.shape[0]
+    xg, wg = np.polynomial.legendre.leggauss(g)
+    a, b = pp.x[:-1], pp.x[1:]
+    half = 0.5 * (b - a)
+    tq = (0.5 * (a + b))[:, None] + half[:, None] * xg  # (pieces, g)
+    v2 = np.sum(dp(tq) ** 2, axis=-1)  # (pieces, g, m)
+    return 0.5 * np.einsum("pg,pgm->m", half[:, None] * wg, v2)
+
+
 def _ppoly_energy(pp: PPoly) -> float:
     """Exact ``∫ ½‖ṗ‖² dt`` for a piecewise polynomial ``p`` with values in R²."""
     dp = pp.derivative()
@@ -107,21 +148,24 @@ def path_from_samples(t, p, u=None) -> Trajectory:
     ----------
     t : array_like, shape (N,)
         Strictly increasing times; the path lives on ``[t[0], t[-1]]``.
-    p : array_like, shape (N, 2)
-        Positions.
-    u : array_like, shape (N, 2), optional
+    p : array_like, shape (N, 2) or (N, m, 2)
+        Positions (of ``m`` robots: a team's trajectory, ``m > 1``).
+    u : array_like, shape (N, 2) or (N, m, 2), optional
         Velocities at the samples. Without them ``u`` is the derivative of the
         not-a-knot cubic spline through ``p`` (see the module docstring).
     """
     t = as_array(t, "t")
     check_times(t)
     p = as_array(p, "p")
-    if p.shape != (t.size, 2):
+    team = p.ndim == 3 and p.shape[0] == t.size and p.shape[1] > 1 and p.shape[2] == 2
+    shape = p.shape[1:] if team else (2,)
+    if not team and p.shape != (t.size, 2):
         raise invalid("p", f"must have shape ({t.size}, 2) to match t; got shape {p.shape}")
     if u is not None:
         u = as_array(u, "u")
-        if u.shape != (t.size, 2):
-            raise invalid("u", f"must have shape ({t.size}, 2) to match t; got shape {u.shape}")
+        if u.shape != (t.size, *shape):
+            want = ", ".join(str(k) for k in (t.size, *shape))
+            raise invalid("u", f"must have shape ({want}) to match t; got shape {u.shape}")
     for name, a in (("t", t), ("p", p), ("u", u)):  # the model's range (Problem's LIMIT)
         if a is not None and float(np.max(np.abs(a))) > LIMIT:
             raise invalid(
@@ -145,6 +189,17 @@ def path_from_samples(t, p, u=None) -> Trajectory:
     velocity = spline.derivative()
     knots = t.copy()
     knots.setflags(write=False)
+    if team:
+        return Trajectory(
+            t0=float(t[0]),
+            tf=float(t[-1]),
+            knots=knots,
+            _p=spline,
+            _u=velocity,
+            _energy=lambda: float(np.sum(_ppoly_energies(spline))),
+            m=int(p.shape[1]),
+            _energies=lambda: _ppoly_energies(spline),
+        )
     return Trajectory(
         t0=float(t[0]),
         tf=float(t[-1]),
@@ -158,7 +213,7 @@ def path_from_samples(t, p, u=None) -> Trajectory:
 def _linear(t: np.ndarray, p: np.ndarray) -> PPoly:
     """Straight segment through two samples, as a PPoly."""
     slope = (p[1] - p[0]) / (t[1] - t[0])
-    return PPoly(np.stack([slope, p[0]])[:, None, :], t)
+    return PPoly(np.stack([slope, p[0]])[:, None, ...], t)
 
 
 def path_from_callables(
