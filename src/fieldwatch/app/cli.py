@@ -388,8 +388,17 @@ def solve_summary(name: str, solution, run_dir) -> list[str]:
         if _number(v.get(key)):
             lines.append(f"    {label:28s} {_figure(v[key], fmt)}")
     lines.extend(periodic_lines(solution.diagnostics))
-    speed = float(np.max(np.linalg.norm(solution.u, axis=1)))
-    lines.append(f"  ends at {_point(solution.p[-1])}; fastest speed {speed:.4g}")
+    speed = float(np.max(np.linalg.norm(solution.u, axis=-1)))
+    if solution.p.ndim == 3:  # a team: where each robot ends
+        ends = ", ".join(_point(q) for q in solution.p[-1])
+        lines.append(f"  {solution.p.shape[1]} robots end at {ends}; fastest speed {speed:.4g}")
+        if _number(v.get("least_separation")):
+            lines.append(
+                f"  robots at least {v['least_separation']:.6g} apart "
+                f"(min_separation {v['min_separation']:g})"
+            )
+    else:
+        lines.append(f"  ends at {_point(solution.p[-1])}; fastest speed {speed:.4g}")
     lines.append(f"  wall time {solution.wall_time:.1f} s; files in {run_dir}")
     return lines
 

@@ -124,11 +124,35 @@ def _short(cell: str, limit: int = 40) -> str:
     )
 
 
+def _team_size(path) -> int:
+    """Robots in a trajectory file: m for a header with ``x1, y1, …, xm, ym``, else 1."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            for row in csv.reader(fh):
+                if any(cell.strip() for cell in row):
+                    header = {h.strip() for h in row}
+                    break
+            else:
+                return 1
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return 1  # read_columns words the error
+    if "x" in header or "x1" not in header:
+        return 1
+    m = 1
+    while f"x{m + 1}" in header or f"y{m + 1}" in header:
+        m += 1
+    return m
+
+
 def read_trajectory_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Samples from a CSV file with header ``t,x,y`` (and optionally ``ux,uy``).
 
     Other columns (``trace_MSigma`` in a solver's ``trajectory.csv``) are
     ignored. Returns ``t`` (N,), ``p`` (N, 2) and ``u`` (N, 2) or None.
+
+    A team of m robots has the header ``t,x1,y1,…,xm,ym`` (and optionally
+    ``ux1,uy1,…,uxm,uym``, all together), as a team's ``trajectory.csv``; then
+    ``p`` and ``u`` have shape (N, m, 2).
 
     Raises
     ------
@@ -139,7 +163,13 @@ def read_trajectory_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None
         :func:`fieldwatch.app.csv_io.read_columns`).
     """
     name = str(path)
-    cols = read_columns(path, "trajectory", ("t", "x", "y"), together=("ux", "uy"))
+    m = _team_size(path)
+    if m > 1:
+        pos = [f"{c}{j}" for j in range(1, m + 1) for c in ("x", "y")]
+        vel = [f"{c}{j}" for j in range(1, m + 1) for c in ("ux", "uy")]
+        cols = read_columns(path, "trajectory", ("t", *pos), together=vel)
+    else:
+        cols = read_columns(path, "trajectory", ("t", "x", "y"), together=("ux", "uy"))
     t = cols["t"]
     if t.size < 2:
         raise invalid("trajectory", f"{name!r} needs at least 2 rows; it has {t.size}")
@@ -147,6 +177,10 @@ def read_trajectory_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None
         check_times(t)
     except InputError as exc:
         raise invalid("trajectory", f"{name!r}: column t {exc.detail}") from None
+    if m > 1:
+        p = np.column_stack([cols[c] for c in pos]).reshape(t.size, m, 2)
+        u = np.column_stack([cols[c] for c in vel]).reshape(t.size, m, 2) if "ux1" in cols else None
+        return t, p, u
     p = np.column_stack([cols["x"], cols["y"]])
     u = np.column_stack([cols["ux"], cols["uy"]]) if "ux" in cols else None
     return t, p, u

@@ -22,7 +22,7 @@ from scipy.interpolate import CubicHermiteSpline
 from ..errors import InputError, invalid
 from ..methods.result import Solution, load_solution
 from ..model.problem import Problem, as_array
-from ..model.riccati import evaluate, riccati_rhs
+from ..model.riccati import evaluate, riccati_rhs, riccati_rhs_team
 from ..model.trajectory import Trajectory, path_from_samples
 from .scenario import Scenario, load_scenario
 
@@ -54,12 +54,14 @@ class Run:
                 param="run_dir",
             )
         N = sol.t.size
-        for name, shape in (("p", (N, 2)), ("u", (N, 2)), ("Sigma", (N, n, n))):
+        m = self.scenario.problem.m
+        robot = (N, 2) if m == 1 else (N, m, 2)  # a team: one path per robot
+        for name, shape in (("p", robot), ("u", robot), ("Sigma", (N, n, n))):
             actual = getattr(sol, name).shape
             if actual != shape:
                 raise InputError(
                     f"{where}: {name} has shape {actual}; expected {shape} for the "
-                    f"scenario {self.scenario.name!r} (n = {n})",
+                    f"scenario {self.scenario.name!r} (n = {n}, {m} robot{'s' * (m > 1)})",
                     param="run_dir",
                 )
 
@@ -77,15 +79,23 @@ class Run:
         sol = self.solution
         return path_from_samples(sol.t, sol.p, sol.u)
 
+    @property
+    def robots(self) -> int:
+        """Number of robots (1, or a team's m)."""
+        return self.problem.m
+
     def position(self, times: Any) -> np.ndarray:
-        """Robot position at ``times``, shape (k,) -> (k, 2)."""
+        """Robot position at ``times``, shape (k,) -> (k, 2) (a team's: (k, m, 2))."""
         return self.path.p(np.asarray(times, dtype=float))
 
     @cached_property
     def _Sigma_spline(self) -> CubicHermiteSpline:
         sol, pr = self.solution, self.problem
-        # slopes Σ̇ = AΣ + ΣAᵀ − ΣCᵀR⁻¹CΣ + Q at the samples, eq. (6)
-        dSigma = riccati_rhs(sol.Sigma, pr.C(sol.p), pr.A, pr.Q, pr.R)
+        # slopes Σ̇ = AΣ + ΣAᵀ − ΣCᵀR⁻¹CΣ + Q at the samples, eq. (6) (a team: ΣHᵀR⁻¹HΣ)
+        if pr.m > 1:
+            dSigma = riccati_rhs_team(sol.Sigma, pr.H(sol.p), pr.A, pr.Q, pr.R_inv)
+        else:
+            dSigma = riccati_rhs(sol.Sigma, pr.C(sol.p), pr.A, pr.Q, pr.R)
         N = sol.t.size
         return CubicHermiteSpline(sol.t, sol.Sigma.reshape(N, -1), dSigma.reshape(N, -1))
 
@@ -120,7 +130,7 @@ class Run:
 
         Returns
         -------
-        ndarray, shape (m, 2)
+        ndarray, shape (k, 2) (a team's: (k, m, 2))
             ``p`` at the knots in ``[since, t]``, followed by ``p(t)`` unless ``t``
             is itself a knot.
         """
@@ -130,7 +140,7 @@ class Run:
             keep &= sol.t >= since
         pts = sol.p[keep]
         if not np.any(sol.t == t):
-            pts = np.vstack([pts, self.position(t)])
+            pts = np.concatenate([pts, self.position(t)[None]])
         return pts
 
     @property

@@ -291,10 +291,12 @@ class _TeamObjective(_Objective):
     The same three forms, robot by robot, each robot scaled by ``s_j = √(Δ w_j)``:
     free velocities; polar coordinates boxed by each robot's ``u_max``; the
     B-spline control points boxed in the domain (a speed limit on top is a
-    penalty). A minimum separation is a penalty in every form,
-    ``weight Δ Σ_k Σ_{i<j} (max(s'² − d²_ij, 0) / s'²)²`` over the nodes and three
-    points inside each step, with ``s' = (1 + SEPARATION_MARGIN) s``, its weight
-    raised until the separation holds at the nodes and the step's points.
+    penalty). A minimum separation is an augmented Lagrangian (PHR) in every form
+    on ``c = (s'² − d²_ij) / s'² ≤ 0`` at the nodes and three points inside each
+    step, ``s' = (1 + SEPARATION_MARGIN) s``: its multipliers are updated and its
+    weight raised (:meth:`raise_penalty`) until the separation holds at
+    ``SEPARATION_SAMPLES`` points per step (a plain penalty raised until then made
+    the descent stiff: L-BFGS stopped with the gradient at 1e-2 of J).
     """
 
     def __init__(self, dc, problem: Problem):  # noqa: C901 (one closure per form)
@@ -342,30 +344,57 @@ class _TeamObjective(_Objective):
             last = 2.0 * (pN - b[-1]) / dt
             return xp.concatenate([first[None], inner, last[None]])
 
-        def penalty(u):
-            total = 0.0
-            if self.mode == "hull" and limits is not None:
-                lim2 = jnp.asarray(limits) ** 2
-                total = total + jnp.sum((jnp.maximum(jnp.sum(u**2, axis=-1) - lim2, 0.0)
-                                         / lim2) ** 2)
-            if sep is not None:
-                p, _ = dc.positions_fn(u)
-                q = team_positions(p, u, dt, 4, xp=jnp)
-                s2 = (sep * (1.0 + SEPARATION_MARGIN)) ** 2
-                i, j = np.triu_indices(m, 1)
-                d2 = jnp.sum((q[:, i] - q[:, j]) ** 2, axis=-1)
-                total = total + jnp.sum((jnp.maximum(s2 - d2, 0.0) / s2) ** 2) / 4.0
-            return total
+        self._pairs = np.triu_indices(m, 1)
+        # the separation's augmented Lagrangian: one shift per pair and sample point
+        self.sep_shift = (
+            np.zeros((4 * self.N + 1) * len(self._pairs[0])) if sep is not None else None
+        )
 
-        def fun(x, weight):
+        def fun(x, weight, sep_shift):
             u = to_u(x)
             J = dc.cost(u)
-            if self.penalised:
-                J = J + weight * dt * penalty(u)
+            if self.mode == "hull" and limits is not None:  # a plain penalty, as one robot's
+                lim2 = jnp.asarray(limits) ** 2
+                over = jnp.maximum(jnp.sum(u**2, axis=-1) - lim2, 0.0) / lim2
+                J = J + weight * dt * jnp.sum(over**2)
+            if sep is not None:  # PHR: ρ/2 Σ (max(c + shift, 0)² − shift²), ρ/2 = weight Δ / 4
+                c = self.separation_constraints(u, jnp)
+                J = J + weight * dt / 4.0 * jnp.sum(
+                    jnp.maximum(c + sep_shift, 0.0) ** 2 - sep_shift**2
+                )
             return J
 
         self._to_u = to_u
         self._vg = jax.jit(jax.value_and_grad(fun))
+
+    def separation_constraints(self, u, xp=np):
+        """``c = (s'² − d²_ij) / s'² ≤ 0`` for every pair at the nodes and three points inside
+        each step (``s' = (1 + SEPARATION_MARGIN) min_separation``)."""
+        p, _ = self.dc.positions_fn(u, xp=xp)
+        q = team_positions(p, u, self.dc.dt, 4, xp=xp)
+        i, j = self._pairs
+        s2 = (self.separation * (1.0 + SEPARATION_MARGIN)) ** 2
+        return ((s2 - xp.sum((q[:, i] - q[:, j]) ** 2, axis=-1)) / s2).reshape(-1)
+
+    def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        shift = 0.0 if self.sep_shift is None else self.sep_shift
+        J, g = self._vg(x, self.weight, shift)
+        return float(J), np.asarray(g)
+
+    def raise_penalty(self, x: np.ndarray) -> None:
+        """After a round that left a constraint broken: the separation's multipliers are
+        updated (``shift ← max(c + shift, 0)``) and the weight × 10 when the breach has not
+        fallen to a quarter of the last round's (a speed penalty alone: weight × 100)."""
+        if self.sep_shift is None:
+            self.weight *= 100.0
+            return
+        c = self.separation_constraints(self.to_u(x))
+        breach = max(float(np.max(c, initial=0.0)), self.speed_excess(x) * (self.mode == "hull"))
+        if breach > 0.25 * getattr(self, "_breach", np.inf):
+            self.weight *= 10.0
+            self.sep_shift = self.sep_shift / 10.0  # the same multipliers ρ · shift
+        self._breach = breach
+        self.sep_shift = np.maximum(c + self.sep_shift, 0.0)
 
     def from_u(self, u: np.ndarray) -> np.ndarray:
         u = np.asarray(u, dtype=float)
@@ -493,6 +522,7 @@ def _descend(
             if penalised:
                 J0, _ = fun(x)
                 obj.weight = obj.initial_weight(J0)
+                fun.best = None  # J0 was costed without the penalty: not comparable
             for _ in range(PENALTY_ROUNDS if penalised else 1):
                 result = minimize(
                     fun,

@@ -5,7 +5,8 @@ A run directory holds
 - ``solution.json``: scenario name, method, success, status, message, the cost
   and its parts (``cost``, ``control_cost``, ``estimation_cost``,
   ``terminal_cost``), ``verification``, ``diagnostics`` and ``wall_time``;
-- ``trajectory.csv``: header ``t,x,y,ux,uy,trace_MSigma``, rows from t0 to tf;
+- ``trajectory.csv``: header ``t,x,y,ux,uy,trace_MSigma``, rows from t0 to tf (a team
+  of m robots: ``t,x1,y1,…,xm,ym,ux1,uy1,…,uxm,uym,trace_MSigma``);
 - ``solution.npz``: the full time-first arrays;
 - ``scenario.toml``: the scenario solved, so that the run can be re-checked,
   plotted or simulated on its own.
@@ -55,7 +56,7 @@ class Solution:
     message : str
         What happened, and on failure what to try.
     t : ndarray, shape (N,)
-    p, u : ndarray, shape (N, 2)
+    p, u : ndarray, shape (N, 2), or (N, m, 2) for a team of m robots
     Sigma : ndarray, shape (N, n, n)
     trace_MSigma : ndarray, shape (N,)
     Lam : ndarray, shape (N, n, n), optional
@@ -241,11 +242,32 @@ class Solution:
 
         return write_run_dir(run_dir, fill)
 
+    @property
+    def robots(self) -> int:
+        """Number of robots: 1, or m for a team (``p`` of shape (N, m, 2))."""
+        return int(self.p.shape[1]) if self.p.ndim == 3 else 1
+
     def _write_csv(self, path: FilePath) -> None:
+        m = self.robots
+        if m > 1:  # t, x1, y1, …, ux1, uy1, …: each robot's columns side by side
+            N = self.t.size
+            data = np.column_stack(
+                [self.t, self.p.reshape(N, 2 * m), self.u.reshape(N, 2 * m), self.trace_MSigma]
+            )
+            header = ",".join(["t", *team_columns(m), "trace_MSigma"])
+            np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.17g")
+            return
         data = np.column_stack([self.t, self.p, self.u, self.trace_MSigma])
         np.savetxt(
             path, data, delimiter=",", header="t,x,y,ux,uy,trace_MSigma", comments="", fmt="%.17g"
         )
+
+
+def team_columns(m: int) -> list[str]:
+    """A team's ``trajectory.csv`` columns after ``t``: ``x1,y1,…,xm,ym,ux1,uy1,…,uxm,uym``."""
+    pos = [f"{c}{j}" for j in range(1, m + 1) for c in ("x", "y")]
+    vel = [f"{c}{j}" for j in range(1, m + 1) for c in ("ux", "uy")]
+    return pos + vel
 
 
 def load_solution(run_dir: str | os.PathLike) -> Solution:

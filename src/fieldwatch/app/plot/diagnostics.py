@@ -13,12 +13,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from matplotlib import patheffects
 from matplotlib.figure import Figure
 
 from ...errors import invalid
 from ...methods.contract import candidate_records
 from ..runs import Run
-from .drawing import TRAIL
+from .drawing import TEAM_COLOURS, TRAIL
 
 #: the detail window is added when the horizon holds more than this many periods of the motion
 DETAIL_ABOVE = 12
@@ -29,6 +30,8 @@ DETAIL_PERIODS = 4
 TURN_THRESHOLD = 0.1
 
 _SPAN = dict(color="gold", alpha=0.6, lw=0, zorder=3)
+#: a dark edge under a team's coloured lines (the light colours stay visible on white)
+_EDGE = [patheffects.withStroke(linewidth=2.6, foreground="k")]
 
 
 def _new_ax(ax, size=(6.0, 3.5)):
@@ -64,7 +67,7 @@ def motion_period(run: Run) -> float | None:
     """
     sol = run.solution
     best: tuple[int, float] | None = None
-    for v in sol.u.T:
+    for v in sol.u.reshape(sol.t.size, -1).T:  # each component (of each robot of a team)
         big = np.abs(v) > TURN_THRESHOLD * np.max(np.abs(v))
         sign, when = np.sign(v[big]), sol.t[big]
         turns = when[1:][sign[1:] != sign[:-1]]
@@ -146,7 +149,15 @@ def plot_speed(run: Run, ax=None, window: tuple[float, float] | None = None):
     """Speed ``‖u(t)‖``; returns ``ax``. ``window`` as for :func:`plot_trace`."""
     ax = _new_ax(ax)
     sol, k = run.solution, _samples(run, window)
-    ax.plot(sol.t[k], np.linalg.norm(sol.u[k], axis=1), color="C1", gid=_gid("speed", window))
+    speed = np.linalg.norm(sol.u[k], axis=-1)  # a team's: (k, m), one line per robot
+    if speed.ndim == 2:
+        for j in range(speed.shape[1]):
+            colour = TEAM_COLOURS[j % len(TEAM_COLOURS)]
+            ax.plot(sol.t[k], speed[:, j], color=colour, gid=_gid("speed", window),
+                    path_effects=_EDGE, label=f"robot {j + 1}")
+        ax.legend(fontsize="small")
+    else:
+        ax.plot(sol.t[k], speed, color="C1", gid=_gid("speed", window))
     title = f"speed: control cost {sol.control_cost:.6g}" if window is None else "speed"
     return _time_axis(ax, run, window, "‖u(t)‖", title, from_zero=True)
 
@@ -248,7 +259,7 @@ def plot_candidates(run: Run, ax=None):
             note += ", not verified"
         ax.text(c["cost"], yi, f" {c['cost']:.6g} ({note})", va="center", fontsize="small")
     labels = [
-        c["label"] + ("" if c["end"] is None else " → ends ({:.1f}, {:.1f})".format(*c["end"]))
+        c["label"] + (" → ends ({:.1f}, {:.1f})".format(*c["end"]) if _is_point(c["end"]) else "")
         for c in cands
     ]
     ax.set_yticks(y, labels, fontsize="small")
@@ -256,6 +267,13 @@ def plot_candidates(run: Run, ax=None):
     ax.set_xlabel("cost J")
     ax.set_title(f"candidates: {len(cands)} of {total} reached a cost", fontsize="medium")
     return ax
+
+
+def _is_point(end: Any) -> bool:
+    """One robot's end ``[x, y]`` (a team's nested list is not drawn in a label)."""
+    return isinstance(end, (list, tuple)) and len(end) == 2 and all(
+        isinstance(v, (int, float)) for v in end
+    )
 
 
 def plot_diagnostics(run: Run, fig=None, detail: Any = "auto") -> Figure:
@@ -350,15 +368,23 @@ def _plot_path(run: Run, ax, window: tuple[float, float] | None = None):
     pr, sol = run.problem, run.solution
     k = _samples(run, window)
     p = sol.p[k]
-    ax.plot(p[:, 0], p[:, 1], **TRAIL, gid=_gid("path", window))
     a, b = (pr.t0, pr.tf) if window is None else window
     tau = np.linspace(a, b, 11)
     pts = run.position(tau)
+    if p.ndim == 3:  # a team: one colour per robot, the time dots on every path
+        for j in range(p.shape[1]):
+            colour = TEAM_COLOURS[j % len(TEAM_COLOURS)]
+            ax.plot(p[:, j, 0], p[:, j, 1], color=colour, lw=1.4, path_effects=_EDGE,
+                    gid=_gid("path", window))
+        p, pts = p.reshape(-1, 2), pts.reshape(-1, 2)
+        tau = np.repeat(tau, pr.m)
+    else:
+        ax.plot(p[:, 0], p[:, 1], **TRAIL, gid=_gid("path", window))
     sc = ax.scatter(pts[:, 0], pts[:, 1], c=tau, cmap="plasma", s=18, zorder=4)
     c = pr.basis.centres
     ax.plot(c[:, 0], c[:, 1], "x", color="C3", ms=8, mew=2)
     if window is None:
-        ax.plot(*pr.p0, "ks", ms=6)
+        ax.plot(pr.P0[:, 0], pr.P0[:, 1], "ks", ms=6)
         ax.set_xlim(*pr.domain.x)
         ax.set_ylim(*pr.domain.y)
         ax.set_title("path (■ start, × centres)", fontsize="medium")

@@ -24,6 +24,9 @@ LINE_LEVELS = 8
 ROBOT = dict(marker="o", ms=9, mfc="yellow", mec="k", mew=1.2, ls="none", zorder=5, clip_on=False)
 CENTRES = dict(marker="x", ms=8, color="white", mew=2.0, ls="none", zorder=4)
 TRAIL = dict(color="k", lw=1.3, zorder=3)
+#: a team's robots, one colour each (paths and markers), in robot order
+TEAM_COLOURS = ("#e41a1c", "#ff7f00", "#ffff33", "#4daf4a", "#f781bf", "#a65628", "#984ea3",
+                "#377eb8", "#999999", "#ffffff")
 
 
 def colour_scale(values: np.ndarray, symmetric: bool = False) -> Normalize:
@@ -64,17 +67,24 @@ def overlay(ax, problem: Problem, trail, robot, title: str):
 
     Parameters
     ----------
-    trail : ndarray, shape (m, 2), or None
-    robot : ndarray, shape (2,), or None
+    trail : ndarray, shape (k, 2) (a team's (k, m, 2)), or None
+    robot : ndarray, shape (2,) (a team's (m, 2)), or None
 
     Returns
     -------
     trajectory, robot, centres : Line2D (the first two None when not drawn)
-        With ``gid`` ``"trajectory"``, ``"robot"``, ``"centres"``.
+        With ``gid`` ``"trajectory"``, ``"robot"``, ``"centres"``. A team's robots
+        are drawn one colour each (``TEAM_COLOURS``), every path with ``gid``
+        ``"trajectory"`` and every marker ``"robot"``; the first robot's are returned.
     """
     c = problem.basis.centres
     (centres,) = ax.plot(c[:, 0], c[:, 1], **CENTRES)
     centres.set_gid("centres")
+    team = np.ndim(trail) == 3 if trail is not None else np.ndim(robot) == 2
+    if team:
+        traj, dot = _team_overlay(ax, trail, robot)
+        _frame(ax, problem, title)
+        return traj, dot, centres
     artists = [None, None]
     if trail is not None:
         (artists[0],) = ax.plot(trail[:, 0], trail[:, 1], **TRAIL)
@@ -82,6 +92,12 @@ def overlay(ax, problem: Problem, trail, robot, title: str):
     if robot is not None:
         (artists[1],) = ax.plot([robot[0]], [robot[1]], **ROBOT)
         artists[1].set_gid("robot")
+    _frame(ax, problem, title)
+    return artists[0], artists[1], centres
+
+
+def _frame(ax, problem: Problem, title: str) -> None:
+    """Axes in domain units, equal aspect, the title."""
     d = problem.domain
     ax.set_xlim(*d.x)
     ax.set_ylim(*d.y)
@@ -89,7 +105,26 @@ def overlay(ax, problem: Problem, trail, robot, title: str):
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     ax.set_title(title, fontsize="medium")
-    return artists[0], artists[1], centres
+
+
+def _team_overlay(ax, trail, robot):
+    """A team's paths and markers, one colour per robot; the first robot's artists."""
+    first = [None, None]
+    m = (np.shape(trail) if trail is not None else np.shape(robot))[-2]
+    for j in range(m):
+        colour = TEAM_COLOURS[j % len(TEAM_COLOURS)]
+        if trail is not None:
+            # a dark line under the coloured one keeps light colours visible on any map
+            ax.plot(trail[:, j, 0], trail[:, j, 1], color="k", lw=2.6, zorder=3)
+            (line,) = ax.plot(trail[:, j, 0], trail[:, j, 1], color=colour, lw=1.4, zorder=3,
+                              label=f"robot {j + 1}")
+            line.set_gid("trajectory")
+            first[0] = first[0] or line
+        if robot is not None:
+            (dot,) = ax.plot([robot[j, 0]], [robot[j, 1]], **{**ROBOT, "mfc": colour})
+            dot.set_gid("robot")
+            first[1] = first[1] or dot
+    return first[0], first[1]
 
 
 def draw_map(ax, problem: Problem, grid, values, norm, cmap, trail, robot, title):

@@ -30,6 +30,9 @@ def sample_field(problem: Problem, times: Any, seed: int = 0, steps: int = 2000)
     tau = np.asarray(times, dtype=float).reshape(-1)
     end = max(float(tau.max()), problem.t0 + 1e-3 * problem.duration)
     sub = problem.replace(tf=end)
+    if problem.m > 1:  # the weights do not depend on the robots: sample them for one
+        sub = problem.replace(tf=end, p0=problem.P0[0], R=float(np.min(np.diag(problem.R_matrix))),
+                              control_weight=1.0, u_max=None, min_separation=None)
     sim = simulate(sub, runs=1, keep=1, seed=seed, dt=(end - problem.t0) / steps, predict=False)
     k = sim.index(tau)
     return sim.t[k], sim.x[k, 0]
