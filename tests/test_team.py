@@ -158,6 +158,28 @@ def test_the_evaluator_refuses_a_path_with_the_wrong_number_of_robots(paper_b):
     assert info.value.param == "trajectory"
 
 
+def test_team_costate_equation_of_docs_by_finite_differences():
+    """docs/model.md: λ̇_j = −∂𝓗/∂p_j = 2 (∂C/∂p)(p_j) Σ Λ Σ Hᵀ R⁻¹ e_j, for a full R."""
+    pr = load_scenario("team-3").problem.replace(R=[[10, 2, 1], [2, 8, 0.5], [1, 0.5, 12]])
+    rng = np.random.default_rng(4)
+    B, L = rng.normal(size=(2, pr.n, pr.n))
+    Sigma, Lam = B @ B.T + np.eye(pr.n), L @ L.T
+    P = pr.P0 + rng.uniform(0, 20, size=(3, 2))
+
+    def hamiltonian(P):  # the part of 𝓗 = tr(Σ̇ Λ) + … that depends on the positions
+        H = pr.H(P)
+        return -np.trace(Sigma @ H.T @ pr.R_inv @ H @ Sigma @ Lam)
+
+    H = pr.H(P)
+    for j in range(3):
+        lam_dot = 2 * pr.basis.dC_dp(P[j]) @ Sigma @ Lam @ Sigma @ H.T @ pr.R_inv[:, j]
+        for c in range(2):
+            e = np.zeros((3, 2))
+            e[j, c] = 1e-6
+            fd = (hamiltonian(P + e) - hamiltonian(P - e)) / 2e-6
+            assert lam_dot[c] == pytest.approx(-fd, rel=1e-6)
+
+
 # --------------------------------------------------------------------------- the discrete cost
 
 
