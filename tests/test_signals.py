@@ -333,3 +333,22 @@ def test_interrupting_a_real_solve(tmp_path, paper_a, sig, method, moment, delay
     if moment != NEAR_THE_END:  # well before the save: nothing new may appear
         assert rc == EXIT[sig] and outcome == "old", (rc, err)
     assert took < 10, took  # promptly (on a loaded 2-core machine)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("delay", [0.1, 0.3])
+def test_a_signal_while_the_command_line_is_imported_gives_one_line(tmp_path, sig, delay):
+    """The console script handles signals before NumPy, SciPy and the methods are imported."""
+    script = Path(sys.executable).with_name("fieldwatch")
+    proc = subprocess.Popen(
+        [str(script), "solve", "paper-a", "--quiet", "--out", str(tmp_path / "run")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(delay)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig, err
+    assert err == f"fieldwatch: {interrupts.SIGNALS[sig]}\n" and out == ""
+    assert not (tmp_path / "run").exists()

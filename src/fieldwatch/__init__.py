@@ -13,28 +13,73 @@ Below them, shared by all: :mod:`.errors`, :mod:`.budget` (time and memory),
 :mod:`.interrupts` (signals) and :mod:`.rundir` (run directories written safely).
 """
 
-from .errors import InputError as InputError
-from .errors import ScenarioError as ScenarioError
-from .errors import SolverError as SolverError
-from .methods import REGISTRY as REGISTRY
-from .methods import Solution as Solution
-from .methods import Status as Status
-from .methods.result import load_solution as load_solution
-from .model.field import Domain as Domain
-from .model.field import RBFBasis as RBFBasis
-from .model.field import gram_quadrature as gram_quadrature
-from .model.field import pointwise_variance as pointwise_variance
-from .model.problem import Problem as Problem
-from .model.riccati import Evaluation as Evaluation
-from .model.riccati import evaluate as evaluate
-from .model.trajectory import Trajectory as Trajectory
-from .model.trajectory import path_from_callables as path_from_callables
-from .model.trajectory import path_from_samples as path_from_samples
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: the public names, each from the module that defines it; imported when first used, so
+#: that ``import fieldwatch`` (and the command line's start) costs nothing until then
+_PUBLIC = {
+    "InputError": "errors",
+    "ScenarioError": "errors",
+    "SolverError": "errors",
+    "REGISTRY": "methods",
+    "Solution": "methods",
+    "Status": "methods",
+    "load_solution": "methods.result",
+    "Domain": "model.field",
+    "RBFBasis": "model.field",
+    "gram_quadrature": "model.field",
+    "pointwise_variance": "model.field",
+    "Problem": "model.problem",
+    "Evaluation": "model.riccati",
+    "evaluate": "model.riccati",
+    "Trajectory": "model.trajectory",
+    "path_from_callables": "model.trajectory",
+    "path_from_samples": "model.trajectory",
+}
+_SUBPACKAGES = ("model", "methods", "app")
+
+__all__ = [*_PUBLIC, "solve", "__version__"]
+
+if TYPE_CHECKING:  # for type checkers and editors: the same names, imported eagerly
+    from .errors import InputError as InputError
+    from .errors import ScenarioError as ScenarioError
+    from .errors import SolverError as SolverError
+    from .methods import REGISTRY as REGISTRY
+    from .methods import Solution as Solution
+    from .methods import Status as Status
+    from .methods.result import load_solution as load_solution
+    from .model.field import Domain as Domain
+    from .model.field import RBFBasis as RBFBasis
+    from .model.field import gram_quadrature as gram_quadrature
+    from .model.field import pointwise_variance as pointwise_variance
+    from .model.problem import Problem as Problem
+    from .model.riccati import Evaluation as Evaluation
+    from .model.riccati import evaluate as evaluate
+    from .model.trajectory import Trajectory as Trajectory
+    from .model.trajectory import path_from_callables as path_from_callables
+    from .model.trajectory import path_from_samples as path_from_samples
+
+
+def __getattr__(name: str) -> Any:
+    """The public names and the three rings, imported on first use (PEP 562)."""
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(f".{_PUBLIC[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    if name in _SUBPACKAGES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'fieldwatch' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_PUBLIC, *_SUBPACKAGES})
+
 
 __version__ = "0.1.0"
 
 
-def solve(problem_or_scenario, method: str = "auto", **options) -> Solution:
+def solve(problem_or_scenario, method: str = "auto", **options) -> "Solution":
     """Solve a problem with a named method; returns a :class:`~fieldwatch.methods.result.Solution`.
 
     Parameters
@@ -66,6 +111,7 @@ def solve(problem_or_scenario, method: str = "auto", **options) -> Solution:
     """
     from .app.scenario import Scenario, load_scenario
     from .app.solve import solve_scenario
+    from .model.problem import Problem
 
     if isinstance(problem_or_scenario, Problem):
         scenario = Scenario(problem=problem_or_scenario)
