@@ -190,6 +190,25 @@ def test_domain_constraint_holds_on_the_whole_path(paper_a):
     assert sol.cost > free.cost
 
 
+def test_speed_limit_and_domain_together_hold_exactly(paper_a):
+    """Both constraints at once (the clipped polar form, no penalty): the robot reaches the
+    wall at y = 22 and flies at u_max, both hold on the whole path, and the answer is
+    first-order verified, the walls' multipliers included."""
+    base = paper_a.problem.replace(domain=Domain((0.0, 35.0), (0.0, 22.0)), control_weight=0.1)
+    pr = base.replace(stay_in_domain=True, u_max=6.0)  # the domain-only optimum peaks at 10.7
+    sol = solve_gradient(pr)
+    assert sol.success, sol.message
+    assert sol.wall_time < 30.0
+    fine = np.linspace(pr.t0, pr.tf, 20001)
+    path = path_from_samples(sol.t, sol.p, sol.u)
+    q, speed = path.p(fine), np.linalg.norm(path.u(fine), axis=1)
+    assert np.all(pr.domain.contains(q, tol=1e-9 * pr.domain.size))
+    assert speed.max() <= 6.0 * (1 + 1e-12) and speed.max() > 5.9  # the limit binds
+    assert q[:, 1].max() > 22.0 - 1e-6  # on the wall
+    walled = solve_gradient(base.replace(stay_in_domain=True))
+    assert sol.cost > walled.cost
+
+
 def test_time_limit_returns_the_best_so_far_unverified(paper_b):
     sol = solve_gradient(paper_b.problem, time_limit=1e-3)
     assert not sol.success

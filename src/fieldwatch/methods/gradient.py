@@ -15,8 +15,9 @@ A), against the n⁴ Jacobians of the full-space methods.
    steps that lower J), in variables scaled so that the control cost is
    ``½‖x‖²``. A speed limit is a box on the signed speed in polar
    coordinates; ``stay_in_domain`` a box on the control points of the path,
-   a quadratic B-spline. Both hold on the whole path, not only at the nodes
-   (see :class:`_Objective`).
+   a quadratic B-spline; both at once, the polar box with the control points
+   clipped into the domain in turn. They hold on the whole path, not only at
+   the nodes, and exactly (see :class:`_Objective`).
 3. **Refinement**: the best answer is carried to grids with Δt halved and
    descended again, until the evaluator's J of the returned path moves less
    than ``tol`` (relative). The discretisation error ``J_Δ − J`` of the final
@@ -83,10 +84,13 @@ SCREEN_WORK = 200_000_000
 DIVERSITY = 0.02
 #: L-BFGS iterations per start and grid
 MAX_ITER = 3000
+#: a descent stops once ‖projected ∇J_Δ‖ ≤ this fraction of the first-order test's bound
+#: (FIRST_ORDER_RTOL · |J|): L-BFGS-B's own tests, at rounding level, ran on to MAX_ITER
+STOP_FRACTION = 0.1
 #: every start descended gets this many iterations first; only the cheapest then
 #: goes on to convergence (successive halving: a long horizon's starts cost a minute each)
 SCREEN_ITER = 150
-#: the speed penalty's weight (speed limit and domain together) is raised this many times at most
+#: a penalty's weight (or a team's separation multipliers) is raised this many times at most
 PENALTY_ROUNDS = 8
 
 
@@ -133,8 +137,20 @@ class _Objective:
       at the nodes) whose control points are ``b_k = p_k + Δ u_k / 2``
       (``p_{k+1} = (b_k + b_{k+1})/2``); ``x = (b_0 … b_{N−1}, p_N)`` boxed in
       the domain. Each piece lies in the convex hull of ``p_k, b_k, p_{k+1}``,
-      so the whole path provably stays inside. A speed limit on top is a
-      penalty, raised until it holds.
+      so the whole path provably stays inside.
+    - Both (``"polar-hull"``): the polar coordinates, boxed by ``u_max`` as
+      above, give the steps ``v_k``; the control points follow them clipped
+      into the domain's box in turn, ``b_0 = clip(p0 + Δ v_0 / 2)``,
+      ``b_k = clip(b_{k−1} + Δ v_k)``, ``p_N = clip(b_{N−1} + Δ v_N / 2)``, and
+      ``u`` is read from them as for ``stay_in_domain``. Clipping onto a convex
+      box never lengthens a step, so ``‖u_k‖ ≤ ‖v_k‖ ≤ u_max`` and the hull
+      stays inside: both hold exactly for every ``x`` (a step into a wall
+      slides along it), with no penalty. Away from the walls it is the polar
+      form. (A speed penalty on the B-spline's points, raised until it held,
+      made the descent stiff: 13 000 iterations for 13 s of horizon.) A step
+      pushing past a wall is flat in that direction, which would hide whether
+      leaving the wall pays: the first-order test adds :meth:`wall_excess`,
+      the sign of each wall's multiplier.
     """
 
     def __init__(self, dc, problem: Problem):
@@ -145,48 +161,65 @@ class _Objective:
         self.problem = problem
         self.N = dc.grid.N
         self.scale = math.sqrt(dc.dt * problem.control_weight)
-        self.weight = 0.0  # speed penalty weight (domain and speed limit together)
+        self.weight = 0.0  # a penalty's weight (a team's; one robot's constraints are exact)
         self.seconds = 0.0  # the slowest evaluation so far (see _Guarded)
         s, dt, K = self.scale, dc.dt, dc.grid.N + 1
         u_max = problem.u_max
-        self.mode = (
-            "hull" if problem.stay_in_domain else "polar" if u_max is not None else "free"
-        )
+        if problem.stay_in_domain:
+            self.mode = "hull" if u_max is None else "polar-hull"
+        else:
+            self.mode = "polar" if u_max is not None else "free"
         lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
         if self.mode == "hull":
             self.bounds = [(lo[j], hi[j]) for _ in range(K) for j in range(2)]
-        elif self.mode == "polar":
+        elif self.mode in ("polar", "polar-hull"):
             self.bounds = [(-u_max * s, u_max * s)] * K + [(None, None)] * K
         else:
             self.bounds = None
 
+        def clip(y):
+            return jnp.clip(y, lo, hi)
+
+        def clipped(v):
+            """The control points ``b_0 … b_{N−1}, p_N`` of the steps ``v``, clipped in turn."""
+
+            def step(b, vk):
+                b = clip(b + dt * vk)
+                return b, b
+
+            b0 = clip(jnp.asarray(problem.p0) + 0.5 * dt * v[0])
+            _, inner = jax.lax.scan(step, b0, v[1:-1])
+            b = jnp.concatenate([b0[None], inner])
+            return jnp.concatenate([b, clip(b[-1] + 0.5 * dt * v[-1])[None]])
+
         def to_u(x, xp=jnp):
             if self.mode == "free":
                 return x.reshape(-1, 2) / s
-            if self.mode == "polar":
+            if self.mode in ("polar", "polar-hull"):
                 speed, angle = x[:K] / s, x[K:]
-                return speed[:, None] * xp.stack([xp.cos(angle), xp.sin(angle)], axis=1)
-            z = x.reshape(-1, 2)
+                v = speed[:, None] * xp.stack([xp.cos(angle), xp.sin(angle)], axis=1)
+                if self.mode == "polar":
+                    return v
+                z, xp = clipped(jnp.asarray(v)), jnp
+            else:
+                z = x.reshape(-1, 2)
             b, pN = z[:-1], z[-1]
             first = 2.0 * (b[0] - xp.asarray(problem.p0)) / dt
             inner = (b[1:] - b[:-1]) / dt
             last = 2.0 * (pN - b[-1]) / dt
             return xp.concatenate([first[None], inner, last[None]])
 
-        def speed_excess(u):
-            return jnp.maximum(jnp.sum(u**2, axis=1) - u_max**2, 0.0) if u_max else 0.0 * u[:, 0]
-
         def fun(x, weight):
-            u = to_u(x)
-            J = dc.cost(u)
-            if self.mode == "hull" and u_max is not None:
-                J = J + weight * dt * jnp.sum(speed_excess(u) ** 2)
-            return J
+            return dc.cost(to_u(x))
 
         self._to_u = to_u
         self._vg = jax.jit(jax.value_and_grad(fun))
+        if self.mode == "polar-hull":  # the clipping is a scan: compiled once, also outside
+            self._to_u_jit = jax.jit(to_u)
 
     def to_u(self, x: np.ndarray) -> np.ndarray:
+        if self.mode == "polar-hull":
+            return np.asarray(self._to_u_jit(np.asarray(x, dtype=float)))
         return self._to_u(np.asarray(x, dtype=float), xp=np)
 
     def from_u(self, u: np.ndarray) -> np.ndarray:
@@ -195,7 +228,7 @@ class _Objective:
         pr = self.problem
         if self.mode == "free":
             return (u * self.scale).reshape(-1)
-        if self.mode == "polar":
+        if self.mode in ("polar", "polar-hull"):
             speed = np.minimum(np.linalg.norm(u, axis=1), pr.u_max)
             angle = np.arctan2(u[:, 1], u[:, 0])
             return np.concatenate([speed * self.scale, angle])
@@ -208,10 +241,12 @@ class _Objective:
         """The gradient without the components that push through an active bound."""
         if self.bounds is None:
             return g
-        lo = np.array([-np.inf if b[0] is None else b[0] for b in self.bounds])
-        hi = np.array([np.inf if b[1] is None else b[1] for b in self.bounds])
+        if getattr(self, "_box", None) is None:  # the bounds as arrays, once
+            lo = np.array([-np.inf if b[0] is None else b[0] for b in self.bounds])
+            hi = np.array([np.inf if b[1] is None else b[1] for b in self.bounds])
+            self._box = lo, hi, np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+        lo, hi, span = self._box
         g = g.copy()
-        span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
         g[(x <= lo + 1e-12 * span) & (g > 0)] = 0.0
         g[(x >= hi - 1e-12 * span) & (g < 0)] = 0.0
         return g
@@ -221,9 +256,52 @@ class _Objective:
         norm = float(np.linalg.norm(self.projected_gradient(x, g)))
         return norm * self.dc.dt / self.scale if self.mode == "hull" else norm
 
+    def wall_excess(self, x: np.ndarray) -> float:
+        """``"polar-hull"``: how far leaving a wall would pay, in the units of
+        :meth:`first_order` (0 if no point is on a wall, or none would).
+
+        Where the path's control points ``z_j`` (``b_0 … b_{N−1}, p_N``) lie on a wall,
+        ``∂J_Δ/∂z_j`` (the chain rule through ``u`` of them) must point out of the
+        domain: a component inwards is a wall's multiplier of the wrong sign, a descent
+        direction the clipped steps cannot see. Its norm, ``× Δ/s`` as for the B-spline.
+        """
+        if self.mode != "polar-hull":
+            return 0.0
+        dt, pr = self.dc.dt, self.problem
+        u = self.to_u(x)
+        p = self.dc.positions(u)
+        z = np.concatenate([p[:-1] + 0.5 * dt * u[:-1], p[-1:]])
+        band = 1e-9 * (pr.domain.size + float(np.max(np.abs(pr.domain.bounds))))
+        up, down = z >= pr.domain.bounds[:, 1] - band, z <= pr.domain.bounds[:, 0] + band
+        if not (up.any() or down.any()):
+            return 0.0
+        _, gu = self.dc.value_and_grad(u)
+        # u_0 = 2(b_0 − p0)/Δ, u_k = (b_k − b_{k−1})/Δ, u_N = 2(p_N − b_{N−1})/Δ
+        gz = np.empty_like(z)
+        gz[0] = 2.0 * gu[0] - gu[1]
+        gz[1:-2] = gu[1:-2] - gu[2:-1]
+        gz[-2] = gu[-2] - 2.0 * gu[-1]
+        gz[-1] = 2.0 * gu[-1]
+        gz /= dt
+        inward = np.where(up, np.maximum(gz, 0.0), 0.0) + np.where(down, np.maximum(-gz, 0.0), 0.0)
+        return float(np.linalg.norm(inward)) * dt / self.scale
+
     def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         J, g = self._vg(x, self.weight)
         return float(J), np.asarray(g)
+
+    def raise_penalty(self, x: np.ndarray) -> None:
+        """After a round that left a penalised constraint broken: the weight × 100."""
+        self.weight *= 100.0
+
+    def feasible(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with any speed excess left by a penalty removed exactly, by shrinking the
+        path towards ``p0``: ``u → λu`` maps each control point to ``p0 + λ(b − p0)``,
+        inside the (convex) domain."""
+        excess = self.speed_excess(x)
+        if excess > 0:
+            x = self.from_u(self.to_u(x) / ((1.0 + excess) * (1.0 + 1e-12)))
+        return x
 
     def speed_excess(self, x: np.ndarray) -> float:
         """How far the fastest node exceeds ``u_max``, relative (0 within it or unlimited)."""
@@ -234,13 +312,12 @@ class _Objective:
 
     @property
     def penalised(self) -> bool:
-        """Whether a constraint is a penalty (a speed limit on the B-spline path)."""
-        return self.mode == "hull" and self.problem.u_max is not None
+        """Whether a constraint is a penalty (never for one robot: all are exact)."""
+        return False
 
     def initial_weight(self, J0: float) -> float:
         """The penalty's first weight, from the start's ``J_Δ``."""
-        pr = self.problem
-        return 10.0 * max(abs(J0), 1.0) / (pr.u_max**4 * pr.duration)
+        return 10.0 * max(abs(J0), 1.0) / self.problem.duration
 
     def penalty_excess(self, x: np.ndarray) -> float:
         """How far the penalised constraints are broken, relative (0: they hold)."""
@@ -513,6 +590,10 @@ def _descend(
         now = time.perf_counter()
         if deadline is not None and now > deadline:
             raise StopIteration
+        if fun.best is not None:
+            J, xb, g = fun.best
+            if obj.first_order(xb, g) <= STOP_FRACTION * FIRST_ORDER_RTOL * max(abs(J), 1.0):
+                raise StopIteration
         if now - state["last"] > 0.2:
             state["last"] = now
             say(f"{label}iter {state['k']:5d}  J_Δ = {intermediate_result.fun:.10g}")
@@ -523,7 +604,8 @@ def _descend(
                 J0, _ = fun(x)
                 obj.weight = obj.initial_weight(J0)
                 fun.best = None  # J0 was costed without the penalty: not comparable
-            for _ in range(PENALTY_ROUNDS if penalised else 1):
+            rounds = PENALTY_ROUNDS if penalised else 1
+            for r in range(rounds):
                 result = minimize(
                     fun,
                     x,
@@ -536,9 +618,9 @@ def _descend(
                 x, message = result.x, str(result.message)
                 if deadline is not None and time.perf_counter() > deadline:
                     break
-                if obj.penalty_excess(x) <= 1e-10:
-                    break
-                obj.weight *= 100.0
+                if obj.penalty_excess(x) <= 1e-10 or r == rounds - 1:
+                    break  # (after the last round, its best point stands)
+                obj.raise_penalty(x)
                 fun.best = None  # a new penalty: earlier values are not comparable
     except _DeadlineError:
         message = "stopped by the time limit (the next evaluation would not end in time)"
@@ -548,15 +630,11 @@ def _descend(
                         _hull_excess(pr, obj.dc, u))
     J, x, g = fun.best
     if penalised:
-        # Any speed excess left is removed exactly by shrinking the path towards p0:
-        # u → λu moves each control point to p0 + λ(b − p0), inside the (convex) domain.
-        excess = obj.speed_excess(x)
-        if excess > 0:
-            x = obj.from_u(obj.to_u(x) / ((1.0 + excess) * (1.0 + 1e-12)))
+        x = obj.feasible(x)  # any breach left removed exactly
         weight, obj.weight = obj.weight, 0.0
         J, _ = obj.value_and_grad(x)  # J_Δ itself, without the penalty
         obj.weight = weight
-    gnorm = obj.first_order(x, g)
+    gnorm = math.hypot(obj.first_order(x, g), obj.wall_excess(x))
     converged = gnorm <= FIRST_ORDER_RTOL * max(abs(J), 1.0)
     u = obj.to_u(x)
     return _Descent(
