@@ -88,9 +88,12 @@ def paper_b() -> dict:
 
 
 def _row(r: dict, how: str) -> str:
+    from fieldwatch.methods.contract import Status
+
     ok = "yes" if r["seconds"] <= TARGET_SECONDS else "NO"
+    status = Status(r["status"]).name.lower().replace("_", " ")
     return (f"| {how} | {r['seconds']:.1f} | {r['solver_seconds']:.1f} | {ok} | "
-            f"{r['cost']:.8g} | {r['status']} | {r['load_before']:.1f} -> {r['load_after']:.1f} |")
+            f"{r['cost']:.8g} | {status} | {r['load_before']:.1f} -> {r['load_after']:.1f} |")
 
 
 def main() -> None:

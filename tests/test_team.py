@@ -381,3 +381,57 @@ def test_fieldwatch_solve_team_3_and_plot(tmp_path, capsys):
     assert sol.verification["least_separation"] >= pr.min_separation
     for name in ("maps.png", "field.png", "diagnostics.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+# --------------------------------------------------------------------------- team-size
+
+
+def test_fieldwatch_team_size(tmp_path, capsys, paper_b):
+    from fieldwatch.app.scenario import Scenario
+
+    f = tmp_path / "short-b.toml"
+    f.write_text(scenario_to_toml(Scenario(problem=paper_b.problem.replace(tf=2.0))))
+    out = tmp_path / "sizes"
+    code = main(["team-size", str(f), "--max-robots", "3", "--out", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    rows = list(csv_rows(out / "team_size.csv"))
+    assert [int(r["robots"]) for r in rows] == [1, 2, 3]
+    J = [float(r["cost"]) for r in rows]
+    assert J[0] > J[1] > J[2]  # each robot added lowers J here
+    for r in rows:
+        parts = float(r["estimation_cost"]) + float(r["control_cost"]) + float(r["terminal_cost"])
+        assert float(r["cost"]) == pytest.approx(parts, rel=1e-12)
+    assert float(rows[2]["marginal_benefit"]) == pytest.approx(J[1] - J[2], rel=1e-12)
+    assert "benefit of the last" in text and (out / "team_size.png").stat().st_size > 10_000
+
+
+def csv_rows(path):
+    import csv
+
+    with open(path, newline="") as fh:
+        yield from csv.DictReader(fh)
+
+
+def test_team_size_refuses_what_it_cannot_vary(paper_b):
+    from fieldwatch.app.scenario import Scenario
+    from fieldwatch.app.team_size import team_size
+
+    listed = Scenario(problem=paper_b.problem.replace(p0=[[22, 24], [38, 24]], R=[10, 20]))
+    with pytest.raises(InputError, match="given per robot") as info:
+        team_size(listed, 3)
+    assert info.value.param == "R"
+    with pytest.raises(InputError) as info:
+        team_size(paper_b, 0)
+    assert info.value.param == "max_robots"
+    with pytest.raises(InputError) as info:
+        team_size(paper_b, 2, method="indirect")
+    assert info.value.param == "method"
+
+
+def test_team_size_depot_starts_are_abreast_and_separated(paper_b):
+    from fieldwatch.app.team_size import team_problem
+
+    pr = team_problem(paper_b.problem.replace(p0=[49.0, 1.0]), 4, "depot")
+    assert pr.m == 4 and np.all(pr.P0[:, 1] == 1.0) and pr.P0[:, 0].max() <= 50.0
+    assert np.min(np.diff(pr.P0[:, 0])) == pytest.approx(0.01 * pr.domain.size)

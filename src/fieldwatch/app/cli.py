@@ -515,6 +515,26 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK if result.complete else EXIT_FAILED
 
 
+def _cmd_team_size(args: argparse.Namespace) -> int:
+    from .team_size import table_lines, team_size, write_team_size
+
+    scenario = load_scenario(args.scenario)
+    out = args.out if args.out is not None else os.path.join("runs", f"{scenario.name}-team-size")
+    progress = _ProgressPrinter(args.quiet, updating=True)
+    try:
+        rows = team_size(scenario, args.max_robots, starts=args.starts, method=args.method,
+                         time_limit=args.time_limit, progress=progress)
+    finally:
+        progress.close()
+    print("\n".join(table_lines(scenario.name, rows)))
+    files = write_team_size(out, scenario.name, rows)
+    print(f"  wrote {', '.join(str(f) for f in files)}")
+    if all(r.verified for r in rows):
+        return EXIT_OK
+    print("fieldwatch: some team sizes are not verified (see the table)", file=sys.stderr)
+    return EXIT_FAILED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="fieldwatch",
@@ -676,6 +696,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
     p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser(
+        "team-size", help="how many robots? J against m = 1..M, its parts, each robot's benefit"
+    )
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument("--max-robots", type=int, default=6, metavar="M", help="up to M robots (6)")
+    p.add_argument(
+        "--starts", choices=("spread", "depot"), default="spread",
+        help="robots start spread over the site (default) or abreast at the scenario's p0",
+    )
+    p.add_argument("--method", choices=("gradient", "auto"), default="gradient")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="seconds for each team size")
+    p.add_argument("--out", metavar="DIR", help="where team_size.csv and .png go "
+                   "(default runs/NAME-team-size)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_team_size)
     return parser
 
 

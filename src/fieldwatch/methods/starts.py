@@ -242,12 +242,14 @@ PART_GRID = 24
 TEAM_MIXES = 12
 
 
-def _points_that_matter(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
-    """Points to split among the robots, with weights: the centres (share ``M_ii Σ0_ii``),
-    or, with fewer centres than robots, a grid weighted by the prior ``C(q) Σ0 C(q)ᵀ``."""
+def _points_that_matter(problem: Problem, m: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Points to split among ``m`` robots (default the problem's), with weights: the centres
+    (share ``M_ii Σ0_ii``), or, with fewer centres than robots, a grid weighted by the prior
+    ``C(q) Σ0 C(q)ᵀ``."""
     pr = problem
+    m = pr.m if m is None else m
     centres = np.asarray(pr.basis.centres, dtype=float)
-    if len(centres) >= pr.m:
+    if len(centres) >= m:
         share = np.diag(np.asarray(pr.M)) * np.diag(np.asarray(pr.Sigma0))
         return centres, share
     grid = pr.domain.grid(PART_GRID).reshape(-1, 2)
@@ -370,3 +372,16 @@ def team_library(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[s
             u = np.stack([o[c] for o, c in zip(own, picks, strict=True)], axis=1)
             out.append((f"team-{how}-mix-{k}", u))
     return out
+
+
+def spread_points(problem: Problem, m: int) -> np.ndarray:
+    """``m`` spread-out points for ``m`` robots to start from, shape (m, 2): the weighted
+    centroids of the ``m`` parts of a k-means of the points that matter (:func:`team_parts`)."""
+    points, weights = _points_that_matter(problem, m)
+    w = np.maximum(weights, 1e-300)
+    labels = _kmeans(points, weights, m)
+    out = []
+    for j in range(m):
+        mine = labels == j
+        out.append(np.average(points[mine], axis=0, weights=w[mine]) if mine.any() else points[j])
+    return np.array(out)
