@@ -367,6 +367,27 @@ def test_team_run_files_read_back(tmp_path):
     assert evaluate(sc.problem, t, p, u).cost == pytest.approx(sol.cost, rel=1e-8)
 
 
+def test_team_pictures_draw_one_colour_per_robot(tmp_path):
+    from fieldwatch.app.plot import Run, animate
+    from fieldwatch.app.plot.drawing import TEAM_COLOURS
+    from fieldwatch.app.plot.maps import plot_uncertainty_panels
+
+    sc = parse_scenario(TEAM_TOML)
+    run = Run(sc, solve_gradient(sc.problem))
+    times = [0.5, 2.0]
+    fig = plot_uncertainty_panels(run, times)
+    for ax, t in zip(fig.axes[:2], times, strict=True):
+        robots = [ln for ln in ax.get_lines() if ln.get_gid() == "robot"]
+        paths = [ln for ln in ax.get_lines() if ln.get_gid() == "trajectory"]
+        assert [ln.get_markerfacecolor() for ln in robots] == list(TEAM_COLOURS[:2])
+        assert [ln.get_color() for ln in paths] == list(TEAM_COLOURS[:2])
+        np.testing.assert_allclose(
+            [ln.get_xydata()[-1] for ln in robots], run.position(t)
+        )
+    gif = animate(run, tmp_path / "team.gif", frames=4)
+    assert gif.stat().st_size > 10_000
+
+
 def test_fieldwatch_solve_team_3_and_plot(tmp_path, capsys):
     """The built-in team-3 end to end (about 12 s; its timing is benchmarks/team.py's)."""
     pr = load_scenario("team-3").problem

@@ -11,8 +11,19 @@ from matplotlib.figure import Figure
 
 from ...errors import invalid
 from ..runs import Run
-from .drawing import UNCERTAINTY_CMAP, add_colorbar, aspect, colour_scale, contours, draw_map
+from .drawing import (
+    UNCERTAINTY_CMAP,
+    add_colorbar,
+    aspect,
+    colour_scale,
+    contours,
+    draw_map,
+    team_overlay,
+)
 from .maps import map_title, uncertainty, uncertainty_label
+
+#: the artists of a team's robots, drawn anew each frame
+TEAM_GIDS = ("trajectory", "trajectory-edge", "robot")
 
 #: largest frame count :func:`animate` accepts (bounds the file size for any horizon)
 MAX_FRAMES = 1000
@@ -118,8 +129,13 @@ def animate(
             fill, lines = contours(ax, grid, values[k], norm, UNCERTAINTY_CMAP)
             since = None if trail is None else tau[k] - trail
             path_k = run.trail(tau[k], since)
-            traj.set_data(path_k[:, 0], path_k[:, 1])
-            robot.set_data([pos[k, 0]], [pos[k, 1]])
+            if pr.m > 1:  # a team: every robot's path and marker drawn anew, one colour each
+                for line in [ln for ln in ax.get_lines() if ln.get_gid() in TEAM_GIDS]:
+                    line.remove()
+                team_overlay(ax, path_k, pos[k])
+            else:
+                traj.set_data(path_k[:, 0], path_k[:, 1])
+                robot.set_data([pos[k, 0]], [pos[k, 1]])
             ax.set_title(
                 f"{run.name}   {map_title(run, tau[k], Sigmas[k], spacing)}", fontsize="medium"
             )

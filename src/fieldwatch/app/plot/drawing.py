@@ -82,7 +82,7 @@ def overlay(ax, problem: Problem, trail, robot, title: str):
     centres.set_gid("centres")
     team = np.ndim(trail) == 3 if trail is not None else np.ndim(robot) == 2
     if team:
-        traj, dot = _team_overlay(ax, trail, robot)
+        traj, dot = team_overlay(ax, trail, robot)
         _frame(ax, problem, title)
         return traj, dot, centres
     artists = [None, None]
@@ -107,7 +107,7 @@ def _frame(ax, problem: Problem, title: str) -> None:
     ax.set_title(title, fontsize="medium")
 
 
-def _team_overlay(ax, trail, robot):
+def team_overlay(ax, trail, robot):
     """A team's paths and markers, one colour per robot; the first robot's artists."""
     first = [None, None]
     m = (np.shape(trail) if trail is not None else np.shape(robot))[-2]
@@ -115,7 +115,8 @@ def _team_overlay(ax, trail, robot):
         colour = TEAM_COLOURS[j % len(TEAM_COLOURS)]
         if trail is not None:
             # a dark line under the coloured one keeps light colours visible on any map
-            ax.plot(trail[:, j, 0], trail[:, j, 1], color="k", lw=2.6, zorder=3)
+            ax.plot(trail[:, j, 0], trail[:, j, 1], color="k", lw=2.6, zorder=3,
+                    gid="trajectory-edge")
             (line,) = ax.plot(trail[:, j, 0], trail[:, j, 1], color=colour, lw=1.4, zorder=3,
                               label=f"robot {j + 1}")
             line.set_gid("trajectory")
