@@ -217,12 +217,12 @@ def evaluate(
     path = run.path
 
     n = problem.n
-    m = packed_size(n)
+    packed = packed_size(n)
     outputs = run.outputs
     check_memory(
         memory_estimate(n, outputs),
-        f"the evaluator's Riccati integration (n = {n}: {m + 1:,} states, a dense "
-        f"{m + 1:,}² Jacobian, {outputs:,} output times)",
+        f"the evaluator's Riccati integration (n = {n}: {packed + 1:,} states, a dense "
+        f"{packed + 1:,}² Jacobian, {outputs:,} output times)",
         "the evaluator integrates the full covariance; use fewer basis functions",
     )
     A, Q, R, M = problem.A, problem.Q, problem.R, problem.M
@@ -246,16 +246,16 @@ def evaluate(
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         reached[0] = max(reached[0], t)
-        Sigma = unpack(y[:m], n)
-        dy = np.empty(m + 1)
-        dy[:m] = pack(sensor_rhs(Sigma, t))
-        dy[m] = w @ y[:m]
+        Sigma = unpack(y[:packed], n)
+        dy = np.empty(packed + 1)
+        dy[:packed] = pack(sensor_rhs(Sigma, t))
+        dy[packed] = w @ y[:packed]
         return dy
 
     def jac(t: float, y: np.ndarray) -> np.ndarray:
-        J = np.zeros((m + 1, m + 1))
-        J[:m, :m] = sensor_jac(unpack(y[:m], n), t)
-        J[m, :m] = w
+        J = np.zeros((packed + 1, packed + 1))
+        J[:packed, :packed] = sensor_jac(unpack(y[:packed], n), t)
+        J[packed, :packed] = w
         return J
 
     t_out, t_int, atol = run.t_out, run.t_int, run.atol
@@ -269,7 +269,7 @@ def evaluate(
             t_eval=t_int,
             jac=until(jac, deadline),
             rtol=run.rtol,
-            atol=np.concatenate([np.full(m, atol), [atol * max(problem.duration, 1.0)]]),
+            atol=np.concatenate([np.full(packed, atol), [atol * max(problem.duration, 1.0)]]),
             max_step=run.max_step,
         )
     except OutOfTimeError:
@@ -284,11 +284,11 @@ def evaluate(
             "Riccati integration overflowed: Sigma or ∫ tr(M Sigma) dt is not finite"
         )
 
-    integral = float(sol.y[m, -1])
-    trace_tf = float(w @ sol.y[:m, -1])
+    integral = float(sol.y[packed, -1])
+    trace_tf = float(w @ sol.y[:packed, -1])
     k = t_out.size
-    Sigma = unpack(sol.y[:m, :k].T, n)
-    eig_min = float(np.min(np.linalg.eigvalsh(unpack(sol.y[:m].T, n))[:, 0]))
+    Sigma = unpack(sol.y[:packed, :k].T, n)
+    eig_min = float(np.min(np.linalg.eigvalsh(unpack(sol.y[:packed].T, n))[:, 0]))
     if not eig_min > 0:
         raise RuntimeError(
             f"Riccati integration lost positive definiteness of Sigma "
@@ -304,7 +304,7 @@ def evaluate(
         p=path.p(sol.t[:k]),
         u=path.u(sol.t[:k]),
         Sigma=Sigma,
-        trace_MSigma=sol.y[:m, :k].T @ w,
+        trace_MSigma=sol.y[:packed, :k].T @ w,
         min_eig_Sigma=eig_min,
         nfev=int(sol.nfev),
     )
@@ -408,12 +408,12 @@ def memory_estimate(n: int, outputs: int) -> float:
     """Bytes :func:`evaluate` needs for ``n`` basis functions and ``outputs`` output times.
 
     The Jacobian is built from Kronecker products (``3 n⁴`` doubles) and the
-    duplication and selection matrices (``2 n² m``); Radau keeps it and a
-    real and a complex LU factor of ``I/h − J`` (``≈ 6 (m + 1)²`` doubles);
-    the output holds ``m + 1`` values and Σ (``n²``) per time.
+    duplication and selection matrices (``2 n² k``, ``k = n(n+1)/2``); Radau keeps it and a
+    real and a complex LU factor of ``I/h − J`` (``≈ 6 (k + 1)²`` doubles);
+    the output holds ``k + 1`` values and Σ (``n²``) per time.
     """
-    m = packed_size(n)
-    return 8.0 * (3 * n**4 + 2 * n**2 * m + 6 * (m + 1) ** 2 + outputs * (m + 1 + 2 * n**2))
+    k = packed_size(n)
+    return 8.0 * (3 * n**4 + 2 * n**2 * k + 6 * (k + 1) ** 2 + outputs * (k + 1 + 2 * n**2))
 
 
 def _check_t_eval(problem: Problem, t_eval: Any, start_tol: float) -> np.ndarray:
