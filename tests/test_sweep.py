@@ -34,8 +34,15 @@ def test_start_library_random_loops_follow_the_seed(paper_b):
     assert randoms
     assert all(np.array_equal(a[k], b[k]) for k in a)
     assert any(not np.array_equal(a[k], c[k]) for k in randoms)
-    # the rest of the library does not depend on the seed
-    assert all(np.array_equal(a[k], c[k]) for k in a if not k.startswith("random-"))
+    # another seed also moves the spots, circles and tours (a global search starts elsewhere);
+    # the stay and the flights to the centres are the same for every seed
+    moved = {"spot", "circle", "tour"}
+    for k in a:
+        kind = k.split("-")[0]
+        if kind in moved:
+            assert not np.allclose(a[k], c[k]), k
+        elif kind in ("stay", "line"):
+            assert np.array_equal(a[k], c[k]), k
 
 
 @pytest.mark.parametrize("method", ["gradient", "auto"])

@@ -195,7 +195,11 @@ def start_library(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[
     problem : Problem
     t : ndarray, shape (N + 1,)
     seed : int
-        Seed of the random loops.
+        Seed of the random loops. Any seed other than 0 also moves every
+        other start at random (the spot grid shifted by up to half its
+        spacing, each circle's radius and period and each tour's speed scaled
+        by 0.7–1.4), so that different seeds start a global search from
+        different places; seed 0 is the library as documented above.
 
     Returns
     -------
@@ -204,26 +208,36 @@ def start_library(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[
     b = _Builder(problem, np.asarray(t, dtype=float))
     pr = problem
     centres = np.asarray(pr.basis.centres, dtype=float)
+    # seed 0: the documented library; another seed moves every start (a global search)
+    jitter = np.random.default_rng([seed, 1]) if seed else None
+
+    def scale() -> float:
+        return 1.0 if jitter is None else float(jitter.uniform(0.7, 1.4))
+
     b.add("stay", np.zeros((t.size, 2)))
     chosen = important_centres(pr, PER_CENTRE_MAX)
     for i in chosen:
         b.flight(f"line-{i}", centres[i])
     gx = np.linspace(b.lo[0], b.hi[0], SPOT_GRID + 2)[1:-1]
     gy = np.linspace(b.lo[1], b.hi[1], SPOT_GRID + 2)[1:-1]
-    for k, q in enumerate(np.array([[x, y] for x in gx for y in gy])):
+    spots = np.array([[x, y] for x in gx for y in gy])
+    if jitter is not None:
+        spacing = (b.hi - b.lo) / (SPOT_GRID + 1)
+        spots = spots + jitter.uniform(-0.5, 0.5, size=2) * spacing
+    for k, q in enumerate(spots):
         b.flight(f"spot-{k}", q)
     centroid = centres.mean(axis=0)
     spread = float(np.mean(np.linalg.norm(centres - centroid, axis=1))) if len(centres) > 1 else 0.0
     sigma = float(pr.basis.sigma)
     for r_name, r in (("small", 0.3 * max(spread, sigma)), ("wide", 1.0 * max(spread, sigma))):
         for period in (1.5, 5.0):
-            b.circle(f"circle-{r_name}-{period:g}s", centroid, r, period)
+            b.circle(f"circle-{r_name}-{period:g}s", centroid, r * scale(), period * scale())
     for i in chosen:
-        b.circle(f"circle-at-{i}", centres[i], 0.5 * sigma, 3.0)
+        b.circle(f"circle-at-{i}", centres[i], 0.5 * sigma * scale(), 3.0 * scale())
     if len(centres) >= 2:
         order = shortest_order(centres, b.p0)
         for factor in (0.5, 1.0, 2.0):
-            speed = factor * b.v_ref
+            speed = factor * b.v_ref * scale()
             b.polygon(f"tour-{factor:g}v", centres[order], speed)
             b.polygon(f"tour-{factor:g}v-reversed", centres[order[::-1]], speed)
     rng = np.random.default_rng(seed)
