@@ -342,3 +342,46 @@ def test_raise_on_failure(paper_a):
 
     with pytest.raises(SolverError, match="IPOPT"):
         solve_direct(paper_a.problem, starts=["line-0"], max_iter=1, raise_on_failure=True)
+
+
+# --------------------------------------------------------------------------- refine, not discard
+
+
+def test_an_answer_failing_only_by_discretisation_error_is_refined_and_verified(paper_b):
+    """6 intervals: every start converges, and every answer fails only the cost agreement
+    (J_NLP vs the evaluator's, 2.7e-6 to 3.8e-6 > 1e-6). The cheapest, the flight to
+    (20, 25), is refined (12 intervals) and verified there, not discarded."""
+    coarse = solve_direct(paper_b.problem, intervals=6, refine=0)
+    assert not coarse.success and coarse.status.name == "NOT_VERIFIED"
+    assert "differ by" in coarse.message and "not verified" in coarse.message
+    assert coarse.cost == pytest.approx(PAPER_B_J, rel=1e-5)  # the cheapest, not the stay point
+    sol = solve_direct(paper_b.problem, intervals=6)  # refine=1, the default
+    assert sol.success, sol.message
+    assert sol.cost == pytest.approx(PAPER_B_J, rel=1e-6)
+    assert sol.diagnostics["intervals"] == 12
+    assert sol.verification["cost_relative_error"] <= 1e-6
+    (refined,) = sol.diagnostics["refined"]
+    assert refined["verified"] and refined["intervals"] == 12
+    assert refined["start"] == sol.diagnostics["chosen"]
+    first = [c for c in sol.diagnostics["candidates"] if c["start"] == refined["start"]][0]
+    assert first["outcome"] == "converged" and first["cost"] > sol.cost  # 6 intervals: unverified
+
+
+def _final(name: str, cost: float, failures: list[str]):
+    """A stand-in for a full-horizon candidate: converged, re-costed at ``cost``."""
+    from types import SimpleNamespace
+
+    res = SimpleNamespace(converged=True, cost=cost)
+    return D._Final(name, None, res, None, SimpleNamespace(cost=cost), {}, failures, {})
+
+
+def test_a_cheaper_answer_failing_only_the_cost_check_beats_a_costlier_verified_one():
+    mesh = ["solver cost 6815.31 and evaluator cost 6815.30 differ by 5.4e-06 relative (> 1e-06)"]
+    verified = _final("stay", 49965.0, [])
+    cheaper = _final("line-1", 6815.3, mesh)
+    assert D._choose([verified, cheaper]) is cheaper  # refined next, or returned unverified
+    # one that failed anything else does not
+    assert D._choose([verified, _final("line-0", 6815.3, mesh + ["Sigma is not pd"])]) is verified
+    # within SAME_COST_RTOL, the verified one stays
+    close = _final("loop", 49965.0 * (1 - 0.1 * D.SAME_COST_RTOL), mesh)
+    assert D._choose([verified, close]) is verified

@@ -15,9 +15,13 @@ from the multipliers). This module chooses what to solve:
    (:meth:`SteadyMotion.time_map`). The best short solutions by estimated
    full cost are extended.
 3. **Verification and choice**: every full-horizon answer is re-costed by
-   the evaluator (:func:`~fieldwatch.methods.verify.verify_trajectory`); the
-   mesh is refined once if only the cost agreement failed; the lowest
-   verified cost wins. Every candidate is in ``diagnostics["candidates"]``.
+   the evaluator (:func:`~fieldwatch.methods.verify.verify_trajectory`). An
+   answer that failed only the cost agreement (discretisation error) competes
+   with the verified ones by its evaluator J: when it is the cheapest, the mesh
+   is refined (every interval halved, ``refine`` times at most) and it is
+   checked again; if it still does not verify it is returned, labelled not
+   verified, rather than a costlier verified one (issue 14). Otherwise the
+   lowest verified cost wins. Every candidate is in ``diagnostics["candidates"]``.
 """
 
 from __future__ import annotations
@@ -70,6 +74,10 @@ CONTINUATION_HORIZON = 20.0
 #: the starts that converged took 7–91 iterations; those that did not, stay and
 #: line-0, wandered for 300 iterations and 100 s without converging)
 SHORT_MAX_ITER = 150
+
+#: a verified answer is preferred to an unverified cheaper one (failed by
+#: discretisation error only) unless that one is cheaper by more than this, relative
+SAME_COST_RTOL = 1e-5
 
 
 # --------------------------------------------------------------------------- plain starts
@@ -641,13 +649,9 @@ def solve_direct(
     if not finals:
         return _no_answer(problem, diag, clock.elapsed, raise_on_failure, budget, stops)
     best = _choose(finals)
+    diag["refined"] = []
     for _ in range(refine):
-        only_mesh = (
-            best.res.converged
-            and best.failures
-            and all("evaluator cost" in f for f in best.failures)
-        )
-        if not only_mesh or out_of_time(best.name, problem.duration):
+        if not _mesh_only(best) or out_of_time(best.name, problem.duration):
             break
         old = best.nlp.mesh
         mesh = np.sort(np.concatenate([old, 0.5 * (old[1:] + old[:-1])]))
@@ -663,9 +667,13 @@ def solve_direct(
         rec["refined"] = True
         records.append(rec)
         finals.append(finish(best.name, nlp, res, rec))
+        diag["refined"].append(
+            {"start": best.name, "intervals": nlp.N, "cost": rec["cost"],
+             "verified": bool(rec["verified"]), "failures": rec["failures"]}
+        )
         best = _choose(finals)
 
-    sol = _solution(problem, best, diag, clock.elapsed, budget)
+    sol = _solution(problem, best, diag, clock.elapsed, budget, finals)
     if raise_on_failure and not sol.success:
         raise SolverError(sol.message)
     return sol
@@ -769,10 +777,30 @@ def _with_candidates(diag: dict[str, Any]) -> dict[str, Any]:
     return {**diag, "candidates": records}
 
 
+def _mesh_only(f: _Final) -> bool:
+    """Converged and re-costed, and failed only the cost agreement: discretisation error,
+    which a finer mesh may remove."""
+    return (
+        f.res.converged
+        and f.ev is not None
+        and bool(f.failures)
+        and all("evaluator cost" in x for x in f.failures)
+    )
+
+
 def _choose(finals: list[_Final]) -> _Final:
-    """Lowest verified cost; failing that, the lowest evaluator cost; failing that (nothing
-    re-costed in time), the lowest NLP cost."""
+    """Lowest verified cost, unless an answer that failed only by discretisation error
+    (:func:`_mesh_only`) is cheaper by more than ``SAME_COST_RTOL`` (it is then refined,
+    or returned unverified); failing both, the lowest evaluator cost; failing that
+    (nothing re-costed in time), the lowest NLP cost."""
     ok = [f for f in finals if f.ok]
+    mesh = [f for f in finals if _mesh_only(f)]
+    if mesh:
+        cheapest = min(mesh, key=lambda f: f.ev.cost)
+        if not ok or cheapest.ev.cost < min(f.ev.cost for f in ok) - SAME_COST_RTOL * abs(
+            cheapest.ev.cost
+        ):
+            return cheapest
     if ok:
         return min(ok, key=lambda f: f.ev.cost)
     costed = [f for f in finals if f.ev is not None]
@@ -782,7 +810,12 @@ def _choose(finals: list[_Final]) -> _Final:
 
 
 def _solution(
-    problem: Problem, best: _Final, diag: dict[str, Any], wall: float, budget: Budget
+    problem: Problem,
+    best: _Final,
+    diag: dict[str, Any],
+    wall: float,
+    budget: Budget,
+    finals: Sequence[_Final] = (),
 ) -> Solution:
     nlp, res, nodes, ev = best.nlp, best.res, best.nodes, best.ev
     verification = dict(best.figures)
@@ -830,12 +863,21 @@ def _solution(
             ),
         )
     else:
+        verified = min((f for f in finals if f.ok), key=lambda f: f.ev.cost, default=None)
+        kept = (
+            f"; kept before the verified answer from {verified.name!r} "
+            f"(J = {verified.ev.cost:.10g}), which costs more"
+            if verified is not None and _mesh_only(best)
+            else ""
+        )
         status, message = (
             Status.NOT_VERIFIED,
             (
-                f"IPOPT converged from {best.name!r} but verification failed: "
+                f"best found, optimality not verified: IPOPT converged from {best.name!r} "
+                f"on {nlp.N} intervals but verification failed: "
                 + "; ".join(best.failures)
-                + " (try more intervals)"
+                + kept
+                + " (try more intervals, refine)"
             ),
         )
     return Solution.from_evaluation(
