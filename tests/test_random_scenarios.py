@@ -99,3 +99,35 @@ def test_bad_seed_refused():
     for seed in (-1, 1.5, True, "3"):
         with pytest.raises(InputError, match="seed"):
             random_problem(seed)
+
+
+@pytest.mark.slow
+def test_a_time_limit_that_cuts_the_default_solve_writes_a_trajectory_at_the_baselines(tmp_path):
+    """A real cut, no fakes: random-10 (seven bases, a robot reaching 98 units/s) takes the
+    default method about 90 s to verify on two shared cores; 15 s stops it. The trajectory
+    is still written, with the evaluator's J, at or below every baseline patrol's J (each
+    run here as `fieldwatch compare` runs it), and the status says it is not verified."""
+    import json
+
+    from fieldwatch.app.cli import main
+    from fieldwatch.app.scenario import load_scenario
+    from fieldwatch.methods.baselines import BASELINES, run_baseline
+    from fieldwatch.methods.result import load_solution
+    from fieldwatch.methods.verify import VERIFY_RTOL
+    from fieldwatch.model.riccati import evaluate
+
+    scen = tmp_path / "random-10.toml"
+    scen.write_text(scenario_to_toml(random_scenario(10)))
+    out = tmp_path / "run"
+    assert main(["solve", str(scen), "--time-limit", "15", "--quiet", "--out", str(out)]) == 1
+    summary = json.loads((out / "solution.json").read_text())
+    assert summary["success"] is False and summary["method"] == "auto"
+    assert "not verified" in summary["message"]
+    assert summary["status"] in (2, 3)  # not verified / stopped by the time limit
+    assert (out / "trajectory.csv").is_file()
+    problem = load_scenario(str(out / "scenario.toml")).problem
+    sol = load_solution(out)
+    J = evaluate(problem, sol.t, sol.p, sol.u, rtol=VERIFY_RTOL).cost
+    assert J == pytest.approx(summary["cost"], rel=1e-7)
+    best = min(run_baseline(problem, name, rtol=VERIFY_RTOL).cost for name in BASELINES)
+    assert J <= best * (1 + 1e-9)
