@@ -292,6 +292,18 @@ def test_per_robot_speed_limits_hold(paper_b):
     assert top[1] > 1.0  # robot 2 uses more than robot 1's limit
 
 
+def test_team_speed_limits_and_domain_together_are_exact(paper_b):
+    """Robots near the walls, each with its own speed limit: polar steps clipped into the box."""
+    pr = paper_b.problem.replace(tf=3.0, p0=[[12.0, 33.0], [48.0, 33.0]], stay_in_domain=True,
+                                 u_max=[4.0, 6.0], min_separation=3.0)
+    sol = solve_gradient(pr)
+    assert sol.success, sol.message  # measured: 6.5 s, 5.7e-07 (was 60 s, not verified)
+    top = np.linalg.norm(sol.u, axis=-1).max(axis=0)
+    assert top[0] <= 4.0 * (1 + 1e-12) and top[1] <= 6.0 * (1 + 1e-12) and top[1] > 5.9
+    assert sol.verification["hull_outside_domain"] == 0.0
+    assert np.all(pr.domain.contains(sol.p.reshape(-1, 2)))
+
+
 @pytest.mark.parametrize("method", ["indirect", "direct", "periodic", "stay"])
 def test_one_robot_methods_refuse_a_team(paper_b, method):
     pr = paper_b.problem.replace(p0=[[22.0, 24.0], [38.0, 24.0]])

@@ -365,10 +365,11 @@ def least_separation(problem: Problem, t: np.ndarray, p: np.ndarray, u: np.ndarr
 class _TeamObjective(_Objective):
     """:class:`_Objective` for a team of m robots: ``u`` of shape (N + 1, m, 2).
 
-    The same three forms, robot by robot, each robot scaled by ``s_j = √(Δ w_j)``:
+    The same four forms, robot by robot, each robot scaled by ``s_j = √(Δ w_j)``:
     free velocities; polar coordinates boxed by each robot's ``u_max``; the
-    B-spline control points boxed in the domain (a speed limit on top is a
-    penalty). A minimum separation is an augmented Lagrangian (PHR) in every form
+    B-spline control points boxed in the domain; both, the polar steps clipped
+    into the domain in turn (``"polar-hull"``, exact for every ``x``, as one
+    robot's). A minimum separation is an augmented Lagrangian (PHR) in every form
     on ``c = (s'² − d²_ij) / s'² ≤ 0`` at the nodes and three points inside each
     step, ``s' = (1 + SEPARATION_MARGIN) s``: its multipliers are updated and its
     weight raised (:meth:`raise_penalty`) until the separation holds at
@@ -394,11 +395,14 @@ class _TeamObjective(_Objective):
         self.limits = limits
         sep = problem.min_separation
         self.separation = sep
-        self.mode = "hull" if problem.stay_in_domain else "polar" if limits is not None else "free"
+        if problem.stay_in_domain:
+            self.mode = "hull" if limits is None else "polar-hull"
+        else:
+            self.mode = "polar" if limits is not None else "free"
         lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
         if self.mode == "hull":
             self.bounds = [(lo[c], hi[c]) for _ in range(K) for _ in range(m) for c in range(2)]
-        elif self.mode == "polar":
+        elif self.mode in ("polar", "polar-hull"):
             top = np.tile(limits * s, K)
             self.bounds = [(-b, b) for b in top] + [(None, None)] * (K * m)
         else:
@@ -406,15 +410,31 @@ class _TeamObjective(_Objective):
         s_j = jnp.asarray(s)
         P0 = jnp.asarray(problem.P0)
 
+        def clipped(v):
+            """Each robot's control points of the steps ``v`` (K, m, 2), clipped in turn."""
+
+            def step(b, vk):
+                b = jnp.clip(b + dt * vk, lo, hi)
+                return b, b
+
+            b0 = jnp.clip(P0 + 0.5 * dt * v[0], lo, hi)
+            _, inner = jax.lax.scan(step, b0, v[1:-1])
+            b = jnp.concatenate([b0[None], inner])
+            return jnp.concatenate([b, jnp.clip(b[-1] + 0.5 * dt * v[-1], lo, hi)[None]])
+
         def to_u(x, xp=jnp):
             sj = s_j if xp is jnp else s
             if self.mode == "free":
                 return x.reshape(K, m, 2) / sj[None, :, None]
-            if self.mode == "polar":
+            if self.mode in ("polar", "polar-hull"):
                 speed = x[: K * m].reshape(K, m) / sj[None, :]
                 angle = x[K * m:].reshape(K, m)
-                return speed[..., None] * xp.stack([xp.cos(angle), xp.sin(angle)], axis=-1)
-            z = x.reshape(K, m, 2)
+                v = speed[..., None] * xp.stack([xp.cos(angle), xp.sin(angle)], axis=-1)
+                if self.mode == "polar":
+                    return v
+                z, xp = clipped(jnp.asarray(v)), jnp
+            else:
+                z = x.reshape(K, m, 2)
             b, pN = z[:-1], z[-1]
             first = 2.0 * (b[0] - (P0 if xp is jnp else np.asarray(problem.P0))) / dt
             inner = (b[1:] - b[:-1]) / dt
@@ -430,10 +450,6 @@ class _TeamObjective(_Objective):
         def fun(x, weight, sep_shift):
             u = to_u(x)
             J = dc.cost(u)
-            if self.mode == "hull" and limits is not None:  # a plain penalty, as one robot's
-                lim2 = jnp.asarray(limits) ** 2
-                over = jnp.maximum(jnp.sum(u**2, axis=-1) - lim2, 0.0) / lim2
-                J = J + weight * dt * jnp.sum(over**2)
             if sep is not None:  # PHR: ρ/2 Σ (max(c + shift, 0)² − shift²), ρ/2 = weight Δ / 4
                 c = self.separation_constraints(u, jnp)
                 J = J + weight * dt / 4.0 * jnp.sum(
@@ -443,6 +459,8 @@ class _TeamObjective(_Objective):
 
         self._to_u = to_u
         self._vg = jax.jit(jax.value_and_grad(fun))
+        if self.mode == "polar-hull":
+            self._to_u_jit = jax.jit(to_u)
 
     def separation_constraints(self, u, xp=np):
         """``c = (s'² − d²_ij) / s'² ≤ 0`` for every pair at the nodes and three points inside
@@ -466,7 +484,7 @@ class _TeamObjective(_Objective):
             self.weight *= 100.0
             return
         c = self.separation_constraints(self.to_u(x))
-        breach = max(float(np.max(c, initial=0.0)), self.speed_excess(x) * (self.mode == "hull"))
+        breach = float(np.max(c, initial=0.0))
         if breach > 0.25 * getattr(self, "_breach", np.inf):
             self.weight *= 10.0
             self.sep_shift = self.sep_shift / 10.0  # the same multipliers ρ · shift
@@ -479,7 +497,7 @@ class _TeamObjective(_Objective):
         s = self.scales
         if self.mode == "free":
             return (u * s[None, :, None]).reshape(-1)
-        if self.mode == "polar":
+        if self.mode in ("polar", "polar-hull"):
             speed = np.minimum(np.linalg.norm(u, axis=-1), self.limits[None, :])
             angle = np.arctan2(u[..., 1], u[..., 0])
             return np.concatenate([(speed * s[None, :]).reshape(-1), angle.reshape(-1)])
@@ -497,10 +515,31 @@ class _TeamObjective(_Objective):
             return float(np.linalg.norm(pg * per.reshape(-1)))
         return float(np.linalg.norm(pg))
 
+    def wall_excess(self, x: np.ndarray) -> float:
+        """:meth:`_Objective.wall_excess` for every robot (its own scale ``s_j``)."""
+        if self.mode != "polar-hull":
+            return 0.0
+        dt, pr = self.dc.dt, self.problem
+        u = self.to_u(x)
+        p = self.dc.positions(u)
+        z = np.concatenate([p[:-1] + 0.5 * dt * u[:-1], p[-1:]])  # (K, m, 2)
+        band = 1e-9 * (pr.domain.size + float(np.max(np.abs(pr.domain.bounds))))
+        up, down = z >= pr.domain.bounds[:, 1] - band, z <= pr.domain.bounds[:, 0] + band
+        if not (up.any() or down.any()):
+            return 0.0
+        _, gu = self.dc.value_and_grad(u)
+        gz = np.empty_like(z)
+        gz[0] = 2.0 * gu[0] - gu[1]
+        gz[1:-2] = gu[1:-2] - gu[2:-1]
+        gz[-2] = gu[-2] - 2.0 * gu[-1]
+        gz[-1] = 2.0 * gu[-1]
+        gz /= dt
+        inward = np.where(up, np.maximum(gz, 0.0), 0.0) + np.where(down, np.maximum(-gz, 0.0), 0.0)
+        return float(np.linalg.norm(inward * (dt / self.scales)[None, :, None]))
+
     @property
     def penalised(self) -> bool:
-        hull_speed = self.mode == "hull" and self.limits is not None
-        return hull_speed or self.separation is not None
+        return self.separation is not None
 
     def initial_weight(self, J0: float) -> float:
         return 10.0 * max(abs(J0), 1.0) / self.problem.duration
@@ -521,8 +560,7 @@ class _TeamObjective(_Objective):
         return max(0.0, 1.0 - float(np.min(pair_distances(q))) / self.separation)
 
     def penalty_excess(self, x: np.ndarray) -> float:
-        hull_speed = self.speed_excess(x) if self.mode == "hull" else 0.0
-        return max(hull_speed, self.separation_excess(x))
+        return self.separation_excess(x)
 
 
 def objective(dc, problem: Problem) -> _Objective:
