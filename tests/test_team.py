@@ -468,3 +468,13 @@ def test_team_size_depot_starts_are_abreast_and_separated(paper_b):
     pr = team_problem(paper_b.problem.replace(p0=[49.0, 1.0]), 4, "depot")
     assert pr.m == 4 and np.all(pr.P0[:, 1] == 1.0) and pr.P0[:, 0].max() <= 50.0
     assert np.min(np.diff(pr.P0[:, 0])) == pytest.approx(0.01 * pr.domain.size)
+
+
+def test_the_simulator_and_the_estimator_refuse_a_team_in_one_line(tmp_path, capsys):
+    """Their Monte Carlo and filter take one robot's readings so far: a clear refusal."""
+    from fieldwatch.app.cli import main
+
+    code = main(["simulate", "team-3", "--runs", "10", "--out", str(tmp_path / "sim")])
+    err = capsys.readouterr().err
+    assert code == 2 and "the simulator takes one robot" in err and "Traceback" not in err
+    assert not (tmp_path / "sim").exists()

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from ..errors import NonFiniteError, invalid
+from ..errors import InputError, NonFiniteError, invalid
 from .problem import Problem, as_array, as_float, as_vector
 
 # --------------------------------------------------------------------------- discretisation
@@ -415,6 +415,11 @@ def estimate(
     if not isinstance(readings, Readings):
         raise invalid(
             "readings", f"must be a fieldwatch.model.kalman.Readings; got {type(readings).__name__}"
+        )
+    if problem.m > 1:
+        raise InputError(
+            f"the estimator takes one robot's readings; this problem has a team of {problem.m}",
+            param="p0",
         )
     n = problem.n
     mean = np.zeros(n) if x0_mean is None else as_vector(x0_mean, n, "x0_mean")
