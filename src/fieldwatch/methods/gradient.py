@@ -124,6 +124,34 @@ class _Level:
         return float(self.evaluation.cost)
 
 
+
+def inward_wall_gradient(problem: Problem, dc, u: np.ndarray) -> np.ndarray:
+    """``∂J_Δ/∂z`` pointing into the domain where a control point ``z_j`` lies on a wall.
+
+    The path's control points are ``b_0 … b_{N−1}, p_N`` (``b_k = p_k + Δ u_k / 2``);
+    with ``u_0 = 2(b_0 − p0)/Δ``, ``u_k = (b_k − b_{k−1})/Δ``, ``u_N = 2(p_N − b_{N−1})/Δ``
+    the chain rule gives ``∂J_Δ/∂z`` from ``∂J_Δ/∂u``. At an optimum on a wall it points
+    out of the domain; an inward component is a multiplier of the wrong sign. Zero where
+    no point is on a wall. Shape of ``u`` (one robot ``(K, 2)``, a team ``(K, m, 2)``).
+    """
+    dt = dc.dt
+    p = dc.positions(u)
+    z = np.concatenate([p[:-1] + 0.5 * dt * u[:-1], p[-1:]])
+    bounds = problem.domain.bounds
+    band = 1e-9 * (problem.domain.size + float(np.max(np.abs(bounds))))
+    up, down = z >= bounds[:, 1] - band, z <= bounds[:, 0] + band
+    if not (up.any() or down.any()):
+        return np.zeros_like(z)
+    _, gu = dc.value_and_grad(u)
+    gz = np.empty_like(z)
+    gz[0] = 2.0 * gu[0] - gu[1]
+    gz[1:-2] = gu[1:-2] - gu[2:-1]
+    gz[-2] = gu[-2] - 2.0 * gu[-1]
+    gz[-1] = 2.0 * gu[-1]
+    gz /= dt
+    return np.where(up, np.maximum(gz, 0.0), 0.0) + np.where(down, np.maximum(-gz, 0.0), 0.0)
+
+
 class _Objective:
     """``J_Δ`` in the optimiser's variables ``x``, with the constraints as exact bounds.
 
@@ -267,24 +295,8 @@ class _Objective:
         """
         if self.mode != "polar-hull":
             return 0.0
-        dt, pr = self.dc.dt, self.problem
-        u = self.to_u(x)
-        p = self.dc.positions(u)
-        z = np.concatenate([p[:-1] + 0.5 * dt * u[:-1], p[-1:]])
-        band = 1e-9 * (pr.domain.size + float(np.max(np.abs(pr.domain.bounds))))
-        up, down = z >= pr.domain.bounds[:, 1] - band, z <= pr.domain.bounds[:, 0] + band
-        if not (up.any() or down.any()):
-            return 0.0
-        _, gu = self.dc.value_and_grad(u)
-        # u_0 = 2(b_0 − p0)/Δ, u_k = (b_k − b_{k−1})/Δ, u_N = 2(p_N − b_{N−1})/Δ
-        gz = np.empty_like(z)
-        gz[0] = 2.0 * gu[0] - gu[1]
-        gz[1:-2] = gu[1:-2] - gu[2:-1]
-        gz[-2] = gu[-2] - 2.0 * gu[-1]
-        gz[-1] = 2.0 * gu[-1]
-        gz /= dt
-        inward = np.where(up, np.maximum(gz, 0.0), 0.0) + np.where(down, np.maximum(-gz, 0.0), 0.0)
-        return float(np.linalg.norm(inward)) * dt / self.scale
+        inward = inward_wall_gradient(self.problem, self.dc, self.to_u(x))
+        return float(np.linalg.norm(inward)) * self.dc.dt / self.scale
 
     def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         J, g = self._vg(x, self.weight)
@@ -519,23 +531,8 @@ class _TeamObjective(_Objective):
         """:meth:`_Objective.wall_excess` for every robot (its own scale ``s_j``)."""
         if self.mode != "polar-hull":
             return 0.0
-        dt, pr = self.dc.dt, self.problem
-        u = self.to_u(x)
-        p = self.dc.positions(u)
-        z = np.concatenate([p[:-1] + 0.5 * dt * u[:-1], p[-1:]])  # (K, m, 2)
-        band = 1e-9 * (pr.domain.size + float(np.max(np.abs(pr.domain.bounds))))
-        up, down = z >= pr.domain.bounds[:, 1] - band, z <= pr.domain.bounds[:, 0] + band
-        if not (up.any() or down.any()):
-            return 0.0
-        _, gu = self.dc.value_and_grad(u)
-        gz = np.empty_like(z)
-        gz[0] = 2.0 * gu[0] - gu[1]
-        gz[1:-2] = gu[1:-2] - gu[2:-1]
-        gz[-2] = gu[-2] - 2.0 * gu[-1]
-        gz[-1] = 2.0 * gu[-1]
-        gz /= dt
-        inward = np.where(up, np.maximum(gz, 0.0), 0.0) + np.where(down, np.maximum(-gz, 0.0), 0.0)
-        return float(np.linalg.norm(inward * (dt / self.scales)[None, :, None]))
+        inward = inward_wall_gradient(self.problem, self.dc, self.to_u(x))  # (K, m, 2)
+        return float(np.linalg.norm(inward * (self.dc.dt / self.scales)[None, :, None]))
 
     @property
     def penalised(self) -> bool:

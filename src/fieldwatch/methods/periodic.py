@@ -235,6 +235,24 @@ def _verify_orbit(problem: Problem, t, p, u, Sigma, rho):
     }, ev
 
 
+def check_periodic(problem: Problem) -> None:
+    """Refuse what has no periodic optimum to find: a terminal cost, a single basis.
+
+    Raises
+    ------
+    InputError
+    """
+    if problem.cost != "running":
+        raise InputError(
+            "a periodic loop needs the running cost (4); cost is 'terminal'", param="cost"
+        )
+    if problem.n < 2:
+        raise InputError(
+            "a periodic loop needs at least two basis functions; with one the robot parks",
+            param="basis.centres",
+        )
+
+
 def solve_periodic(
     problem: Problem,
     *,
@@ -271,15 +289,7 @@ def solve_periodic(
         verification (lap cost re-computed by the evaluator within 1e-6,
         Σ periodic within 1e-6, H = ρ); ``success=False`` if none did.
     """
-    if problem.cost != "running":
-        raise InputError(
-            "a periodic loop needs the running cost (4); cost is 'terminal'", param="cost"
-        )
-    if problem.n < 2:
-        raise InputError(
-            "a periodic loop needs at least two basis functions; with one the robot parks",
-            param="basis.centres",
-        )
+    check_periodic(problem)
     progress = progress or no_progress
     centroid = problem.basis.centres.mean(axis=0)
     scale = float(np.mean(np.linalg.norm(problem.basis.centres - centroid, axis=1)))

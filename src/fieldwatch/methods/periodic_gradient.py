@@ -60,7 +60,7 @@ from ..model.riccati import evaluate
 from ..model.trajectory import path_from_samples
 from .contract import CandidateRecord, Method, Options, Status
 from .gradient_cost import make_grid  # its import sets x64 and XLA's disk cache
-from .periodic import floquet_multipliers, lap_contraction, polish_loop
+from .periodic import check_periodic, floquet_multipliers, lap_contraction, polish_loop
 from .result import Solution
 from .verify import COST_RTOL, VERIFY_RTOL, Progress, Stopwatch, no_progress
 
@@ -601,15 +601,7 @@ def check_periodic_problem(problem: Problem) -> None:
     ------
     InputError
     """
-    if problem.cost != "running":
-        raise InputError(
-            "a periodic loop needs the running cost (4); cost is 'terminal'", param="cost"
-        )
-    if problem.n < 2:
-        raise InputError(
-            "a periodic loop needs at least two basis functions; with one the robot parks",
-            param="basis.centres",
-        )
+    check_periodic(problem)
     if problem.u_max is not None:
         raise InputError(
             "the periodic method takes no speed limit (Newton on (16) has none); remove u_max",
