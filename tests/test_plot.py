@@ -508,3 +508,28 @@ def test_gallery_draws_what_is_solved_and_says_what_is_not(solved, tmp_path, cap
     assert (out / "paper-a.png").stat().st_size < gallery.MAX_BYTES
     said = capsys.readouterr().out
     assert "paper-c: not drawn" in said and "drew 1 of 2" in said
+
+
+def test_a_run_shorter_than_its_horizon_is_drawn_only_where_it_has_samples(paper_b):
+    """A periodic loop's run holds one lap (T < the scenario's tf): pictures stay on the lap,
+    never extrapolating the path or Σ past its last sample."""
+    from fieldwatch.app.runs import Run, check_times
+    from fieldwatch.methods import Solution, Status
+    from fieldwatch.model.riccati import evaluate
+
+    pr = paper_b.problem
+    lap = pr.replace(tf=pr.t0 + 0.3 * pr.duration)
+    t = np.linspace(lap.t0, lap.tf, 31)
+    p = pr.p0 + np.column_stack([5 * np.sin(t - lap.t0), 0 * t])
+    ev = evaluate(lap, t, p)
+    sol = Solution.from_evaluation(pr, "test", Status.VERIFIED, "one lap", ev)
+    run = Run(paper_b, sol, "lap")
+    assert run.tf == pytest.approx(lap.tf) and run.t0 == pr.t0
+    for default in ("plot", "field"):
+        tau = check_times(run, default=default)
+        assert tau.max() <= lap.tf + 1e-12
+    with pytest.raises(InputError, match="times must be"):
+        check_times(run, [pr.tf])
+    full = Run(paper_b, Solution.from_evaluation(pr, "test", Status.VERIFIED, "", evaluate(
+        pr, np.linspace(pr.t0, pr.tf, 11), np.tile(pr.p0, (11, 1)))), "full")
+    assert full.tf == pr.tf  # a whole-horizon run keeps the scenario's times

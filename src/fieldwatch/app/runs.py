@@ -73,6 +73,18 @@ class Run:
     def name(self) -> str:
         return self.scenario.name
 
+    @property
+    def t0(self) -> float:
+        """Start of what can be drawn: the horizon's t0."""
+        return float(self.problem.t0)
+
+    @property
+    def tf(self) -> float:
+        """End of what can be drawn: the horizon's tf, or the solution's last sample where
+        that is clearly earlier (one lap of a periodic loop): nothing is extrapolated."""
+        pr, end = self.problem, float(self.solution.t[-1])
+        return end if end < pr.tf - 1e-9 * max(pr.duration, 1.0) else float(pr.tf)
+
     @cached_property
     def path(self) -> Trajectory:
         """The solution's path: the cubic Hermite spline through ``(t, p, u)``."""
@@ -183,30 +195,31 @@ def check_times(run: Run, times: Any = None, default: str = "plot") -> np.ndarra
     InputError
         Empty, not 1-D, or outside the horizon.
     """
-    pr = run.problem
+    pr, t0, tf = run.problem, run.t0, run.tf
     if times is None:
         if default == "field":
-            return field_times(pr)
-        own = [t for t in run.scenario.plot_times if pr.t0 <= t <= pr.tf]
-        return np.array(own) if own else np.linspace(pr.t0, pr.tf, 6)
+            return field_times(pr, end=tf)
+        own = [t for t in run.scenario.plot_times if t0 <= t <= tf]
+        return np.array(own) if own else np.linspace(t0, tf, 6)
     tau = as_array(times, "times").reshape(-1)
     slack = 1e-9 * max(pr.duration, 1.0)
-    bad = tau[(tau < pr.t0 - slack) | (tau > pr.tf + slack)]
+    bad = tau[(tau < t0 - slack) | (tau > tf + slack)]
     if tau.size == 0 or bad.size:
         raise invalid(
             "times",
-            f"must be one or more times in [t0, tf] = [{pr.t0:g}, {pr.tf:g}]; got {tau.tolist()}",
+            f"must be one or more times in [t0, tf] = [{t0:g}, {tf:g}]; got {tau.tolist()}",
         )
-    return np.clip(tau, pr.t0, pr.tf)
+    return np.clip(tau, t0, tf)
 
 
-def field_times(problem: Problem, count: int = 4) -> np.ndarray:
+def field_times(problem: Problem, count: int = 4, end: float | None = None) -> np.ndarray:
     """Default times of :func:`plot_field`: ``count`` times over three correlation times.
 
     The weights decorrelate at the slowest rate of ``A`` (``1/0.99`` s on the
     paper's cases), so panels that far apart show the field evolving rather
-    than unrelated snapshots. The span is capped by the horizon.
+    than unrelated snapshots. The span is capped by the horizon (or by ``end``).
     """
     rate = float(np.min(np.abs(np.linalg.eigvals(problem.A).real)))
-    span = problem.duration if rate == 0 else min(problem.duration, 3.0 / rate)
+    horizon = problem.duration if end is None else min(problem.duration, end - problem.t0)
+    span = horizon if rate == 0 else min(horizon, 3.0 / rate)
     return problem.t0 + np.linspace(0.0, span, count)

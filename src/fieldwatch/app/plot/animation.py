@@ -90,9 +90,9 @@ def animate(
     if trail is not None and not (np.isfinite(trail) and trail > 0):
         raise invalid("trail", f"must be > 0 seconds (omit it for the whole path); got {trail!r}")
     pr = run.problem
-    a, b = (pr.t0, pr.tf) if span is None else (float(span[0]), float(span[1]))
-    if not pr.t0 <= a < b <= pr.tf:
-        raise invalid("span", f"must satisfy t0 <= start < end <= tf = {pr.tf:g}; got {[a, b]}")
+    a, b = (run.t0, run.tf) if span is None else (float(span[0]), float(span[1]))
+    if not run.t0 <= a < b <= run.tf:
+        raise invalid("span", f"must satisfy t0 <= start < end <= tf = {run.tf:g}; got {[a, b]}")
     fps = frames / duration
     if suffix == ".mp4":
         if not animation.writers.is_available("ffmpeg"):

@@ -368,7 +368,7 @@ def _plot_path(run: Run, ax, window: tuple[float, float] | None = None):
     pr, sol = run.problem, run.solution
     k = _samples(run, window)
     p = sol.p[k]
-    a, b = (pr.t0, pr.tf) if window is None else window
+    a, b = (run.t0, run.tf) if window is None else window
     tau = np.linspace(a, b, 11)
     pts = run.position(tau)
     if p.ndim == 3:  # a team: one colour per robot, the time dots on every path
