@@ -478,3 +478,20 @@ def test_the_simulator_and_the_estimator_refuse_a_team_in_one_line(tmp_path, cap
     err = capsys.readouterr().err
     assert code == 2 and "the simulator takes one robot" in err and "Traceback" not in err
     assert not (tmp_path / "sim").exists()
+
+
+def test_one_robot_methods_refuse_a_team_when_called_directly():
+    """Outside the registry too: the indirect, direct, periodic and baseline functions."""
+    from fieldwatch.app.scenario import load_scenario
+    from fieldwatch.errors import InputError
+    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.direct import solve_direct
+    from fieldwatch.methods.indirect import solve_indirect
+    from fieldwatch.methods.periodic import solve_periodic
+
+    team = load_scenario("team-3").problem
+    calls = (solve_indirect, solve_direct, solve_periodic, lambda p: run_baseline(p, "stay"))
+    for call in calls:
+        with pytest.raises(InputError, match="plans for one robot only") as info:
+            call(team)
+        assert info.value.param == "p0"

@@ -58,7 +58,7 @@ from ..model.problem import Problem
 from ..model.riccati import Evaluation, evaluate
 from ..model.riccati_scalable import evaluate_scalable
 from ..model.trajectory import Trajectory, path_from_samples
-from .contract import Method, Options, Status
+from .contract import Method, Options, Status, require_one_robot
 from .paths import smoothstep
 from .result import Solution
 from .verify import Stopwatch
@@ -876,6 +876,7 @@ def run_baseline(problem: Problem, name: str, **options: Any) -> Solution:
     InputError
         Unknown name.
     """
+    require_one_robot(problem, name)
     if name not in BASELINES:
         raise InputError(
             f"baseline must be one of {list(BASELINES)}; got {name!r}", param="baseline"

@@ -55,7 +55,7 @@ from .collocation import (
     solve_nlp,
     transcribe,
 )
-from .contract import Method, Options, Status, candidate_record
+from .contract import Method, Options, Status, candidate_record, require_one_robot
 from .paths import smoothstep
 from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
@@ -443,6 +443,7 @@ def solve_direct(
         :func:`costate_figures`; ``diagnostics["candidates"]`` every start
         tried (cost, status, iterations, time).
     """
+    require_one_robot(problem, "direct")
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a fieldwatch.Problem; got {type(problem).__name__}")
     if isinstance(degree, bool) or not isinstance(degree, int) or degree < 2:

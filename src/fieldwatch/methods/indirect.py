@@ -35,7 +35,7 @@ from ..model.problem import Problem
 from ..model.riccati import evaluate
 from ..model.symmetric import pack, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
-from .contract import Method, Options, Status, candidate_record
+from .contract import Method, Options, Status, candidate_record, require_one_robot
 from .guess import Guess
 from .paths import smootherstep
 from .result import Solution
@@ -494,6 +494,7 @@ def solve_indirect(
         solve_bvp's first mesh would not fit in memory (:func:`bvp_memory`);
         larger meshes are capped to what fits (``max_nodes``).
     """
+    require_one_robot(problem, "indirect")
     if problem.has_constraints:
         raise InputError(
             "the indirect method solves the unconstrained problem (16); this scenario sets "
@@ -684,6 +685,7 @@ def polish(
         Seconds (or a shared Budget); a running solve_bvp is stopped when they are up.
     progress : callable, optional
     """
+    require_one_robot(problem, "indirect")
     path = path_from_samples(start.t, start.p, start.u)
     cands = []
     if start.Lam is not None and start.lam is not None:

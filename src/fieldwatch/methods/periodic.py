@@ -46,6 +46,7 @@ from ..model.problem import Problem
 from ..model.riccati import Evaluation, evaluate, riccati_jacobian, riccati_rhs
 from ..model.symmetric import pack, trace_weights, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
+from .contract import require_one_robot
 from .verify import COST_RTOL, Progress, Stopwatch, no_progress
 
 
@@ -242,6 +243,7 @@ def check_periodic(problem: Problem) -> None:
     ------
     InputError
     """
+    require_one_robot(problem, "periodic")
     if problem.cost != "running":
         raise InputError(
             "a periodic loop needs the running cost (4); cost is 'terminal'", param="cost"
