@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from ..errors import InputError, NonFiniteError, invalid
-from .problem import Problem, as_array, as_float, as_vector
+from ..errors import NonFiniteError, invalid
+from .problem import Problem, as_array, as_float, as_vector, one_robot_only
 
 # --------------------------------------------------------------------------- discretisation
 
@@ -416,11 +416,7 @@ def estimate(
         raise invalid(
             "readings", f"must be a fieldwatch.model.kalman.Readings; got {type(readings).__name__}"
         )
-    if problem.m > 1:
-        raise InputError(
-            f"the estimator takes one robot's readings; this problem has a team of {problem.m}",
-            param="p0",
-        )
+    one_robot_only(problem, "the estimator", "a team's readings are not read yet")
     n = problem.n
     mean = np.zeros(n) if x0_mean is None else as_vector(x0_mean, n, "x0_mean")
     gain_scale = as_float(gain_scale, "gain_scale", positive=True)

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import invalid
+from ..errors import InputError, invalid
 from .field import Domain, RBFBasis
 
 COST_KINDS = ("running", "terminal")
@@ -41,6 +41,22 @@ SIGMA_RANGE = (1e-6, 1e6)
 #: smallest horizon (domain width) relative to the magnitude of its times (coordinates): a
 #: million steps across it stay distinct floats
 RESOLUTION = 1e-9
+
+
+def one_robot_only(problem: Problem, what: str, missing: str) -> None:
+    """Refuse a team (``problem.m > 1``) where ``what`` handles one robot so far.
+
+    Raises
+    ------
+    InputError
+        Naming ``p0``, the team's size and what is ``missing``.
+    """
+    if problem.m > 1:
+        raise InputError(
+            f"{what} takes one robot; this problem has a team of {problem.m} (p0 of shape "
+            f"{tuple(problem.P0.shape)}): {missing}",
+            param="p0",
+        )
 
 
 def _is_number(v: Any) -> bool:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtri
 
-from ..errors import InputError, NonFiniteError, invalid
+from ..errors import NonFiniteError, invalid
 from .kalman import (
     Readings,
     covariance_pass,
@@ -42,7 +42,7 @@ from .kalman import (
     field_error,
     sqrt_psd,
 )
-from .problem import Problem, as_float, as_vector
+from .problem import Problem, as_float, as_vector, one_robot_only
 from .trajectory import Trajectory, path_from_samples
 
 _BLOCK = 256  # time steps of noise drawn at once per run (fixed: streams must not depend on it)
@@ -275,22 +275,12 @@ def filter_covariance(
 
 def _held_path(problem: Problem) -> Trajectory:
     """The robot held at ``p0`` for the whole horizon."""
-    one_robot_only(problem, "the simulator")
+    one_robot_only(problem, "the simulator", "its Monte Carlo is not implemented yet")
     return path_from_samples([problem.t0, problem.tf], np.tile(problem.p0, (2, 1)))
 
 
-def one_robot_only(problem: Problem, what: str) -> None:
-    """Refuse a team: the Monte Carlo and the estimator take one robot's readings so far."""
-    if problem.m > 1:
-        raise InputError(
-            f"{what} takes one robot; this problem has a team of {problem.m} (p0 of shape "
-            f"{tuple(problem.P0.shape)}): its Monte Carlo is not implemented yet",
-            param="p0",
-        )
-
-
 def _check_path(problem: Problem, path: Trajectory) -> None:
-    one_robot_only(problem, "the simulator")
+    one_robot_only(problem, "the simulator", "its Monte Carlo is not implemented yet")
     if not isinstance(path, Trajectory):
         raise invalid("path", f"must be a fieldwatch.Trajectory or None; got {type(path).__name__}")
     tol = 1e-6 * max(problem.duration, 1.0)
