@@ -193,3 +193,104 @@ def test_two_robots_in_one_place_are_one_robot_with_the_noise_halved():
     np.testing.assert_allclose(d2[L2.Lam], d1[L1.Lam], rtol=1e-12)
     # each robot's costate is driven by half of the one robot's (half the information each)
     np.testing.assert_allclose(d2[L2.lam].reshape(2, 2, -1), [d1[L1.lam] / 2] * 2, rtol=1e-12)
+
+
+# --------------------------------------------------------------------------- the indirect method
+
+
+@pytest.fixture(scope="module")
+def paper_b_two():
+    """paper-b with two robots, one started near each centre."""
+    return load_scenario("paper-b").problem.replace(p0=[[22.0, 24.0], [38.0, 24.0]])
+
+
+def _pmp_verified(sol, problem):
+    v = sol.verification
+    assert sol.success, sol.message
+    assert v["hamiltonian_relative_drift"] <= 1e-4 and v["bvp_max_rms_residual"] <= 1e-6
+    assert v["cost_relative_error"] <= 1e-6 and v["robots"] == problem.m
+    assert max(v["u_tf_norm_per_robot"]) <= 1e-6 * max(v["max_speed"], 1.0)
+    assert sol.p.shape == (sol.t.size, problem.m, 2) and sol.lam.shape == sol.p.shape
+    # u_j = −λ_j / w_j at every sample
+    np.testing.assert_allclose(sol.u, -sol.lam / problem.weights[:, None], rtol=0, atol=1e-12)
+
+
+def test_auto_polishes_two_robots_on_paper_b(paper_b_two):
+    from fieldwatch.methods.auto import solve_auto
+
+    sol = solve_auto(paper_b_two)
+    _pmp_verified(sol, paper_b_two)
+    assert sol.method == "auto" and sol.diagnostics["path"].startswith("gradient -> indirect")
+    J_gradient = sol.diagnostics["gradient"]["cost"]
+    assert sol.cost <= J_gradient * (1 + 1e-6)  # measured: 5103.676848 -> 5103.676843
+    assert sol.cost == pytest.approx(5103.676843, rel=1e-8)
+    np.testing.assert_allclose(sol.p[-1], [[20, 25], [40, 25]], atol=0.02)  # measured 0.005
+
+
+def test_mirror_symmetric_robots_give_a_mirror_symmetric_polished_solution():
+    """paper-b is symmetric about x = 30: robots at (25, 25) and (35, 25) mirror each other,
+    and so does the polished solution (to solve_bvp's tolerance; the gradient answer is
+    symmetric to 1.8e-4 only, its descent's)."""
+    import fieldwatch as fw
+
+    pr = load_scenario("paper-b").problem.replace(tf=4.0, p0=[[25.0, 25.0], [35.0, 25.0]])
+    sol = fw.methods.solve(pr, "auto")
+    _pmp_verified(sol, pr)
+    assert sol.diagnostics["path"].startswith("gradient -> indirect")
+    mirror = sol.p[:, ::-1].copy()
+    mirror[..., 0] = 60.0 - mirror[..., 0]
+    assert np.max(np.abs(sol.p - mirror)) < 1e-7 * pr.domain.size  # measured 6.6e-10
+    assert np.max(np.abs(sol.p[:, 0, 0] - 25.0)) > 4.0  # they do move (towards the centres)
+
+
+def test_indirect_solves_a_team_of_three_from_its_own_candidates():
+    """Three robots, a full R and a weight each: every candidate of the team verifies."""
+    import fieldwatch as fw
+
+    pr = load_scenario("paper-b").problem.replace(
+        tf=5.0, p0=STARTS[3], R=FULL_R[3], control_weight=WEIGHTS[3]
+    )
+    sol = fw.methods.solve(pr, "indirect")
+    _pmp_verified(sol, pr)
+    records = sol.diagnostics["candidates"]
+    assert records[0]["start"] == "every robot stays at its p0" and len(records) >= 2
+    # the re-costed J of each verified candidate is at least the chosen one's
+    costs = [r["cost"] for r in records if r["outcome"] == "verified"]
+    assert min(costs) == pytest.approx(sol.cost, rel=1e-12)
+
+
+def test_polish_of_a_team_keeps_the_costates_when_given(paper_b_two):
+    """A solution with its costates polishes from them (the first candidate) at once."""
+    from fieldwatch.methods.indirect import polish
+
+    first = polish(paper_b_two.replace(tf=3.0), _gradient(paper_b_two.replace(tf=3.0)))
+    again = polish(paper_b_two.replace(tf=3.0), first)
+    assert again.success and again.diagnostics["chosen"] == "its states and costates"
+    assert again.cost == pytest.approx(first.cost, rel=1e-9)
+
+
+def _gradient(problem):
+    from fieldwatch.methods.gradient import solve_gradient
+
+    return solve_gradient(problem)
+
+
+@pytest.mark.parametrize(
+    "changes", [{"min_separation": 2.0}, {"u_max": [3.0, 4.0]}, {"stay_in_domain": True}]
+)
+def test_indirect_refuses_a_constrained_team(paper_b_two, changes):
+    from fieldwatch.errors import InputError
+    from fieldwatch.methods.indirect import solve_indirect
+
+    with pytest.raises(InputError, match="separation is a state constraint") as info:
+        solve_indirect(paper_b_two.replace(**changes))
+    assert info.value.param == "method"
+
+
+def test_methods_that_take_teams_now_list_the_indirect(paper_b_two):
+    import fieldwatch as fw
+    from fieldwatch.errors import InputError
+
+    with pytest.raises(InputError, match="take teams: gradient, auto, indirect") as info:
+        fw.methods.solve(paper_b_two, "direct")
+    assert info.value.param == "p0"

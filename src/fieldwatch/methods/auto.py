@@ -19,8 +19,9 @@ gradient one (to 1e-6 relative); otherwise the gradient answer, saying why
 and which verification it has. The chosen path and every candidate of both
 stages are in the diagnostics.
 
-A team of robots (``problem.m > 1``) is solved by the gradient method alone:
-the baselines and the indirect polish plan for one robot.
+A team of robots (``problem.m > 1``) is solved by the gradient method, polished
+as above on the team's necessary conditions (docs/model.md) where it has no
+constraints and ``n ≤ POLISH_MAX_N``; the baselines plan for one robot.
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def solve_auto(
     clock = Stopwatch()
     budget = Budget.of(time_limit)
     if problem.m > 1:
-        return _team(problem, budget, progress, gradient_options, clock)
+        return _team(problem, budget, progress, gradient_options, clock, tol, max_nodes)
     baselines = _baselines(problem, budget, progress)
     progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
     options = dict(gradient_options or {})
@@ -175,29 +176,77 @@ def solve_auto(
     return finish(first, "gradient (polish rejected)", f"{first.message}; {why}")
 
 
-def _team(problem: Problem, budget: Budget, progress: Progress, options, clock) -> Solution:
-    """A team of robots: the gradient method alone (no baselines, no PMP polish: both plan
-    for one robot)."""
-    from . import gradient
+def _team(
+    problem: Problem, budget: Budget, progress: Progress, options, clock, tol=1e-6, max_nodes=None
+) -> Solution:
+    """A team of robots: the gradient method (no baselines: they patrol for one robot), then,
+    where the team has no constraints and ``n ≤ POLISH_MAX_N``, the indirect polish on the
+    team's necessary conditions (docs/model.md), kept by the one-robot rule: when it
+    verifies and costs no more than the gradient answer (to ``COST_RTOL``)."""
+    from . import gradient, indirect
 
-    progress(f"auto: a team of {problem.m} robots: the gradient method (no PMP polish)")
+    polishable = not problem.has_constraints and problem.n <= POLISH_MAX_N
+    progress(
+        f"auto: a team of {problem.m} robots: the gradient method"
+        + (", then the PMP polish" if polishable else " (no PMP polish)")
+    )
     options = dict(options or {})
     options.setdefault("time_limit", budget)
+    if polishable:
+        options.setdefault("tol", TOL_BEFORE_POLISH)
     first = gradient.solve_gradient(problem, progress=progress, **options)
     diagnostics = dict(first.diagnostics)
-    diagnostics.update(
-        path=f"gradient (a team of {problem.m} robots: no PMP polish)",
-        gradient=_stage_record(first),
-        baselines={},
-        polish=None,
+    diagnostics.update(gradient=_stage_record(first), baselines={}, polish=None)
+    team = f"a team of {problem.m} robots"
+
+    def finish(sol: Solution, path: str, message: str) -> Solution:
+        diagnostics["path"] = path
+        return dataclasses.replace(
+            sol, method="auto", message=message, diagnostics=diagnostics, wall_time=clock.elapsed
+        )
+
+    if not first.cost == first.cost:  # NaN: no re-costed trajectory to polish
+        return finish(first, f"gradient ({team}, not re-costed)", first.message)
+    if problem.has_constraints:
+        return finish(
+            first,
+            f"gradient ({team}, constraints: no PMP polish)",
+            f"{first.message}; not polished: the team's conditions are for the unconstrained "
+            f"problem (a separation is a state constraint)",
+        )
+    if problem.n > POLISH_MAX_N:
+        return finish(
+            first,
+            f"gradient ({team}, n = {problem.n} > {POLISH_MAX_N}: no PMP polish)",
+            f"{first.message}; not polished: n = {problem.n} bases is beyond the "
+            f"indirect method's size (n ≤ {POLISH_MAX_N})",
+        )
+    if budget.expired():
+        return finish(
+            first,
+            f"gradient ({team}, time limit: no polish)",
+            f"{first.message}; not polished: the time limit of {budget.limit:g} s was used up",
+        )
+    progress("auto: polishing the team's gradient answer with the indirect method (solve_bvp)")
+    polished = indirect.polish(
+        problem, first, tol=tol, max_nodes=max_nodes, time_limit=budget, progress=progress
     )
-    return dataclasses.replace(
-        first,
-        method="auto",
-        message=f"{first.message}; not polished: the indirect method plans for one robot",
-        diagnostics=diagnostics,
-        wall_time=clock.elapsed,
-    )
+    diagnostics["polish"] = _stage_record(polished)
+    if polished.success and polished.cost <= first.cost * (1 + COST_RTOL):
+        rel = abs(polished.cost - first.cost) / abs(first.cost)
+        return finish(
+            polished,
+            f"gradient -> indirect polish ({team})",
+            f"PMP-verified: gradient J = {first.cost:.10g} polished to J = "
+            f"{polished.cost:.10g} ({rel:.1e} relative)",
+        )
+    if polished.success:
+        why = f"the polish found a costlier point (J = {polished.cost:.10g})"
+    elif polished.status is Status.TIME_LIMIT:
+        why = f"the polish was stopped by the time limit of {budget.limit:g} s"
+    else:
+        why = "the polish did not converge"
+    return finish(first, f"gradient ({team}, polish rejected)", f"{first.message}; {why}")
 
 
 def _baselines(problem: Problem, budget: Budget, progress: Progress) -> list[Solution]:

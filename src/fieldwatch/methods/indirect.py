@@ -16,6 +16,14 @@ guess. Here the BVP is globalised so that a user does not have to babysit it:
 4. **Verification and choice**: every candidate's answer is re-costed by the
    evaluator and checked (residuals, Hamiltonian drift, ``u(tf) = 0``, Σ ≻ 0);
    the lowest verified cost wins. Every candidate is in the diagnostics.
+
+A team of ``m`` robots (``docs/model.md``, "A team of m robots") is solved the
+same way, on the team's conditions (:mod:`fieldwatch.model.pmp`): its candidates
+are every robot staying, and every robot flying to its own part of the domain
+(the gradient method's parts, :func:`~fieldwatch.methods.starts.team_parts`);
+``u_j(tf) = 0`` is checked for each robot. A minimum separation is a state
+constraint, not in these conditions: a team with one (or with speed limits, or
+the domain constraint) is refused, as for one robot.
 """
 
 from __future__ import annotations
@@ -39,7 +47,14 @@ from .contract import Method, Options, Status, candidate_record, require_one_rob
 from .guess import Guess
 from .paths import smootherstep
 from .result import Solution
-from .verify import Progress, Stopwatch, no_progress, verify_trajectory
+from .verify import (
+    COST_RTOL,
+    VERIFY_RTOL,
+    Progress,
+    Stopwatch,
+    no_progress,
+    verify_trajectory,
+)
 
 
 def sweep_guess(
@@ -62,8 +77,9 @@ def sweep_guess(
 
     Returns
     -------
-    ndarray, shape (2m + 4, N)
-        In the layout of :class:`fieldwatch.model.pmp.Layout`.
+    ndarray, shape (2k + 4m, N)
+        In the layout of :class:`fieldwatch.model.pmp.Layout` (``k = n(n+1)/2``,
+        ``m`` robots).
     """
     nc = NecessaryConditions(problem)
     L = nc.layout
@@ -71,10 +87,10 @@ def sweep_guess(
     Sigma_of_t = CubicSpline(t, pack(ev.Sigma), axis=0)
 
     def backward(s: float, z: np.ndarray) -> np.ndarray:
-        y = np.concatenate([Sigma_of_t(s), path.p(s), z]).reshape(-1, 1)
-        return nc.rhs(np.array([s]), y)[L.packed + 2 :, 0]
+        y = np.concatenate([Sigma_of_t(s), np.ravel(path.p(s)), z]).reshape(-1, 1)
+        return nc.rhs(np.array([s]), y)[L.packed + L.robots :, 0]
 
-    zf = np.concatenate([pack(nc.Lam_final()), np.zeros(2)])
+    zf = np.concatenate([pack(nc.Lam_final()), np.zeros(L.robots)])
     sol = solve_ivp(
         until(backward, deadline, "the backward costate sweep stopped by the time limit"),
         (t[-1], t[0]),
@@ -109,8 +125,13 @@ BVP_BYTES_PER_ENTRY = 150.0
 
 
 def transfer_path(problem: Problem, target: np.ndarray, duration: float) -> Trajectory:
-    """Fly from p0 to ``target`` in ``duration`` (smooth start and stop), then stay."""
+    """Fly from p0 to ``target`` in ``duration`` (smooth start and stop), then stay.
+
+    For a team ``target`` has shape (m, 2), one per robot: a team's path from samples
+    (401 of them, with their velocities)."""
     p0 = problem.p0
+    if problem.m > 1:
+        return _team_transfer(problem, np.asarray(target, dtype=float), duration)
     d = np.asarray(target, dtype=float) - p0
     t0 = problem.t0
 
@@ -123,6 +144,15 @@ def transfer_path(problem: Problem, target: np.ndarray, duration: float) -> Traj
         return np.multiply.outer(ds / duration, d)
 
     return path_from_callables(p, u, problem.t0, problem.tf, knots=401)
+
+
+def _team_transfer(problem: Problem, targets: np.ndarray, duration: float) -> Trajectory:
+    t = np.linspace(problem.t0, problem.tf, 401)
+    s, ds = smootherstep((t - problem.t0) / duration)
+    d = targets - problem.P0
+    return path_from_samples(
+        t, problem.P0 + np.multiply.outer(s, d), np.multiply.outer(ds / duration, d)
+    )
 
 
 def loop_order(problem: Problem) -> np.ndarray:
@@ -200,7 +230,13 @@ class Candidate:
 
 
 def plain_candidates(problem: Problem) -> list[Candidate]:
-    """Starts built from the scenario alone: stay, straight to each centre, a loop."""
+    """Starts built from the scenario alone: stay, straight to each centre, a loop.
+
+    A team's: every robot stays, and every robot flies to the centroid of its own part
+    of the domain (:func:`~fieldwatch.methods.starts.team_parts`, by k-means and by
+    sectors)."""
+    if problem.m > 1:
+        return _team_candidates(problem)
     out = [Candidate("stay at p0", path=transfer_path(problem, problem.p0, 1.0))]
     for i, c in enumerate(problem.basis.centres):
         out.append(
@@ -211,6 +247,28 @@ def plain_candidates(problem: Problem) -> list[Candidate]:
         )
     if problem.n >= 2:
         out.append(Candidate("loop through the centres", path=loop_path(problem, laps=1.0)))
+    return out
+
+
+def _team_candidates(problem: Problem) -> list[Candidate]:
+    from .starts import team_parts
+
+    out = [Candidate("every robot stays at its p0", path=transfer_path(problem, problem.P0, 1.0))]
+    seen: list[np.ndarray] = []
+    for how in ("kmeans", "sectors"):
+        targets = np.array(
+            [np.average(q, axis=0, weights=np.maximum(w, 1e-300)) for q, w in team_parts(
+                problem, how)]
+        )
+        if any(np.allclose(targets, other) for other in seen):
+            continue
+        seen.append(targets)
+        out.append(
+            Candidate(
+                f"every robot to its own part ({how}): {np.round(targets, 3).tolist()}",
+                path=transfer_path(problem, targets, problem.duration / 3),
+            )
+        )
     return out
 
 
@@ -316,13 +374,13 @@ def _samples_path(path: Trajectory, t0: float, tf: float, nodes: int) -> Traject
 
 def _extended(problem: Problem, sol, nc: NecessaryConditions, tf: float) -> Trajectory:
     """The path of a BVP solution on [t0, tf_old], held at its end until ``tf``."""
-    p = sol.y[nc.layout.p].T
-    u = nc.control(sol.y[nc.layout.lam].T)
+    _, p, _, lam = nc.layout.split(sol.y)
+    u = nc.control(lam)
     hold = np.linspace(sol.x[-1], tf, 20)[1:]
     return path_from_samples(
         np.concatenate([sol.x, hold]),
-        np.vstack([p, np.broadcast_to(p[-1], (hold.size, 2))]),
-        np.vstack([u, np.zeros((hold.size, 2))]),
+        np.concatenate([p, np.broadcast_to(p[-1], (hold.size, *p.shape[1:]))]),
+        np.concatenate([u, np.zeros((hold.size, *u.shape[1:]))]),
     )
 
 
@@ -411,11 +469,13 @@ def _verify(problem: Problem, sol, label: str, deadline: float | None = None):
     """Cost, verification figures and failures of one converged BVP solution; the
     evaluator stops at ``deadline`` (OutOfTimeError)."""
     nc = NecessaryConditions(problem)
-    L = nc.layout
-    p = sol.y[L.p].T
-    u = nc.control(sol.y[L.lam].T)
+    _, p, _, lam = nc.layout.split(sol.y)
+    u = nc.control(lam)
     J = bvp_cost(nc, sol)
-    ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J, deadline=deadline)
+    if problem.m > 1:
+        ev, figures, failures = _verify_team(problem, sol.x, p, u, J, deadline)
+    else:
+        ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J, deadline=deadline)
     H = nc.hamiltonian(sol.y)
     drift = float((H.max() - H.min()) / max(np.max(np.abs(H)), np.finfo(float).tiny))
     figures.update(
@@ -429,8 +489,38 @@ def _verify(problem: Problem, sol, label: str, deadline: float | None = None):
         failures.append(f"Hamiltonian drifts by {drift:.2e} relative (> {HAMILTONIAN_RTOL:g})")
     speed_scale = max(figures["max_speed"], 1.0)
     if not figures["u_tf_norm"] <= 1e-6 * speed_scale:
-        failures.append(f"u(tf) = {figures['u_tf_norm']:.3g} is not ~0")
+        who = " (largest of the robots')" if problem.m > 1 else ""
+        failures.append(f"u(tf) = {figures['u_tf_norm']:.3g}{who} is not ~0")
     return ev, figures, failures, H
+
+
+def _verify_team(problem: Problem, t, p, u, solver_cost: float, deadline: float | None):
+    """A team's answer re-costed by the evaluator and checked as one robot's is
+    (:func:`~fieldwatch.methods.verify.verify_trajectory`): cost agreement, Σ ≻ 0, and
+    ``‖u_j(tf)‖`` of every robot (``u_tf_norm`` is the largest)."""
+    ev = evaluate(problem, path_from_samples(t, p, u), rtol=VERIFY_RTOL, deadline=deadline)
+    rel = abs(solver_cost - ev.cost) / max(abs(ev.cost), np.finfo(float).tiny)
+    speed = np.linalg.norm(u, axis=-1)  # (N, m)
+    figures = {
+        "cost_solver": float(solver_cost),
+        "cost_evaluator": ev.cost,
+        "cost_relative_error": float(rel),
+        "u_tf_norm": float(np.max(speed[-1])),
+        "max_speed": float(speed.max()),
+        "min_eig_Sigma": ev.min_eig_Sigma,
+        "robots": problem.m,
+        "max_speed_per_robot": speed.max(axis=0).tolist(),
+        "u_tf_norm_per_robot": speed[-1].tolist(),
+    }
+    failures = []
+    if not rel <= COST_RTOL:
+        failures.append(
+            f"solver cost {solver_cost:.10g} and evaluator cost {ev.cost:.10g} differ by "
+            f"{rel:.2e} relative (> {COST_RTOL:g})"
+        )
+    if not ev.min_eig_Sigma > 0:
+        failures.append("Sigma is not positive definite")
+    return ev, figures, failures
 
 
 def solve_indirect(
@@ -451,11 +541,12 @@ def solve_indirect(
     Parameters
     ----------
     problem : Problem
-        Must have no constraints (``u_max``, ``stay_in_domain``): eq. (16)
-        is for the unconstrained problem.
+        Must have no constraints (``u_max``, ``stay_in_domain``, a team's
+        ``min_separation``): eq. (16) is for the unconstrained problem. A team
+        (``problem.m > 1``) is solved on the team's conditions (docs/model.md).
     guess : Guess, optional
         A scenario's own guess (the paper's), tried in addition to the plain
-        candidates.
+        candidates; one robot's, so not used for a team (progress says so).
     candidates : list of Candidate, optional
         Replace the plain candidates (:func:`plain_candidates`).
     tol : float
@@ -496,6 +587,14 @@ def solve_indirect(
     """
     require_one_robot(problem, "indirect")
     if problem.has_constraints:
+        if problem.m > 1:
+            raise InputError(
+                "the indirect method solves the unconstrained conditions (16) (for a team, "
+                "docs/model.md); this team sets constraints (u_max / stay_in_domain / "
+                "min_separation: a separation is a state constraint, not in them): use "
+                "method='gradient' or method='auto'",
+                param="method",
+            )
         raise InputError(
             "the indirect method solves the unconstrained problem (16); this scenario sets "
             "constraints (u_max / stay_in_domain): use method='gradient' or method='direct'",
@@ -506,7 +605,7 @@ def solve_indirect(
     max_nodes = max_nodes or DEFAULT_MAX_NODES
     nodes = min(initial_nodes or DEFAULT_INITIAL_NODES, max_nodes)
     clock = Stopwatch()
-    states = Layout(problem.n).size
+    states = Layout(problem.n, problem.m).size
     check_memory(  # the first mesh must fit; larger meshes are capped to what fits
         bvp_memory(states, nodes),
         f"solve_bvp on the necessary conditions (16) ({states:,} unknowns per node, "
@@ -521,7 +620,9 @@ def solve_indirect(
         )
         max_nodes = cap
     cands = list(candidates) if candidates is not None else plain_candidates(problem)
-    if guess is not None:
+    if guess is not None and problem.m > 1:
+        progress("indirect: the scenario's [guess] is one robot's: not used for a team")
+    elif guess is not None:
         cands.append(Candidate("the scenario's own guess", guess=guess))
 
     attempts: list[Attempt] = []
@@ -689,7 +790,7 @@ def polish(
     path = path_from_samples(start.t, start.p, start.u)
     cands = []
     if start.Lam is not None and start.lam is not None:
-        y = Layout(problem.n).stack(start.Sigma, start.p, start.Lam, start.lam)
+        y = Layout(problem.n, problem.m).stack(start.Sigma, start.p, start.Lam, start.lam)
         cands.append(Candidate("its states and costates", mesh=start.t, y=y))
     cands.append(Candidate("its path, costates swept", path=path, mesh=start.t))
     return solve_indirect(
