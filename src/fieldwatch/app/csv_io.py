@@ -1,7 +1,8 @@
 """Tables of numbers from CSV files, with one-line errors naming the file and the line.
 
 Shared by the trajectory reader (``t,x,y[,ux,uy]``, :func:`read_trajectory_csv`)
-and the readings reader (``t,x,y,reading``, :func:`read_readings_csv`). The
+and the readings reader (``t,x,y,reading``, a team's with a ``robot`` column,
+:func:`read_readings_csv`). The
 first non-blank row is the header; a UTF-8 byte-order mark before it is
 skipped; blank rows are ignored, and so are columns not asked for.
 """
@@ -19,6 +20,8 @@ from ..model.trajectory import check_times
 
 #: the header of a readings file (``fieldwatch estimate``)
 READINGS_COLUMNS = ("t", "x", "y", "reading")
+#: the header of a team's readings file: which robot (1 … m) took each reading
+TEAM_READINGS_COLUMNS = ("t", "robot", "x", "y", "reading")
 
 
 def read_columns(
@@ -187,37 +190,70 @@ def read_trajectory_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None
 
 
 def read_readings_csv(path) -> Readings:
-    """Readings from a CSV file with header ``t,x,y,reading``.
+    """Readings from a CSV file with header ``t,x,y,reading`` (a team's: and ``robot``).
 
-    One row per reading: time, robot position ``(x, y)``, sensor value. Other
-    columns are ignored.
+    One row per reading: time, robot position ``(x, y)``, sensor value. A
+    team's file has a ``robot`` column, the robot (1 … m) that took the
+    reading; its rows are in time order, at most one per robot at a time (the
+    readings of one time are one update of the filter). Without a ``robot``
+    column every reading is robot 1's, and times are strictly increasing, as
+    before teams. Other columns are ignored.
 
     Raises
     ------
     InputError
         The file is missing or unreadable, lacks a column or names one twice,
-        holds a value that is not a finite number, or its times are not
-        strictly increasing (see :func:`fieldwatch.app.csv_io.read_columns`).
+        holds a value that is not a finite number, its times are not strictly
+        increasing (a team's: not in order, or a robot twice at one time), or
+        a robot number is not a whole number >= 1 (see
+        :func:`fieldwatch.app.csv_io.read_columns`).
     """
     name = str(path)
-    cols = read_columns(path, "readings", READINGS_COLUMNS)
+    cols = read_columns(path, "readings", READINGS_COLUMNS, together=("robot",))
     data = np.column_stack([cols[c] for c in READINGS_COLUMNS])
     if data.shape[0] < 1:
         raise invalid("readings", f"{name!r} has a header but no readings")
-    bad = np.flatnonzero(np.diff(data[:, 0]) <= 0)
+    t = data[:, 0]
+    robot = cols.get("robot")
+    if robot is not None:
+        bad = np.flatnonzero((robot != np.round(robot)) | (robot < 1))
+        if bad.size:
+            k = int(bad[0])
+            raise invalid(
+                "readings",
+                f"{name!r}: column robot must hold robot numbers 1, 2, ...; line {k + 2} has "
+                f"{robot[k]:g}",
+            )
+    late = np.diff(t) < 0 if robot is not None else np.diff(t) <= 0
+    bad = np.flatnonzero(late)
     if bad.size:
         k = int(bad[0])
+        order = "in time order" if robot is not None else "strictly increasing"
         raise invalid(
             "readings",
-            f"{name!r}: times must be strictly increasing; line {k + 3} has t = "
+            f"{name!r}: times must be {order}; line {k + 3} has t = "
             f"{data[k + 1, 0]} after t = {data[k, 0]}",
         )
-    return Readings(t=data[:, 0], p=data[:, 1:3], y=data[:, 3])
+    if robot is not None:
+        order = np.lexsort((robot, t))
+        twice = np.flatnonzero((np.diff(t[order]) == 0) & (np.diff(robot[order]) == 0))
+        if twice.size:
+            a, b = sorted(order[twice[0] : twice[0] + 2])
+            raise invalid(
+                "readings",
+                f"{name!r}: robot {robot[a]:g} has two readings at t = {t[a]} "
+                f"(lines {a + 2}, {b + 2}); one reading per robot at a time",
+            )
+    return Readings(t=t, p=data[:, 1:3], y=data[:, 3], robot=robot)
 
 
 def write_readings_csv(path, readings: Readings) -> None:
-    """Write readings as CSV with header ``t,x,y,reading`` (full precision)."""
-    data = np.column_stack([readings.t, readings.p, readings.y])
-    np.savetxt(
-        path, data, delimiter=",", header=",".join(READINGS_COLUMNS), comments="", fmt="%.17g"
-    )
+    """Write readings as CSV with header ``t,x,y,reading`` (full precision); a team's
+    (readings with robot numbers) as ``t,robot,x,y,reading``."""
+    if readings.robot is None:
+        data = np.column_stack([readings.t, readings.p, readings.y])
+        header, fmt = READINGS_COLUMNS, "%.17g"
+    else:
+        data = np.column_stack([readings.t, readings.robot, readings.p, readings.y])
+        header, fmt = TEAM_READINGS_COLUMNS, ["%.17g", "%d", "%.17g", "%.17g", "%.17g"]
+    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt=fmt)

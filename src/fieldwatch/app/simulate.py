@@ -57,7 +57,8 @@ def resolve_target(
         t, p, u = read_trajectory_csv(trajectory)
         return scenario, path_from_samples(t, p, u), f"{scenario.name}: along {trajectory}"
     p0 = scenario.problem.p0.tolist()
-    return scenario, None, f"{scenario.name}: robot held at p0 = {p0}"
+    who = "robot" if scenario.problem.m == 1 else f"{scenario.problem.m} robots"
+    return scenario, None, f"{scenario.name}: {who} held at p0 = {p0}"
 
 
 def plot_times(scenario: Scenario, times: Any = None, end: float | None = None) -> np.ndarray:
@@ -130,7 +131,9 @@ def write_estimate_outputs(out_dir, scenario: Scenario, est: Estimate, times: An
     """Write ``estimate.csv`` (``t,x,y,xhat_1..xhat_n,expected_error``) and ``field.png``.
 
     ``expected_error`` is ``tr(M P)`` with ``M = ∫CᵀC``, the filter's own
-    expectation of ``∫_Q (φ̂ − φ)² dq`` (Theorem 1). Returns the paths.
+    expectation of ``∫_Q (φ̂ − φ)² dq`` (Theorem 1). A team's rows are its
+    reading times, with ``x1,y1,…,xm,ym`` each robot's latest reading position
+    (empty before its first). Returns the paths.
     """
     from pathlib import Path as FilePath
 
@@ -144,13 +147,21 @@ def write_estimate_outputs(out_dir, scenario: Scenario, est: Estimate, times: An
     pr = scenario.problem
     expected = np.einsum("ij,kji->k", pr.gram, est.P)
     names = ",".join(f"xhat_{i + 1}" for i in range(pr.n))
-    np.savetxt(
-        out / "estimate.csv",
-        np.column_stack([est.t, est.p, est.xhat, expected]),
-        delimiter=",",
-        header=f"t,x,y,{names},expected_error",
-        comments="",
-        fmt="%.17g",
-    )
+    where = "x,y"
+    p = est.p
+    if p.ndim == 3:
+        where = ",".join(f"x{j},y{j}" for j in range(1, p.shape[1] + 1))
+        p = p.reshape(p.shape[0], -1)
+    table = np.column_stack([est.t, p, est.xhat, expected])
+    header = f"t,{where},{names},expected_error"
+    if np.all(np.isfinite(table)):
+        np.savetxt(
+            out / "estimate.csv", table, delimiter=",", header=header, comments="", fmt="%.17g"
+        )
+    else:  # a robot's position before its first reading: an empty cell
+        lines = [header] + [
+            ",".join("" if np.isnan(v) else f"{v:.17g}" for v in row) for row in table
+        ]
+        (out / "estimate.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
     plot_estimate(pr, est, times).savefig(out / "field.png", dpi=100)
     return [out / "estimate.csv", out / "field.png"]

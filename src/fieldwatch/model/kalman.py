@@ -22,9 +22,21 @@ information ``Σ⁻¹`` grows by ``cᵀc Δ/R``). Readings in the middle of
 equal steps therefore make the covariance a Strang splitting of the Riccati
 equation (6): second order in the step (:mod:`fieldwatch.model.simulation`).
 
-Readings CSV (:func:`read_readings_csv`): header ``t,x,y,reading`` — time,
-robot position, sensor value; one row per reading, times strictly increasing
-and ``>= t0``.
+Readings CSV (:func:`fieldwatch.app.csv_io.read_readings_csv`): header
+``t,x,y,reading`` — time, robot position, sensor value; one row per reading,
+times strictly increasing and ``>= t0``. A team's file adds a ``robot`` column
+(1 … m): rows in time order, at most one per robot at a time.
+
+A team (docs/model.md, "A team of m robots"). The readings taken at one time
+are one reading ``y = H x + v`` of the robots present (rows ``C(p_j)`` of
+``H``), whose noise covariance is ``R_JJ / Δ`` (the block of R for those
+robots ``J``; each robot's ``Δ_j`` from its own reading times, which for a
+diagonal R may differ between robots). The update is the rank-``|J|``
+Kalman update ``K = P⁻Hᵀ(HP⁻Hᵀ + R_JJ/Δ)⁻¹`` (:func:`team_update`), the exact
+flow of ``Σ̇ = −ΣHᵀR⁻¹HΣ`` over ``Δ`` in the information form. A correlated
+(non-diagonal) R needs every robot to read at every reading time (else the
+averaged noises of readings at different times would be correlated, which no
+Kalman filter on these readings accounts for).
 """
 
 from __future__ import annotations
@@ -37,7 +49,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from ..errors import NonFiniteError, invalid
-from .problem import Problem, as_array, as_float, as_vector, one_robot_only
+from .problem import Problem, as_array, as_float, as_vector
 
 # --------------------------------------------------------------------------- discretisation
 
@@ -194,6 +206,86 @@ def covariance_pass(
     return K, Pout
 
 
+def team_update(
+    P: np.ndarray, H: np.ndarray, Rk: np.ndarray, gain: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A team's reading: the rank-k Kalman update of a predicted covariance ``P⁻``.
+
+    .. math::
+        K = P^- H^T (H P^- H^T + R_k)^{-1},\\qquad
+        P = (I − K H) P^- (I − K H)^T + K R_k K^T
+
+    (Joseph form: exact for any gain, symmetric positive definite in floating
+    point; with ``k = 1`` it is :func:`covariance_pass`'s step).
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+        ``P⁻``.
+    H : ndarray, shape (k, n)
+        Rows ``C(p_j)`` of the robots reading.
+    Rk : ndarray, shape (k, k)
+        Covariance of their readings' noise (``R_JJ / Δ``).
+    gain : ndarray, shape (n, k), optional
+        Use this gain instead of the Kalman gain (the covariance is then that
+        of the filter run with it).
+
+    Returns
+    -------
+    K : ndarray, shape (n, k)
+        The Kalman gain (not ``gain``).
+    P : ndarray, shape (n, n)
+        The covariance after the update with ``gain`` (default ``K``).
+    """
+    PH = P @ H.T
+    S = H @ PH + Rk
+    K = np.linalg.solve(S, PH.T).T  # P⁻Hᵀ S⁻¹ (S symmetric)
+    G = K if gain is None else gain
+    IKH = np.eye(P.shape[0]) - G @ H
+    Pn = IKH @ P @ IKH.T + G @ Rk @ G.T
+    return K, 0.5 * (Pn + Pn.T)
+
+
+def team_covariance_pass(
+    Sigma0: np.ndarray,
+    F: np.ndarray,
+    Qd: np.ndarray,
+    H: Any,
+    Rk: Any,
+    gain_scale: float,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Gains and updated covariances of the discrete Kalman filter on a team's readings.
+
+    As :func:`covariance_pass`, with reading ``k`` the rows ``H[k]`` (shape
+    ``(k_g, n)``, the robots reading then) and noise covariance ``Rk[k]``
+    (``(k_g, k_g)``); updates by :func:`team_update`.
+
+    Returns
+    -------
+    K : list of ndarray, shape (n, k_g) each
+        Gains used (``gain_scale`` times the Kalman gain).
+    P : ndarray, shape (N, n, n)
+        Error covariance after each update of the filter actually run.
+    """
+    N = len(F)
+    n = Sigma0.shape[0]
+    K: list[np.ndarray] = []
+    Pout = np.empty((N, n, n))
+    P = Pg = Sigma0
+    for k in range(N):
+        P = F[k] @ P @ F[k].T + Qd[k]
+        g, P = team_update(P, H[k], Rk[k])
+        if gain_scale != 1.0:
+            g = gain_scale * g
+            Pg = F[k] @ Pg @ F[k].T + Qd[k]
+            _, Pg = team_update(Pg, H[k], Rk[k], gain=g)
+        else:
+            Pg = P
+        K.append(g)
+        Pout[k] = Pg
+    return K, Pout
+
+
 def field_error(e: np.ndarray, M: np.ndarray) -> np.ndarray:
     """Actual field error ``∫_Q (φ̂ − φ)² dq = eᵀ M e`` (Theorem 1's integrand).
 
@@ -216,45 +308,58 @@ def field_error(e: np.ndarray, M: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Readings:
-    """Sensor readings ``(t_k, p_k, y_k)``.
+    """Sensor readings ``(t_k, p_k, y_k)``, of one robot or (with ``robot``) of a team.
 
     Parameters
     ----------
     t : array_like, shape (N,)
-        Strictly increasing times.
+        Times: strictly increasing for one robot; for a team non-decreasing,
+        the readings of one time by different robots.
     p : array_like, shape (N, 2)
         Robot positions.
     y : array_like, shape (N,)
         Sensor values.
+    robot : array_like of int, shape (N,), optional
+        The robot (1 … m) that took each reading; None: robot 1 took them all
+        (one robot's readings, as before teams).
     """
 
     t: np.ndarray
     p: np.ndarray
     y: np.ndarray
+    robot: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t = as_array(self.t, "readings.t")
         if t.ndim != 1 or t.size < 1:
             raise invalid("readings.t", f"must be a 1-D array of times; got shape {t.shape}")
-        bad = np.flatnonzero(np.diff(t) <= 0)
-        if bad.size:
-            k = int(bad[0])
-            raise invalid(
-                "readings.t",
-                f"must be strictly increasing; t[{k}] = {t[k]} is followed by {t[k + 1]}",
-            )
+        robot = None if self.robot is None else _robot_numbers(self.robot, t)
+        if robot is None:
+            bad = np.flatnonzero(np.diff(t) <= 0)
+            if bad.size:
+                k = int(bad[0])
+                raise invalid(
+                    "readings.t",
+                    f"must be strictly increasing; t[{k}] = {t[k]} is followed by {t[k + 1]}",
+                )
         p = as_array(self.p, "readings.p")
         if p.shape != (t.size, 2):
             raise invalid("readings.p", f"must have shape ({t.size}, 2); got shape {p.shape}")
         y = as_array(self.y, "readings.y")
         if y.shape != (t.size,):
             raise invalid("readings.y", f"must have shape ({t.size},); got shape {y.shape}")
-        for name, a in (("t", t), ("p", p), ("y", y)):
-            a.setflags(write=False)
+        for name, a in (("t", t), ("p", p), ("y", y), ("robot", robot)):
+            if a is not None:
+                a.setflags(write=False)
             object.__setattr__(self, name, a)
 
     def __len__(self) -> int:
         return self.t.size
+
+    @property
+    def robots(self) -> int:
+        """The largest robot number in the readings (1 without a robot column)."""
+        return 1 if self.robot is None else int(self.robot.max())
 
     def intervals(self, t0: float) -> np.ndarray:
         """Lengths ``Δ_k`` of the averaging intervals, shape (N,).
@@ -262,15 +367,54 @@ class Readings:
         Interior edges are the midpoints between consecutive readings; the
         first and last readings sit in the middle of their intervals, except
         that no interval starts before ``t0`` (a single reading's interval is
-        ``[t0, 2 t_0 − t0]``). Readings ``t0 + (k + ½)h`` get ``Δ = h``.
+        ``[t0, 2 t_0 − t0]``). Readings ``t0 + (k + ½)h`` get ``Δ = h``. A
+        team's robots each average over their own readings' intervals.
         """
-        t = self.t
-        edges = np.empty(t.size + 1)
-        edges[0] = t0 if t.size == 1 else max(t0, 1.5 * t[0] - 0.5 * t[1])
-        edges[1:-1] = 0.5 * (t[1:] + t[:-1])
-        with np.errstate(over="ignore", invalid="ignore"):  # t near float's limit: inf
-            edges[-1] = 2.0 * t[-1] - edges[-2]
-            return np.diff(edges)
+        if self.robot is None:
+            return _intervals(self.t, t0)
+        out = np.empty(self.t.size)
+        for j in np.unique(self.robot):
+            mine = self.robot == j
+            out[mine] = _intervals(self.t[mine], t0)
+        return out
+
+
+def _robot_numbers(value: Any, t: np.ndarray) -> np.ndarray:
+    """``readings.robot``: whole numbers >= 1, one per reading, no robot twice at one time."""
+    a = as_array(value, "readings.robot")
+    if a.shape != t.shape:
+        raise invalid("readings.robot", f"must have shape {t.shape}; got shape {a.shape}")
+    if not np.all((a == np.round(a)) & (a >= 1)):
+        k = int(np.flatnonzero((a != np.round(a)) | (a < 1))[0])
+        raise invalid("readings.robot", f"must be robot numbers 1, 2, ...; row {k} has {a[k]}")
+    bad = np.flatnonzero(np.diff(t) < 0)
+    if bad.size:
+        k = int(bad[0])
+        raise invalid(
+            "readings.t",
+            f"must be in time order (non-decreasing for a team); t[{k}] = {t[k]} is followed "
+            f"by {t[k + 1]}",
+        )
+    r = a.astype(int)
+    order = np.lexsort((r, t))
+    twice = np.flatnonzero((np.diff(t[order]) == 0) & (np.diff(r[order]) == 0))
+    if twice.size:
+        k = int(order[twice[0]])
+        raise invalid(
+            "readings.robot",
+            f"robot {r[k]} has two readings at t = {t[k]}: one reading per robot at a time",
+        )
+    return r
+
+
+def _intervals(t: np.ndarray, t0: float) -> np.ndarray:
+    """Averaging intervals of strictly increasing reading times (:meth:`Readings.intervals`)."""
+    edges = np.empty(t.size + 1)
+    edges[0] = t0 if t.size == 1 else max(t0, 1.5 * t[0] - 0.5 * t[1])
+    edges[1:-1] = 0.5 * (t[1:] + t[:-1])
+    with np.errstate(over="ignore", invalid="ignore"):  # t near float's limit: inf
+        edges[-1] = 2.0 * t[-1] - edges[-2]
+        return np.diff(edges)
 
 
 def _require_finite(**where: tuple[np.ndarray, np.ndarray]) -> None:
@@ -292,21 +436,26 @@ def _require_finite(**where: tuple[np.ndarray, np.ndarray]) -> None:
 class Estimate:
     """The filter's estimate after each reading.
 
+    For a team (``problem.m > 1``) the entries are per reading *time*: all
+    robots reading at one time are one update.
+
     Attributes
     ----------
     problem : Problem
     t : ndarray, shape (N,)
-        Reading times.
-    p : ndarray, shape (N, 2)
-        Robot positions at the readings.
+        Reading times (a team's distinct reading times).
+    p : ndarray, shape (N, 2), or a team's (N, m, 2)
+        Robot positions at the readings; for a team each robot's position at
+        its latest reading up to ``t_k`` (NaN before its first).
     xhat : ndarray, shape (N, n)
         ``x̂`` just after each reading.
     P : ndarray, shape (N, n, n)
         Error covariance just after each reading.
-    K : ndarray, shape (N, n)
-        Gains used.
-    intervals : ndarray, shape (N,)
-        Averaging interval ``Δ_k`` of each reading (its noise variance is ``R/Δ_k``).
+    K : ndarray, shape (N, n), or a team's (N, n, m)
+        Gains used (a team's: column j robot j's, zero where it did not read).
+    intervals : ndarray, shape (N,), or a team's (N, m)
+        Averaging interval ``Δ_k`` of each reading (its noise variance is
+        ``R/Δ_k``); a team's NaN where a robot did not read.
     x0_mean : ndarray, shape (n,)
         Prior mean ``x̄0`` the filter started from at ``t0``.
     """
@@ -394,6 +543,9 @@ def estimate(
 
     with ``c = C(p_k)``, ``(F, Q_Δ)`` from :func:`discretize` over the time
     since the previous reading, and ``Δ_k`` from :meth:`Readings.intervals`.
+    For a team (``problem.m > 1``) the readings of one time are one update of
+    rank k by :func:`team_update` (``H`` of their rows ``C(p_j)``, noise
+    ``R_JJ/Δ``; module docstring); the robots' numbers must not exceed m.
 
     Parameters
     ----------
@@ -416,7 +568,12 @@ def estimate(
         raise invalid(
             "readings", f"must be a fieldwatch.model.kalman.Readings; got {type(readings).__name__}"
         )
-    one_robot_only(problem, "the estimator", "a team's readings are not read yet")
+    if readings.robots > problem.m:
+        raise invalid(
+            "readings",
+            f"come from robot {readings.robots}, but the scenario has "
+            f"{problem.m} robot{'s' if problem.m > 1 else ''}",
+        )
     n = problem.n
     mean = np.zeros(n) if x0_mean is None else as_vector(x0_mean, n, "x0_mean")
     gain_scale = as_float(gain_scale, "gain_scale", positive=True)
@@ -432,19 +589,14 @@ def estimate(
             f"times must stay well inside float range: the averaging interval of the last "
             f"reading (t = {t[-1]:.6g}) overflows",
         )
-    if not delta[0] > 0:
+    if not np.all(delta > 0):
         raise invalid(
             "readings",
             "a single reading at t0 has no averaging interval; give it a time after t0",
         )
-    steps = np.diff(np.concatenate([[problem.t0], t]))
-    F = np.empty((t.size, n, n))
-    Qd = np.empty((t.size, n, n))
-    cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-    for k, h in enumerate(steps):
-        if h not in cache:
-            cache[h] = discretize(problem.A, problem.Q, float(h))
-        F[k], Qd[k] = cache[h]
+    if problem.m > 1:
+        return _estimate_team(problem, readings, delta, mean, gain_scale)
+    F, Qd = _predictions(problem, t)
     c = problem.C(readings.p)
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below
         K, P = covariance_pass(problem.Sigma0, F, Qd, c, problem.R / delta, gain_scale)
@@ -457,4 +609,68 @@ def estimate(
     _require_finite(readings=(xhat, P))
     return Estimate(
         problem=problem, t=t, p=readings.p, xhat=xhat, P=P, K=K, intervals=delta, x0_mean=mean
+    )
+
+
+def _predictions(problem: Problem, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, Q_Δ)`` from t0 to ``t[0]`` and between consecutive times, shape (N, n, n) each."""
+    n = problem.n
+    steps = np.diff(np.concatenate([[problem.t0], t]))
+    F = np.empty((t.size, n, n))
+    Qd = np.empty((t.size, n, n))
+    cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+    for k, h in enumerate(steps):
+        if h not in cache:
+            cache[h] = discretize(problem.A, problem.Q, float(h))
+        F[k], Qd[k] = cache[h]
+    return F, Qd
+
+
+def _estimate_team(
+    problem: Problem, readings: Readings, delta: np.ndarray, mean: np.ndarray, gain_scale: float
+) -> Estimate:
+    """:func:`estimate` for a team: one rank-k update per reading time (module docstring)."""
+    m, n = problem.m, problem.n
+    robot = np.ones(len(readings), dtype=int) if readings.robot is None else readings.robot
+    times, first = np.unique(readings.t, return_index=True)
+    bounds = np.append(first, len(readings))
+    R = problem.R_matrix
+    correlated = bool(np.any(R != np.diag(np.diag(R))))
+    H, Rk, who = [], [], []
+    for g in range(times.size):
+        rows = np.arange(bounds[g], bounds[g + 1])
+        J = robot[rows] - 1
+        if correlated and J.size != m:
+            raise invalid(
+                "readings",
+                f"with correlated sensor noise (R not diagonal) every robot must read at every "
+                f"reading time; at t = {times[g]:.10g} robot(s) {sorted((J + 1).tolist())} of "
+                f"{m} read",
+            )
+        H.append(problem.C(readings.p[rows]))
+        d = delta[rows]
+        Rk.append(R[np.ix_(J, J)] / d[0] if correlated else np.diag(np.diag(R)[J] / d))
+        who.append((rows, J))
+    F, Qd = _predictions(problem, times)
+    y = readings.y
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below
+        gains, P = team_covariance_pass(problem.Sigma0, F, Qd, H, Rk, gain_scale)
+        xhat = np.empty((times.size, n))
+        xh = mean
+        for g, (rows, _) in enumerate(who):
+            xh = F[g] @ xh
+            xh = xh + gains[g] @ (y[rows] - H[g] @ xh)
+            xhat[g] = xh
+    _require_finite(readings=(xhat, P))
+    K = np.zeros((times.size, n, m))
+    p = np.full((times.size, m, 2), np.nan)
+    intervals = np.full((times.size, m), np.nan)
+    for g, (rows, J) in enumerate(who):
+        K[g][:, J] = gains[g]
+        if g:
+            p[g] = p[g - 1]
+        p[g, J] = readings.p[rows]
+        intervals[g, J] = delta[rows]
+    return Estimate(
+        problem=problem, t=times, p=p, xhat=xhat, P=P, K=K, intervals=intervals, x0_mean=mean
     )

@@ -8,6 +8,13 @@ continuous sensor, noise variance ``R/h`` — and runs the filter of
 is the Strang splitting of the Riccati equation (6) (predict ``h/2``,
 update, predict ``h/2``), so ``P(t_k) → Σ(t_k)`` at order 2 in ``h``.
 
+A team of m robots (docs/model.md, "A team of m robots"): at ``s_k`` every
+robot reads, ``y_k = H(P(s_k)) x(s_k) + v_k`` with ``v_k ~ N(0, R/h)`` (R the
+m×m covariance), and the filter's update is the rank-m one of
+:func:`fieldwatch.model.kalman.team_update`; its covariance is then the Strang
+splitting of the team's Riccati equation, whose ``tr(MΣ)`` Theorem 1 predicts
+as for one robot.
+
 Field error. Theorem 1: ``E[∫_Q (φ̂ − φ)² dq] = tr(M Σ(t))`` with
 ``M = ∫_Q CᵀC dq``, which is ``problem.gram`` — the *unweighted* integral.
 A run's actual error is ``eᵀ M e``, ``e = x̂ − x`` (the integral in closed
@@ -41,8 +48,9 @@ from .kalman import (
     discretize,
     field_error,
     sqrt_psd,
+    team_covariance_pass,
 )
-from .problem import Problem, as_float, as_vector, one_robot_only
+from .problem import Problem, as_float, as_vector
 from .trajectory import Trajectory, path_from_samples
 
 _BLOCK = 256  # time steps of noise drawn at once per run (fixed: streams must not depend on it)
@@ -56,13 +64,17 @@ def default_dt(problem: Problem) -> float:
 
     ``min(duration / 1000, 0.25 / rate)`` with ``rate = ‖A‖ + K √(‖Q‖/R)``,
     a bound on the filter's fastest rate (the high-SNR closed-loop rate of a
-    sensor of gain ``K``). The bias of ``tr(MP)`` is ``O(dt²)``: ~1e-6
-    relative on paper-b (dt = 0.01), ~2e-4 on paper-c (dt = 0.011), against a
-    Monte Carlo standard error of ~1e-2 for 1,000 runs.
+    sensor of gain ``K``); for a team ``K √(m ‖Q‖ ‖R⁻¹‖)`` (m sensors). The
+    bias of ``tr(MP)`` is ``O(dt²)``: ~1e-6 relative on paper-b (dt = 0.01),
+    ~2e-4 on paper-c (dt = 0.011), against a Monte Carlo standard error of
+    ~1e-2 for 1,000 runs.
     """
-    rate = float(np.linalg.norm(problem.A, 2)) + problem.basis.K * np.sqrt(
-        float(np.linalg.norm(problem.Q, 2)) / problem.R
-    )
+    q = float(np.linalg.norm(problem.Q, 2))
+    if problem.m == 1:
+        reach = q / problem.R
+    else:
+        reach = problem.m * q * float(np.linalg.norm(problem.R_inv, 2))
+    rate = float(np.linalg.norm(problem.A, 2)) + problem.basis.K * np.sqrt(reach)
     return float(min(problem.duration / 1000.0, 0.25 / rate))
 
 
@@ -76,9 +88,12 @@ def memory_estimate(problem: Problem, steps: float, keep: int = 1) -> float:
     ``steps × (160 + 34 n² + 8 keep (3n + 2))``: the per-step arrays (``F``,
     ``Q_h``, ``P``, ``Σ``: ``(N, n, n)`` each), the integrator's output and
     the kept runs; fitted to measured peaks (194 B/step at n = 1, 462 at n = 3).
+    A team of m adds ``(m − 1)(32 n + 8 keep + 16)`` (its rows ``H`` and gains,
+    readings and positions).
     """
-    n = problem.n
-    return float(steps) * (160 + 34 * n * n + 8 * keep * (3 * n + 2))
+    n, m = problem.n, problem.m
+    extra = (m - 1) * (32 * n + 8 * keep + 16)
+    return float(steps) * (160 + 34 * n * n + 8 * keep * (3 * n + 2) + extra)
 
 
 def machine_memory() -> float:
@@ -131,11 +146,11 @@ class Simulation:
     ----------
     t : ndarray, shape (N + 1,)
         Grid ``t0 … tf``, step ``dt``.
-    p : ndarray, shape (N + 1, 2)
+    p : ndarray, shape (N + 1, 2), or a team's (N + 1, m, 2)
         Robot on the grid.
     readings_t : ndarray, shape (N,)
         Reading times, the midpoints of the grid steps.
-    readings_p : ndarray, shape (N, 2)
+    readings_p : ndarray, shape (N, 2), or a team's (N, m, 2)
     P : ndarray, shape (N + 1, n, n)
         Filter covariance on the grid (same for every run).
     Sigma : ndarray, shape (N + 1, n, n) or None
@@ -150,8 +165,8 @@ class Simulation:
         ``∫ eᵀMe dt`` of each run (trapezoid on the grid).
     x, xhat : ndarray, shape (N + 1, keep, n)
         Weights and estimates of the first ``keep`` runs.
-    y : ndarray, shape (N, keep)
-        Their readings.
+    y : ndarray, shape (N, keep), or a team's (N, keep, m)
+        Their readings (a team's: every robot's at each step).
     errors : ndarray, shape (N + 1, keep)
         Their actual errors.
     """
@@ -210,8 +225,19 @@ class Simulation:
         return out
 
     def sample(self, run: int = 0) -> Readings:
-        """The readings of kept run ``run``, as :func:`.kalman.estimate` takes them."""
-        return Readings(t=self.readings_t, p=self.readings_p, y=self.y[:, run])
+        """The readings of kept run ``run``, as :func:`.kalman.estimate` takes them.
+
+        A team's are m rows per time, robots 1 … m in turn.
+        """
+        if self.y.ndim == 2:
+            return Readings(t=self.readings_t, p=self.readings_p, y=self.y[:, run])
+        N, m = self.readings_p.shape[:2]
+        return Readings(
+            t=np.repeat(self.readings_t, m),
+            p=self.readings_p.reshape(N * m, 2),
+            y=self.y[:, run].reshape(N * m),
+            robot=np.tile(np.arange(1, m + 1), N),
+        )
 
     def index(self, times: Any) -> np.ndarray:
         """Indices of the grid times nearest to ``times``."""
@@ -250,7 +276,7 @@ def filter_covariance(
     t : ndarray, shape (N + 1,)
     P : ndarray, shape (N + 1, n, n)
         ``P(t_k)``; converges to the Riccati ``Σ(t_k)`` of eq. (6) at order 2 in ``dt``.
-    K : ndarray, shape (N, n)
+    K : ndarray, shape (N, n), or a team's (N, n, m)
         Gains of the readings at the midpoints ``s_k``.
     """
     path = _held_path(problem) if path is None else path
@@ -265,8 +291,14 @@ def filter_covariance(
     # t0 to s_0 is h/2; between readings h: F_h = F_{h/2}², Q_h = F_{h/2} Q_{h/2} F_{h/2}ᵀ + Q_{h/2}
     F1[1:] = Fh @ Fh
     Q1[1:] = Fh @ Qh @ Fh.T + Qh
-    c = problem.C(path.p(s))
-    K, Pplus = covariance_pass(problem.Sigma0, F1, Q1, c, np.full(N, problem.R / h), gain_scale)
+    if problem.m == 1:
+        c = problem.C(path.p(s))
+        K, Pplus = covariance_pass(problem.Sigma0, F1, Q1, c, np.full(N, problem.R / h), gain_scale)
+    else:
+        H = problem.H(path.p(s))  # (N, m, n)
+        Rh = problem.R_matrix / h
+        gains, Pplus = team_covariance_pass(problem.Sigma0, F1, Q1, H, [Rh] * N, gain_scale)
+        K = np.stack(gains)
     P = np.empty((N + 1, n, n))
     P[0] = problem.Sigma0
     P[1:] = Fh @ Pplus @ Fh.T + Qh  # predict the remaining half step to t_{k+1}
@@ -274,15 +306,20 @@ def filter_covariance(
 
 
 def _held_path(problem: Problem) -> Trajectory:
-    """The robot held at ``p0`` for the whole horizon."""
-    one_robot_only(problem, "the simulator", "its Monte Carlo is not implemented yet")
-    return path_from_samples([problem.t0, problem.tf], np.tile(problem.p0, (2, 1)))
+    """The robot (every robot of a team) held at its start for the whole horizon."""
+    reps = (2, 1) if problem.m == 1 else (2, 1, 1)
+    return path_from_samples([problem.t0, problem.tf], np.tile(problem.p0, reps))
 
 
 def _check_path(problem: Problem, path: Trajectory) -> None:
-    one_robot_only(problem, "the simulator", "its Monte Carlo is not implemented yet")
     if not isinstance(path, Trajectory):
         raise invalid("path", f"must be a fieldwatch.Trajectory or None; got {type(path).__name__}")
+    if path.m != problem.m:
+        raise invalid(
+            "path",
+            f"must carry the problem's {problem.m} robot{'s' if problem.m > 1 else ''}; "
+            f"it carries {path.m}",
+        )
     tol = 1e-6 * max(problem.duration, 1.0)
     if path.t0 > problem.t0 + tol or path.tf < problem.tf - tol:
         raise invalid(
@@ -369,7 +406,9 @@ def simulate(
     h = float(t[1] - t[0])
     s = 0.5 * (t[1:] + t[:-1])
     ps = path.p(s)
-    c = problem.C(ps)
+    c = problem.C(ps)  # (N, n), or a team's H: (N, m, n)
+    team = problem.m > 1
+    m = problem.m
     M = problem.gram
     filter_error = np.einsum("ij,kji->k", M, P)
 
@@ -384,7 +423,10 @@ def simulate(
     Fh, Qh = discretize(problem.A, problem.Q, h / 2)
     FhT, LhT = Fh.T, sqrt_psd(Qh).T
     L0T = sqrt_psd(problem.Sigma0).T
-    sR = np.sqrt(problem.R / h)
+    sR = None if team else np.sqrt(problem.R / h)
+    LvT = sqrt_psd(problem.R_matrix / h).T if team else None  # v_k ~ N(0, R/h)
+    cT = np.swapaxes(c, 1, 2) if team else None
+    KT = np.swapaxes(K, 1, 2) if team else None
 
     # sums of (error − tr(MP)) and its square over runs: shifted for accuracy
     s1 = np.zeros(N + 1)
@@ -392,7 +434,7 @@ def simulate(
     integrated = np.empty(runs)
     xk = np.empty((N + 1, keep, n))
     xhk = np.empty((N + 1, keep, n))
-    yk = np.empty((N, keep))
+    yk = np.empty((N, keep, m) if team else (N, keep))
     ek = np.empty((N + 1, keep))
     meter = _Progress(runs * N, enabled=progress)
 
@@ -412,7 +454,7 @@ def simulate(
         s2[0] += d @ d
         sl = slice(b0, b0 + kb)
         xk[0, sl], xhk[0, sl], ek[0, sl] = x[:kb], xh[:kb], err[:kb]
-        noise = np.empty((B, _BLOCK, 2 * n + 1))
+        noise = np.empty((B, _BLOCK, 2 * n + m))
         for j0 in range(0, N, _BLOCK):
             jl = min(_BLOCK, N - j0)
             for i, g in enumerate(gens):
@@ -421,9 +463,13 @@ def simulate(
                 k = j0 + j
                 W = noise[:, j]
                 x = x @ FhT + W[:, :n] @ LhT  # x(s_k) = F x(t_k) + w
-                y = x @ c[k] + sR * W[:, 2 * n]  # y_k = C(p(s_k)) x(s_k) + v_k
                 xh = xh @ FhT  # predict to s_k
-                xh += (y - xh @ c[k])[:, None] * K[k]  # update with the reading
+                if team:  # y_k = H(P(s_k)) x(s_k) + v_k, the rank-m update
+                    y = x @ cT[k] + W[:, 2 * n :] @ LvT
+                    xh += (y - xh @ cT[k]) @ KT[k]
+                else:
+                    y = x @ c[k] + sR * W[:, 2 * n]  # y_k = C(p(s_k)) x(s_k) + v_k
+                    xh += (y - xh @ c[k])[:, None] * K[k]  # update with the reading
                 x = x @ FhT + W[:, n : 2 * n] @ LhT  # x(t_{k+1})
                 xh = xh @ FhT  # predict to t_{k+1}
                 e = xh - x
