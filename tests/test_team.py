@@ -470,14 +470,12 @@ def test_team_size_depot_starts_are_abreast_and_separated(paper_b):
     assert np.min(np.diff(pr.P0[:, 0])) == pytest.approx(0.01 * pr.domain.size)
 
 
-def test_the_simulator_and_the_estimator_refuse_a_team_in_one_line(tmp_path, capsys):
-    """Their Monte Carlo and filter take one robot's readings so far: a clear refusal."""
+def test_the_simulator_takes_a_team(tmp_path, capsys):
+    """It used to refuse one; now it runs m robots (tests/test_team_downstream.py checks it)."""
     from fieldwatch.app.cli import main
 
-    code = main(["simulate", "team-3", "--runs", "10", "--out", str(tmp_path / "sim")])
-    err = capsys.readouterr().err
-    assert code == 2 and "the simulator takes one robot" in err and "Traceback" not in err
-    assert not (tmp_path / "sim").exists()
+    code = main(["simulate", "team-3", "--runs", "10", "--dt", "0.5", "--out", str(tmp_path)])
+    assert code == 0 and "3 robots held at p0" in capsys.readouterr().out
 
 
 def test_one_robot_methods_refuse_a_team_when_called_directly():
