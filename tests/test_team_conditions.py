@@ -287,10 +287,62 @@ def test_indirect_refuses_a_constrained_team(paper_b_two, changes):
     assert info.value.param == "method"
 
 
-def test_methods_that_take_teams_now_list_the_indirect(paper_b_two):
+def test_methods_that_take_teams_list_the_indirect_and_direct(paper_b_two):
     import fieldwatch as fw
     from fieldwatch.errors import InputError
 
-    with pytest.raises(InputError, match="take teams: gradient, auto, indirect") as info:
-        fw.methods.solve(paper_b_two, "direct")
+    with pytest.raises(InputError, match="take teams: gradient, auto, indirect, direct") as info:
+        fw.methods.solve(paper_b_two, "periodic")
     assert info.value.param == "p0"
+
+
+# --------------------------------------------------------------------------- the direct method
+
+
+@pytest.fixture(scope="module")
+def paper_a_two():
+    """paper-a (one basis) with two robots that both want it."""
+    return load_scenario("paper-a").problem.replace(tf=4.0, p0=[[14.0, 20.0], [26.0, 20.0]])
+
+
+def test_direct_team_agrees_with_the_indirect(paper_a_two):
+    """The same model transcribed: the collocation NLP's answer is the BVP's to 1e-9."""
+    from fieldwatch.methods.direct import solve_direct
+    from fieldwatch.methods.indirect import solve_indirect
+
+    direct = solve_direct(paper_a_two, starts=["stay"])
+    assert direct.success, direct.message
+    assert direct.p.shape == (direct.t.size, 2, 2) and direct.lam.shape == direct.p.shape
+    indirect = solve_indirect(paper_a_two)
+    assert indirect.success, indirect.message
+    assert direct.cost == pytest.approx(indirect.cost, rel=1e-9)  # measured 1.3e-12
+    # the multipliers are the team's costates: u_j = −λ_j / w_j, 𝓗 constant
+    assert direct.verification["costate_u_residual"] < 1e-4  # measured 9e-6
+    assert direct.verification["hamiltonian_drift"] < 1e-4  # measured 8e-6
+    np.testing.assert_allclose(direct.p[-1], indirect.p[-1], atol=1e-4)
+
+
+def test_direct_team_holds_the_separation_on_the_path(paper_a_two):
+    """Both robots want the one basis; held 6 apart at the nodes with the margin 1.001,
+    they keep 6 between the nodes too (checked at 16 points per step)."""
+    import fieldwatch as fw
+
+    free = fw.methods.solve(paper_a_two, "direct")
+    held = fw.methods.solve(paper_a_two.replace(min_separation=6.0), "direct")
+    assert free.success and held.success, (free.message, held.message)
+    assert held.verification["least_separation"] >= 6.0  # measured 6.0059
+    assert held.cost > free.cost  # measured 1043.50997 against 1030.05808
+
+
+def test_direct_team_per_robot_speed_limits_and_full_noise():
+    from fieldwatch.methods.direct import solve_direct
+
+    pr = load_scenario("paper-b").problem.replace(
+        tf=3.0, p0=STARTS[2], u_max=[1.0, 2.0], R=FULL_R[2], control_weight=[1.0, 2.0]
+    )
+    sol = solve_direct(pr)
+    assert sol.success, sol.message
+    top = np.linalg.norm(sol.u, axis=-1).max(axis=0)
+    assert top[0] <= 1.0 * (1 + 1e-6) and top[1] <= 2.0 * (1 + 1e-6) and top[1] > 1.5
+    # measured 1527.376743; the gradient method (first-order verified): 1527.376969
+    assert sol.cost == pytest.approx(1527.37674, rel=1e-6)

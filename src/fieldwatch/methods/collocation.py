@@ -43,6 +43,14 @@ equation (6), becomes an NLP on a mesh of intervals ``[t_k, t_k + h_k]``:
   objective's scale factor; the packed multiplier of an off-diagonal entry
   of Σ is ``2 Λ_ij`` (``tr(Σ̇Λ)`` counts it twice). They converge as
   ``O(h³)`` for ``d = 3``.
+
+A team of ``m`` robots (``docs/model.md``, "A team of m robots") has the state
+``x = [p_1 … p_m (2m), pack(Σ)]`` and the controls ``u_1 … u_m`` (2m), the
+Riccati term ``ΣHᵀR⁻¹HΣ`` and the control cost ``Σ_j ½ w_j ‖u_j‖²``; each robot's
+speed limit and the domain hold on its Bernstein coefficients as above, and a
+minimum separation holds at every node with a margin, ``‖p_i − p_j‖ ≥ 1.001 d_min``
+(``SEPARATION_MARGIN``; a path constraint at the nodes only: the returned path is
+checked between them).
 """
 
 from __future__ import annotations
@@ -76,6 +84,12 @@ CONVERGED = ("Solve_Succeeded",)
 
 #: lower bound on the diagonal of Σ (or of P = Σ⁻¹), relative to the scale of Σ
 SIGMA_FLOOR = 1e-8
+
+#: a team's separation is held at the nodes as ``‖p_i − p_j‖ ≥ s' = SEPARATION_MARGIN d_min``
+#: (the gradient method's ``s'``), so that the path between the nodes keeps ``d_min``
+#: (checked on the returned path; paper-a, two robots, 50 intervals: 5.99991 for
+#: d_min = 6 held at the nodes exactly)
+SEPARATION_MARGIN = 1.001
 
 #: NLP state for the covariance: Σ itself, or the information matrix P = Σ⁻¹
 FORMS = ("covariance", "information")
@@ -160,6 +174,11 @@ def radau_scheme(degree: int) -> RadauScheme:
 # --------------------------------------------------------------------------- transcription
 
 
+def _robots(problem: Problem) -> int:
+    """Entries of the positions (and of the controls) in the NLP state: ``2m``."""
+    return 2 * problem.m
+
+
 def _casadi_C(problem: Problem, p: ca.SX) -> ca.SX:
     """Basis row ``C(p)`` as a (1, n) CasADi expression."""
     b = problem.basis
@@ -190,6 +209,8 @@ def _casadi_rhs(problem: Problem, x: ca.SX, u: ca.SX, form: str) -> ca.SX:
     (``Ṗ = −P Σ̇ P``) to ``Ṗ = −PA − AᵀP − PQP + CᵀR⁻¹C``.
     """
     n = problem.n
+    if problem.m > 1:
+        return _casadi_rhs_team(problem, x, u, form)
     S = _sym_unpack(x[2:], n)
     A = ca.DM(np.asarray(problem.A))
     Q = ca.DM(np.asarray(problem.Q))
@@ -199,6 +220,22 @@ def _casadi_rhs(problem: Problem, x: ca.SX, u: ca.SX, form: str) -> ca.SX:
         dS = A @ S + S @ A.T - (h @ h.T) / problem.R + Q
     else:
         dS = -S @ A - A.T @ S - S @ Q @ S + (C.T @ C) / problem.R
+    return ca.vertcat(u, _sym_pack(dS))
+
+
+def _casadi_rhs_team(problem: Problem, x: ca.SX, u: ca.SX, form: str) -> ca.SX:
+    """:func:`_casadi_rhs` for a team: ``ΣHᵀR⁻¹HΣ`` (or ``HᵀR⁻¹H``) with rows ``C(p_j)``."""
+    m2 = _robots(problem)
+    S = _sym_unpack(x[m2:], problem.n)
+    A = ca.DM(np.asarray(problem.A))
+    Q = ca.DM(np.asarray(problem.Q))
+    H = ca.vertcat(*[_casadi_C(problem, x[2 * j : 2 * j + 2]) for j in range(problem.m)])
+    Ri = ca.DM(np.asarray(problem.R_inv))
+    if form == "covariance":
+        G = S @ H.T  # Σ Hᵀ
+        dS = A @ S + S @ A.T - G @ Ri @ G.T + Q
+    else:
+        dS = -S @ A - A.T @ S - S @ Q @ S + H.T @ Ri @ H
     return ca.vertcat(u, _sym_pack(dS))
 
 
@@ -282,14 +319,15 @@ def nlp_size(problem: Problem, intervals: int, degree: int) -> NLPSize:
     """
     n, N, d = problem.n, int(intervals), int(degree)
     k = packed_size(n)  # entries of Σ per node
-    nx = 2 + k
-    jac = N * d * (2 * (d + 2) + k * (d + 2 * n + 1)) + (N - 1) * 2 * (d + 2)
-    hess = N * (d * (k * (k + 1) // 2 + 2 * k + 5) + 12) + 2
+    r = _robots(problem)  # 2 for one robot; a team's 2m (its Hessian: an estimate)
+    nx = r + k
+    jac = N * d * (r * (d + 2) + k * (d + 2 * n + r - 1)) + (N - 1) * r * (d + 2)
+    hess = N * (d * (k * (k + 1) // 2 + r * k + r * r + 1) + 6 * r) + r
     nnz = jac + hess
     return NLPSize(
         intervals=N,
-        variables=nx * (N + 1) + nx * N * (d - 1) + 2 * N * d,
-        constraints=nx * d * N + 2 * (N - 1),
+        variables=nx * (N + 1) + nx * N * (d - 1) + r * N * d,
+        constraints=nx * d * N + r * (N - 1),
         jacobian_nonzeros=jac,
         hessian_nonzeros=hess,
         memory=BYTES_PER_NONZERO * nnz,
@@ -354,7 +392,7 @@ class Transcription:
 
     @property
     def nx(self) -> int:
-        return 2 + packed_size(self.problem.n)
+        return _robots(self.problem) + packed_size(self.problem.n)
 
     def node_times(self) -> np.ndarray:
         """Times of the nodes, shape (N, d + 1)."""
@@ -368,7 +406,7 @@ class Transcription:
         b = a + nx * N * (d - 1)
         Xb = w[:a].reshape(N + 1, nx)
         Xi = w[a:b].reshape(N, d - 1, nx)
-        U = w[b:].reshape(N, d, 2)
+        U = w[b:].reshape(N, d, _robots(self.problem))
         X = np.concatenate([Xb[:-1, None], Xi, Xb[1:, None]], axis=1)
         return X, U
 
@@ -387,8 +425,9 @@ class Transcription:
         ev = evaluate(self.problem, path, t_eval=flat, rtol=1e-8, deadline=deadline)
         Sig = to_state(ev.Sigma, self.form)
         S_nodes = np.concatenate([Sig[:-1].reshape(self.N, d, -1), Sig[(d)::d][:, None]], axis=1)
-        X = np.concatenate([path.p(T.ravel()).reshape(T.shape + (2,)), S_nodes], axis=-1)
-        U = path.u(T[:, 1:].ravel()).reshape(self.N, d, 2)
+        r = _robots(self.problem)
+        X = np.concatenate([path.p(T.ravel()).reshape(T.shape + (r,)), S_nodes], axis=-1)
+        U = path.u(T[:, 1:].ravel()).reshape(self.N, d, r)
         return self.join(X, U)
 
 
@@ -444,76 +483,101 @@ def transcribe(
 def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Transcription:
     """:func:`transcribe`'s work, once the size is known to fit."""
     n, d = problem.n, scheme.degree
-    nx = 2 + packed_size(n)
+    m, r = problem.m, _robots(problem)  # r = 2m entries of the positions in x
+    nx = r + packed_size(n)
     N = mesh.size - 1
     h = np.diff(mesh)
     running = problem.cost == "running"
     wu = problem.control_weight
     i_tri, j_tri = triu(n)
+    pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
+    separated = problem.min_separation is not None and m > 1
 
     # one interval, in SX: defects, cost, C¹ data, Bernstein coefficients
     xs = ca.SX.sym("x", nx, d + 1)
-    us = ca.SX.sym("u", 2, d)
+    us = ca.SX.sym("u", r, d)
     hs = ca.SX.sym("h")
-    defects, cost = [], 0
+    defects, cost, gaps = [], 0, []
     for jj in range(d):
         xj, uj = xs[:, jj + 1], us[:, jj]
         defects.append(xs @ ca.DM(scheme.C[:, jj]) - hs * _casadi_rhs(problem, xj, uj, form))
-        ell = 0.5 * wu * ca.sumsqr(uj)
+        if m > 1:  # Σ_j ½ w_j ‖u_j‖²
+            ell = sum(
+                0.5 * problem.weights[k] * ca.sumsqr(uj[2 * k : 2 * k + 2]) for k in range(m)
+            )
+        else:
+            ell = 0.5 * wu * ca.sumsqr(uj)
         if running:
-            ell = ell + _casadi_trace(problem, xj[2:], form)
+            ell = ell + _casadi_trace(problem, xj[r:], form)
         cost = cost + hs * scheme.B[jj] * ell
-    P = xs[:2, :]
+        # squared distance of every pair of robots at this Radau point
+        gaps += [ca.sumsqr(xj[2 * a : 2 * a + 2] - xj[2 * b : 2 * b + 2]) for a, b in pairs]
+    P = xs[:r, :]
     pdot0 = P @ ca.DM(scheme.dx0) / hs
     speed2 = ca.vertcat(
-        *[ca.sumsqr(P @ ca.DM(scheme.bern_dot[i]) / hs) for i in range(d)]
-    )  # ‖Bernstein coefficient of ṗ‖²
-    bern_p = P @ ca.DM(scheme.bern[1:-1].T)  # interior Bernstein points of p, (2, d − 1)
+        *[
+            ca.sumsqr(P[2 * k : 2 * k + 2, :] @ ca.DM(scheme.bern_dot[i]) / hs)
+            for i in range(d)
+            for k in range(m)
+        ]
+    )  # ‖Bernstein coefficient of ṗ_k‖², coefficient-major: (d m,)
+    bern_p = P @ ca.DM(scheme.bern[1:-1].T)  # interior Bernstein points of p, (2m, d − 1)
     F = ca.Function(
         "interval",
         [xs, us, hs],
-        [ca.vertcat(*defects), cost, pdot0, speed2, ca.vec(bern_p)],
+        [ca.vertcat(*defects), cost, pdot0, speed2, ca.vec(bern_p), ca.vertcat(*gaps)],
     )
     Fm = F.map(N, "serial")
 
-    nw = nx * (N + 1) + nx * N * (d - 1) + 2 * N * d
+    nw = nx * (N + 1) + nx * N * (d - 1) + r * N * d
     w = ca.MX.sym("w", nw)
     a = nx * (N + 1)
     b = a + nx * N * (d - 1)
     Xb = ca.reshape(w[:a], nx, N + 1)
     Xi = ca.reshape(w[a:b], nx, N * (d - 1))
-    U = ca.reshape(w[b:], 2, N * d)
+    U = ca.reshape(w[b:], r, N * d)
     idx = np.empty((N, d + 1), dtype=int)
     idx[:, 0] = np.arange(N)
     idx[:, -1] = np.arange(1, N + 1)
     idx[:, 1:-1] = N + 1 + np.arange(N * (d - 1)).reshape(N, d - 1)
     Xs = ca.horzcat(Xb, Xi)[:, idx.ravel().tolist()]
-    g_def, costs, pd0, sp2, bp = Fm(Xs, U, ca.DM(h).T)
+    g_def, costs, pd0, sp2, bp, gap2 = Fm(Xs, U, ca.DM(h).T)
 
     J = ca.sum2(costs)
     if not running:
-        final = ca.Function("trace", [xs], [_casadi_trace(problem, xs[2:, -1], form)])
+        final = ca.Function("trace", [xs], [_casadi_trace(problem, xs[r:, -1], form)])
         J = J + final(Xs[:, -d - 1 :])
     g = [ca.vec(g_def)]
     lbg = [np.zeros(nx * d * N)]
     ubg = [np.zeros(nx * d * N)]
     if N > 1:  # ṗ continuous: ṗ_{k+1}(0) = u_{k, d}
         g.append(ca.vec(pd0[:, 1:] - U[:, d - 1 :: d][:, : N - 1]))
-        lbg.append(np.zeros(2 * (N - 1)))
-        ubg.append(np.zeros(2 * (N - 1)))
-    if problem.u_max is not None:
+        lbg.append(np.zeros(r * (N - 1)))
+        ubg.append(np.zeros(r * (N - 1)))
+    if problem.u_max is not None and m == 1:
         rows = [sp2[0, 0]] + [sp2[1:, k] for k in range(N)]  # b_0 of the first interval only
         g.append(ca.vertcat(*rows) / problem.u_max**2)
         count = 1 + (d - 1) * N
         lbg.append(np.full(count, -np.inf))
         ubg.append(np.ones(count))
+    elif problem.u_max is not None:  # each robot's own limit
+        rows = [sp2[:m, 0]] + [sp2[m:, k] for k in range(N)]
+        limits2 = np.tile(problem.speed_limits**2, 1 + (d - 1) * N)
+        g.append(ca.vertcat(*rows) / ca.DM(limits2))
+        count = m * (1 + (d - 1) * N)
+        lbg.append(np.full(count, -np.inf))
+        ubg.append(np.ones(count))
     bounds = problem.domain.bounds
     if problem.stay_in_domain and d > 1:
         g.append(ca.vec(bp))
-        lo = np.tile(bounds[:, 0], (d - 1) * N)
-        hi = np.tile(bounds[:, 1], (d - 1) * N)
+        lo = np.tile(bounds[:, 0], m * (d - 1) * N)
+        hi = np.tile(bounds[:, 1], m * (d - 1) * N)
         lbg.append(lo)
         ubg.append(hi)
+    if separated:  # ‖p_i − p_j‖ ≥ s' at every Radau point (t0: the starts meet d_min)
+        g.append(ca.vec(gap2) / (SEPARATION_MARGIN * problem.min_separation) ** 2)
+        lbg.append(np.ones(len(pairs) * d * N))
+        ubg.append(np.full(len(pairs) * d * N, np.inf))
 
     # bounds: x(t0) fixed; diag(Σ) ≥ floor; p in the domain if asked
     diag = 2 + np.flatnonzero(i_tri == j_tri)
@@ -526,15 +590,15 @@ def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Tran
     lxi = np.full((N, d - 1, nx), -np.inf)
     uxi = np.full((N, d - 1, nx), np.inf)
     floor = SIGMA_FLOOR * (scale if form == "covariance" else 1.0 / scale)
-    lx[:, diag] = floor
-    lxi[:, :, diag] = floor
+    lx[:, diag + r - 2] = floor
+    lxi[:, :, diag + r - 2] = floor
     if problem.stay_in_domain:
-        lx[:, :2] = bounds[:, 0]
-        ux[:, :2] = bounds[:, 1]
-    x0 = np.concatenate([problem.p0, to_state(problem.Sigma0, form)])
+        lx[:, :r] = np.tile(bounds[:, 0], m)
+        ux[:, :r] = np.tile(bounds[:, 1], m)
+    x0 = np.concatenate([np.ravel(problem.p0), to_state(problem.Sigma0, form)])
     lx[0], ux[0] = x0, x0
-    lbx = np.concatenate([lx.ravel(), lxi.ravel(), np.full(2 * N * d, -np.inf)])
-    ubx = np.concatenate([ux.ravel(), uxi.ravel(), np.full(2 * N * d, np.inf)])
+    lbx = np.concatenate([lx.ravel(), lxi.ravel(), np.full(r * N * d, -np.inf)])
+    ubx = np.concatenate([ux.ravel(), uxi.ravel(), np.full(r * N * d, np.inf)])
 
     gg = ca.vertcat(*g)
     opts: dict[str, Any] = {
@@ -694,11 +758,11 @@ class Samples:
     ----------
     t : ndarray, shape (K,)
         ``K = N d + 1``.
-    p, u : ndarray, shape (K, 2)
+    p, u : ndarray, shape (K, 2), a team's (K, m, 2)
         Positions and ``u = ṗ`` of the collocation polynomial.
     Sigma : ndarray, shape (K, n, n)
         The NLP's Σ (the evaluator's is in the Solution).
-    lam : ndarray, shape (K, 2)
+    lam : ndarray, shape (K, 2), a team's (K, m, 2)
     Lam : ndarray, shape (K, n, n)
         Costates from the multipliers of the collocation equations.
     """
@@ -715,28 +779,30 @@ def samples(nlp: Transcription, res: NLPResult) -> Samples:
     """Node values, velocities and multiplier costates of a solve."""
     sch, n, N, d, nx = nlp.scheme, nlp.problem.n, nlp.N, nlp.scheme.degree, nlp.nx
     X, _ = nlp.split(res.w)
+    r = _robots(nlp.problem)  # 2, or a team's 2m
+    shape = (-1, 2) if r == 2 else (-1, r // 2, 2)
     h = np.diff(nlp.mesh)
     T = nlp.node_times()
-    P = X[..., :2]  # (N, d + 1, 2)
-    pdot = np.einsum("krc,rj->kjc", P, sch.C) / h[:, None, None]  # (N, d, 2)
+    P = X[..., :r]  # (N, d + 1, r)
+    pdot = np.einsum("krc,rj->kjc", P, sch.C) / h[:, None, None]  # (N, d, r)
     pdot0 = sch.dx0 @ P[0] / h[0]
     # λ(t_kj) = −μ_kj / (B_j s); packed off-diagonal multipliers are 2 Λ_ij
     mu = res.lam_g[: nlp.n_defect].reshape(N, d, nx)
     costate = -mu / (sch.B[None, :, None] * nlp.obj_scale)
     i, j = triu(n)
-    costate[..., 2:] *= np.where(i == j, 1.0, 0.5)
+    costate[..., r:] *= np.where(i == j, 1.0, 0.5)
     # at t0: the degree-(d − 1) interpolant of interval 0's Radau values
     L0 = _interpolation_weights(sch.tau[1:], 0.0)
     c0 = L0 @ costate[0]
     flat = np.concatenate([c0[None], costate.reshape(N * d, nx)])
-    Sigma = from_state(np.concatenate([X[0, :1, 2:], X[:, 1:, 2:].reshape(N * d, -1)]), n, nlp.form)
+    Sigma = from_state(np.concatenate([X[0, :1, r:], X[:, 1:, r:].reshape(N * d, -1)]), n, nlp.form)
     return Samples(
         t=np.concatenate([[T[0, 0]], T[:, 1:].ravel()]),
-        p=np.concatenate([P[0, :1], P[:, 1:].reshape(N * d, 2)]),
-        u=np.concatenate([pdot0[None], pdot.reshape(N * d, 2)]),
+        p=np.concatenate([P[0, :1], P[:, 1:].reshape(N * d, r)]).reshape(shape),
+        u=np.concatenate([pdot0[None], pdot.reshape(N * d, r)]).reshape(shape),
         Sigma=Sigma,
-        lam=flat[:, :2],
-        Lam=costate_from_state(unpack(flat[:, 2:], n), Sigma, nlp.form),
+        lam=flat[:, :r].reshape(shape),
+        Lam=costate_from_state(unpack(flat[:, r:], n), Sigma, nlp.form),
     )
 
 
@@ -763,9 +829,13 @@ def stiffness_rates(problem: Problem) -> tuple[float, float]:
       equation's linearisation at its fixed point).
     """
     nK2 = problem.n * problem.basis.K**2
+    # a team: m readings, each at most as noisy as R's smallest eigenvalue
+    R = problem.R if problem.m == 1 else float(np.linalg.eigvalsh(problem.R_matrix)[0])
+    if problem.m > 1:
+        nK2 *= problem.m
     a = float(np.linalg.norm(problem.A, 2))
-    start = 2 * a + 2 * float(np.linalg.eigvalsh(problem.Sigma0)[-1]) * nK2 / problem.R
-    eq = math.sqrt(a**2 + float(np.linalg.eigvalsh(problem.Q)[-1]) * nK2 / problem.R)
+    start = 2 * a + 2 * float(np.linalg.eigvalsh(problem.Sigma0)[-1]) * nK2 / R
+    eq = math.sqrt(a**2 + float(np.linalg.eigvalsh(problem.Q)[-1]) * nK2 / R)
     return start, eq
 
 
@@ -810,7 +880,8 @@ def extended_guess(nlp: Transcription, nodes: Samples, time_map) -> np.ndarray:
     from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
     T = nlp.node_times()
-    path = CubicHermiteSpline(nodes.t, nodes.p, nodes.u, axis=0)
+    r = _robots(nlp.problem)
+    path = CubicHermiteSpline(nodes.t, nodes.p.reshape(-1, r), nodes.u.reshape(-1, r), axis=0)
     state = CubicSpline(nodes.t, to_state(nodes.Sigma, nlp.form), axis=0)
     s, rate = time_map(T)
     X = np.concatenate([path(s), state(s)], axis=-1)
@@ -847,9 +918,10 @@ def costate_figures(problem: Problem, nlp: Transcription, nodes: Samples) -> dic
         ref = dy[rows].T[idx[:, 1:]]
         scale = max(float(np.max(np.abs(ref))), np.finfo(float).tiny)
         out[f"costate_ode_residual_{key}"] = float(np.max(np.abs(est - ref)) / scale)
-    speed = float(np.max(np.linalg.norm(nodes.u, axis=1)))
+    speed = float(np.max(np.linalg.norm(nodes.u, axis=-1)))
+    w = pr.control_weight if pr.m == 1 else pr.weights[:, None]  # a team's u_j = −λ_j / w_j
     out["costate_u_residual"] = float(
-        np.max(np.linalg.norm(nodes.u + nodes.lam / pr.control_weight, axis=1)) / max(speed, 1e-300)
+        np.max(np.linalg.norm(nodes.u + nodes.lam / w, axis=-1)) / max(speed, 1e-300)
     )
     H = hamiltonian(pr, nodes)
     out["hamiltonian_drift"] = float((H.max() - H.min()) / max(abs(float(H.mean())), 1e-300))
@@ -857,8 +929,19 @@ def costate_figures(problem: Problem, nlp: Transcription, nodes: Samples) -> dic
 
 
 def hamiltonian(problem: Problem, nodes: Samples) -> np.ndarray:
-    """Hamiltonian (8) ``tr(Σ̇Λ) + λᵀu + ½ w_u ‖u‖² + tr(MΣ)`` at the samples, shape (K,)."""
+    """Hamiltonian (8) ``tr(Σ̇Λ) + λᵀu + ½ w_u ‖u‖² + tr(MΣ)`` at the samples, shape (K,);
+    a team's ``tr(Σ̇Λ) + Σ_j (λ_jᵀu_j + ½ w_j ‖u_j‖²) + tr(MΣ)`` (docs/model.md)."""
     pr = problem
+    if pr.m > 1:
+        H_ = pr.H(nodes.p)  # (K, m, n)
+        G = nodes.Sigma @ np.swapaxes(H_, -1, -2)
+        AS = np.asarray(pr.A) @ nodes.Sigma
+        dS = AS + np.swapaxes(AS, -1, -2) - G @ pr.R_inv @ np.swapaxes(G, -1, -2) + pr.Q
+        H = np.einsum("kij,kji->k", dS, nodes.Lam) + np.sum(nodes.lam * nodes.u, axis=(1, 2))
+        H = H + 0.5 * np.einsum("j,kja->k", pr.weights, nodes.u**2)
+        if pr.cost == "running":
+            H = H + np.einsum("ij,kji->k", np.asarray(pr.M), nodes.Sigma)
+        return H
     dSigma = riccati_rhs(nodes.Sigma, pr.C(nodes.p), np.asarray(pr.A), np.asarray(pr.Q), pr.R)
     H = np.einsum("kij,kji->k", dSigma, nodes.Lam) + np.sum(nodes.lam * nodes.u, axis=1)
     H = H + 0.5 * pr.control_weight * np.sum(nodes.u**2, axis=1)

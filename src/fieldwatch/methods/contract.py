@@ -180,7 +180,7 @@ class Method:
 
 
 #: the methods that plan for a team of robots (``p0`` of shape (m, 2), m > 1)
-TEAM_METHODS = ("gradient", "auto", "indirect")
+TEAM_METHODS = ("gradient", "auto", "indirect", "direct")
 
 
 def require_one_robot(problem: Problem, method: str) -> None:

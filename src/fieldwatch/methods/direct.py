@@ -22,6 +22,13 @@ from the multipliers). This module chooses what to solve:
    checked again; if it still does not verify it is returned, labelled not
    verified, rather than a costlier verified one (issue 14). Otherwise the
    lowest verified cost wins. Every candidate is in ``diagnostics["candidates"]``.
+
+A team of ``m`` robots (``docs/model.md``, "A team of m robots") is the same
+transcription with every robot's position and control in the state
+(:mod:`fieldwatch.methods.collocation`), a separation held at the nodes; its starts
+are :func:`team_starts`, without continuation in tf, and its answer is checked by
+:func:`~fieldwatch.methods.indirect.verify_team_trajectory` (the separation on the
+whole returned path).
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from ..budget import Budget, OutOfTimeError, TooLargeError
 from ..errors import SolverError, invalid
 from ..model.problem import Problem
 from ..model.riccati import evaluate
-from ..model.trajectory import Trajectory, path_from_callables
+from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
 from .collocation import (
     CONVERGED,
     FORMS,
@@ -56,6 +63,7 @@ from .collocation import (
     transcribe,
 )
 from .contract import Method, Options, Status, candidate_record, require_one_robot
+from .indirect import verify_team_trajectory
 from .paths import smoothstep
 from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
@@ -102,6 +110,8 @@ def plain_starts(problem: Problem) -> list[tuple[str, Trajectory]]:
     list of (name, Trajectory)
     """
     pr = problem
+    if pr.m > 1:
+        return team_starts(pr)
     t0, tf = pr.t0, pr.tf
     lo, hi = pr.domain.bounds[:, 0], pr.domain.bounds[:, 1]
     starts: list[tuple[str, Trajectory]] = []
@@ -162,6 +172,42 @@ def plain_starts(problem: Problem) -> list[tuple[str, Trajectory]]:
 
         starts.append(("loop", path_from_callables(loop_p, loop_u, t0, tf)))
     return starts
+
+
+def team_starts(problem: Problem) -> list[tuple[str, Trajectory]]:
+    """A team's starting paths: ``stay`` (every robot held at its p0) and ``parts-kmeans``,
+    ``parts-sectors``: every robot's smooth flight (``smoothstep``) to the centroid of its
+    own part of the domain (:func:`~fieldwatch.methods.starts.team_parts`; projected into
+    the domain if the robots must stay in it), at the speed of one robot's ``line-i``
+    (no faster than its ``u_max``), then held there."""
+    from .starts import team_parts
+
+    pr = problem
+    P0 = pr.P0
+    t = np.linspace(pr.t0, pr.tf, 401)
+    zero = np.zeros((t.size, pr.m, 2))
+    out = [("stay", path_from_samples(t, np.broadcast_to(P0, zero.shape), zero))]
+    lo, hi = pr.domain.bounds[:, 0], pr.domain.bounds[:, 1]
+    v_ref = pr.domain.size / 10
+    seen: list[np.ndarray] = []
+    for how in ("kmeans", "sectors"):
+        parts = team_parts(pr, how)
+        Q = np.array([np.average(q, axis=0, weights=np.maximum(w, 1e-300)) for q, w in parts])
+        if pr.stay_in_domain:
+            Q = np.clip(Q, lo, hi)
+        if any(np.allclose(Q, other) for other in seen):
+            continue
+        seen.append(Q)
+        dist = np.linalg.norm(Q - P0, axis=1)
+        T = np.minimum(dist / v_ref, 0.4 * pr.duration)
+        if pr.speed_limits is not None:
+            T = np.maximum(T, 1.5 * dist / (0.95 * pr.speed_limits))
+        T = np.maximum(T, 1e-9 * pr.duration)
+        s, ds = smoothstep((t[:, None] - pr.t0) / T[None, :])  # (K, m)
+        p = P0 + s[..., None] * (Q - P0)
+        u = (ds / T)[..., None] * (Q - P0)
+        out.append((f"parts-{how}", path_from_samples(t, p, u)))
+    return out
 
 
 # --------------------------------------------------------------------------- continuation in tf
@@ -309,7 +355,9 @@ def _resolve_starts(problem: Problem, starts: Any) -> list[tuple[str, Trajectory
     names = dict(available)
     out: list[tuple[str, Trajectory]] = []
     for k, s in enumerate(starts):
-        if isinstance(s, Trajectory):
+        if isinstance(s, Trajectory) and problem.m > 1:  # a team's path, as it is
+            out.append((f"path-{k}", s))
+        elif isinstance(s, Trajectory):
             out.append((f"path-{k}", path_from_callables(s.p, s.u, problem.t0, problem.tf)))
         elif isinstance(s, str):
             if s not in names:
@@ -376,7 +424,9 @@ def solve_direct(
 
     Minimises cost (4) or (5) subject to ``ṗ = u``, the Riccati equation (6)
     and, where the problem sets them, ``‖u‖ ≤ u_max`` and ``p ∈ Q``; see the
-    module docstring for the transcription.
+    module docstring for the transcription. A team (``problem.m > 1``): the team's
+    model, each robot's ``u_max``, the separation at the nodes; ``p``, ``u``,
+    ``lam`` of shape (K, m, 2); no continuation in tf.
 
     Parameters
     ----------
@@ -515,7 +565,8 @@ def solve_direct(
     H_short = continuation
     if H_short is None:
         H_short = CONTINUATION_HORIZON if problem.duration > 2 * CONTINUATION_HORIZON else 0.0
-    use_continuation = 0 < H_short < problem.duration and intervals is None
+    # a team's steady motion is not sought (steady_motion follows one robot)
+    use_continuation = 0 < H_short < problem.duration and intervals is None and problem.m == 1
     records: list[dict[str, Any]] = []
     finals: list[_Final] = []
     diag: dict[str, Any] = {"degree": degree, "form": form, "candidates": records}
@@ -546,18 +597,19 @@ def solve_direct(
     def finish(name: str, nlp: Transcription, res: NLPResult, record: dict[str, Any]) -> _Final:
         nodes = samples(nlp, res)
         say(f"direct {name}: verifying J = {res.cost:.10g} with the evaluator")
+        check = verify_team_trajectory if problem.m > 1 else verify_trajectory
         try:
-            ev, figures, failures = verify_trajectory(
+            ev, figures, failures = check(
                 problem, nodes.t, nodes.p, nodes.u, res.cost, deadline=budget.final
             )
         except TooLargeError:
             raise
         except RuntimeError as exc:  # stopped by the time limit, or the evaluator failed
-            speed = np.linalg.norm(nodes.u, axis=1)
+            speed = np.linalg.norm(nodes.u, axis=-1)
             ev, failures = None, [f"not re-costed: {exc}"]
             figures = {
                 "cost_solver": res.cost,
-                "u_tf_norm": float(speed[-1]),
+                "u_tf_norm": float(np.max(speed[-1])),
                 "max_speed": float(speed.max()),
             }
             if isinstance(exc, OutOfTimeError):

@@ -473,7 +473,7 @@ def _verify(problem: Problem, sol, label: str, deadline: float | None = None):
     u = nc.control(lam)
     J = bvp_cost(nc, sol)
     if problem.m > 1:
-        ev, figures, failures = _verify_team(problem, sol.x, p, u, J, deadline)
+        ev, figures, failures = verify_team_trajectory(problem, sol.x, p, u, J, deadline)
     else:
         ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J, deadline=deadline)
     H = nc.hamiltonian(sol.y)
@@ -494,10 +494,16 @@ def _verify(problem: Problem, sol, label: str, deadline: float | None = None):
     return ev, figures, failures, H
 
 
-def _verify_team(problem: Problem, t, p, u, solver_cost: float, deadline: float | None):
+def verify_team_trajectory(
+    problem: Problem, t, p, u, solver_cost: float, deadline: float | None = None
+):
     """A team's answer re-costed by the evaluator and checked as one robot's is
-    (:func:`~fieldwatch.methods.verify.verify_trajectory`): cost agreement, Σ ≻ 0, and
-    ``‖u_j(tf)‖`` of every robot (``u_tf_norm`` is the largest)."""
+    (:func:`~fieldwatch.methods.verify.verify_trajectory`): cost agreement, Σ ≻ 0,
+    ``‖u_j(tf)‖`` of every robot (``u_tf_norm`` is the largest), and where the team
+    has them each robot's speed limit, the domain, and the separation on the path
+    (:func:`~fieldwatch.methods.gradient.least_separation`: 16 points per step).
+
+    Returns ``(evaluation, figures, failures)`` as ``verify_trajectory``."""
     ev = evaluate(problem, path_from_samples(t, p, u), rtol=VERIFY_RTOL, deadline=deadline)
     rel = abs(solver_cost - ev.cost) / max(abs(ev.cost), np.finfo(float).tiny)
     speed = np.linalg.norm(u, axis=-1)  # (N, m)
@@ -520,6 +526,29 @@ def _verify_team(problem: Problem, t, p, u, solver_cost: float, deadline: float 
         )
     if not ev.min_eig_Sigma > 0:
         failures.append("Sigma is not positive definite")
+    limits = problem.speed_limits
+    if limits is not None:
+        ratio = speed / limits[None, :]
+        figures["speed_limit_excess"] = float(ratio.max() - 1.0)
+        if ratio.max() - 1.0 > 1e-6:
+            j = int(np.argmax(ratio.max(axis=0)))
+            failures.append(f"robot {j + 1}'s speed exceeds its u_max = {limits[j]:g}")
+    if problem.stay_in_domain:
+        inside = problem.domain.contains(ev.p.reshape(-1, 2), tol=1e-6 * problem.domain.size)
+        figures["outside_domain_samples"] = int(np.sum(~inside))
+        if not np.all(inside):
+            failures.append(f"{int(np.sum(~inside))} samples lie outside the domain")
+    if problem.min_separation is not None:
+        from .gradient import least_separation
+
+        dmin = least_separation(problem, t, p, u)
+        figures["min_separation"] = problem.min_separation
+        figures["least_separation"] = dmin
+        if not dmin >= problem.min_separation * (1.0 - 1e-6):
+            failures.append(
+                f"two robots come {dmin:.6g} apart on the path, closer than min_separation = "
+                f"{problem.min_separation:g}"
+            )
     return ev, figures, failures
 
 
@@ -592,7 +621,7 @@ def solve_indirect(
                 "the indirect method solves the unconstrained conditions (16) (for a team, "
                 "docs/model.md); this team sets constraints (u_max / stay_in_domain / "
                 "min_separation: a separation is a state constraint, not in them): use "
-                "method='gradient' or method='auto'",
+                "method='gradient', method='direct' or method='auto'",
                 param="method",
             )
         raise InputError(
