@@ -14,12 +14,24 @@ sensor term ``Σ Hᵀ R⁻¹ H Σ`` in place of ``ΣCᵀR⁻¹CΣ``, with ``H`` 
 ``C(p_j)`` (:func:`riccati_rhs_team`), and the control cost summed over the
 robots with their weights; the same integrator runs.
 
-Numerics: the state is the upper triangle of Σ plus the cost integral; the
-integrator is Radau IIA (order 5, L-stable: the equation is stiff when the
-sensor is strong, case C has K = 30) with the analytic Jacobian, at
-``rtol = 1e-11`` by default, which gives relative cost errors below 1e-8 on
-smooth paths. Σ is symmetric by construction; its positive definiteness is
-checked at every output time.
+Numerics, two integrators (``integrator=``; :attr:`Evaluation.integrator` says which ran):
+
+- ``"radau"``: the state is the upper triangle of Σ plus the cost integral; the
+  integrator is Radau IIA (order 5, L-stable: the equation is stiff when the
+  sensor is strong, case C has K = 30) with the analytic Jacobian, at
+  ``rtol = 1e-11`` by default, which gives relative cost errors below 1e-8 on
+  smooth paths. Σ is symmetric by construction; its positive definiteness is
+  checked at every output time. Its error control steps across the path's knots, where
+  a path from samples is only C¹ (``p''`` jumps, so the third derivative of Σ does), and
+  takes tiny steps at every knot: 27 s at rtol 1e-9 on a 200 s path of 20,000 knots.
+- ``"piecewise"`` (:mod:`fieldwatch.model.riccati_piecewise`): never steps across a
+  knot; the Riccati equation (6) as the Möbius image of its linear Hamiltonian system,
+  whose transition matrices over all knot intervals are computed at once (sixth-order
+  Magnus), panels halved where two error estimates (each comparing two orders) ask,
+  Σ carried interval by interval by the Möbius map, the cost by Hermite–Lobatto
+  quadrature; it reports an error estimate (:attr:`Evaluation.error_estimate`).
+- ``"auto"`` (default): piecewise where it pays (:func:`choose_integrator`: many knots,
+  few basis functions), else Radau.
 """
 
 from __future__ import annotations
@@ -128,7 +140,14 @@ class Evaluation:
     min_eig_Sigma : float
         Smallest eigenvalue of Σ over the output times (> 0).
     nfev : int
-        Right-hand-side evaluations of the integrator.
+        Right-hand-side evaluations of the integrator (the piecewise integrator: its
+        evaluations of the sensor term ``S(t)``).
+    integrator : str
+        ``"radau"`` or ``"piecewise"``: which integrator ran.
+    error_estimate : float
+        The piecewise integrator's estimate of the relative error of the cost (an upper
+        estimate: lower-order error estimates carried by a logarithmic-norm bound, see
+        :mod:`fieldwatch.model.riccati_piecewise`); NaN for Radau, which has none.
     """
 
     cost: float
@@ -142,6 +161,8 @@ class Evaluation:
     trace_MSigma: np.ndarray
     min_eig_Sigma: float
     nfev: int
+    integrator: str = "radau"
+    error_estimate: float = float("nan")
 
     def parts(self) -> dict[str, float]:
         """The cost and its parts, as plain floats keyed as in ``solution.json``."""
@@ -165,6 +186,7 @@ def evaluate(
     atol: float | None = None,
     start_tol: float = 1e-6,
     deadline: float | None = None,
+    integrator: str = "auto",
 ) -> Evaluation:
     """Cost (4) or (5) of a trajectory, with Σ(t) from the Riccati equation (6).
 
@@ -190,7 +212,12 @@ def evaluate(
         A ``time.perf_counter()`` value (e.g. a
         :class:`~fieldwatch.budget.Budget`'s ``final``) past which the
         integration is stopped, within one evaluation of its right-hand side
-        or Jacobian.
+        or Jacobian (the piecewise integrator: between its chunks of 512 knot intervals).
+    integrator : {"auto", "piecewise", "radau"}
+        ``"radau"``: Radau IIA on the packed (6), today's judge; ``"piecewise"``: knot
+        interval by knot interval through the linear Hamiltonian form of (6)
+        (:mod:`fieldwatch.model.riccati_piecewise`, ``docs/model.md``); ``"auto"``:
+        :func:`choose_integrator`.
 
     Returns
     -------
@@ -202,7 +229,8 @@ def evaluate(
         The trajectory does not span ``[t0, tf]`` or does not start at ``p0``;
         ``rtol``, ``atol`` or ``start_tol`` is not a finite number > 0 (>= 0);
         ``t_eval`` is not strictly increasing within ``[t0, tf]`` (give or
-        take ``start_tol``: times just outside are clipped to the ends).
+        take ``start_tol``: times just outside are clipped to the ends); ``integrator``
+        is not one of the three.
     RuntimeError
         The integrator failed, or Σ lost positive definiteness.
     NonFiniteError
@@ -213,8 +241,16 @@ def evaluate(
         The integration would need more memory than the machine has
         (:func:`memory_estimate`); raised before allocating (a ``RuntimeError``).
     """
+    if integrator not in INTEGRATORS:
+        raise invalid(
+            "integrator", f"must be one of {', '.join(INTEGRATORS)}; got {integrator!r}"
+        )
     run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
     path = run.path
+    if integrator == "auto":
+        integrator = choose_integrator(problem, run)
+    if integrator == "piecewise":
+        return _evaluate_piecewise(problem, run, deadline)
 
     n = problem.n
     packed = packed_size(n)
@@ -307,6 +343,82 @@ def evaluate(
         trace_MSigma=sol.y[:packed, :k].T @ w,
         min_eig_Sigma=eig_min,
         nfev=int(sol.nfev),
+    )
+
+
+#: the values of ``evaluate(..., integrator=)``
+INTEGRATORS = ("auto", "piecewise", "radau")
+#: ``"auto"`` takes the piecewise integrator up to this many basis functions ...
+PIECEWISE_MAX_N = 12
+#: ... and from this many knot intervals of the path on
+PIECEWISE_MIN_KNOTS = 50
+
+
+def choose_integrator(problem: Problem, run: Setup) -> str:
+    """``"piecewise"`` for paths of many knots and few basis functions, else ``"radau"``.
+
+    Radau's steps are tied to the knots (it steps across each one, where the third
+    derivative of Σ jumps), so its cost grows with their number; the piecewise integrator
+    costs a few 2n×2n matrix products per knot interval, vectorised. Measured
+    (``benchmarks/EVALUATOR.md``): on paper-c (n = 3) the piecewise one is faster from a
+    few hundred knots; past n ≈ 12 its (2n)³ products per panel lose to Radau on smooth
+    paths of few knots, and its chunked arrays grow as (2n)².
+    """
+    knots = int(np.count_nonzero((run.path.knots > problem.t0) & (run.path.knots < problem.tf)))
+    if problem.n <= PIECEWISE_MAX_N and knots + 1 >= PIECEWISE_MIN_KNOTS:
+        return "piecewise"
+    return "radau"
+
+
+def _evaluate_piecewise(problem: Problem, run: Setup, deadline: float | None) -> Evaluation:
+    """:func:`evaluate` by :func:`fieldwatch.model.riccati_piecewise.integrate`."""
+    from . import riccati_piecewise
+
+    path = run.path
+    inside = path.knots[(path.knots > problem.t0) & (path.knots < problem.tf)]
+    breakpoints = np.unique(np.concatenate([[problem.t0, problem.tf], inside, run.t_int]))
+    n = problem.n
+    check_memory(
+        riccati_piecewise.memory_estimate(n, breakpoints.size),
+        f"the evaluator's piecewise Riccati integration (n = {n}: {breakpoints.size:,} "
+        f"breakpoints)",
+        "the evaluator integrates the full covariance; use fewer basis functions",
+    )
+    out = riccati_piecewise.integrate(
+        problem, path, breakpoints, rtol=run.rtol, atol=run.atol, deadline=deadline
+    )
+    w = trace_weights(problem.M)
+    at = np.searchsorted(breakpoints, run.t_int)
+    Sigma_int = out.Sigma[at]
+    if not np.all(np.isfinite(Sigma_int)) or not np.isfinite(out.integral):
+        raise NonFiniteError(
+            "Riccati integration overflowed: Sigma or ∫ tr(M Sigma) dt is not finite"
+        )
+    packed_int = pack(Sigma_int)
+    trace_tf = float(w @ packed_int[-1])
+    k = run.t_out.size
+    eig_min = float(np.min(np.linalg.eigvalsh(Sigma_int)[:, 0]))
+    if not eig_min > 0:
+        raise RuntimeError(
+            f"Riccati integration lost positive definiteness of Sigma "
+            f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
+        )
+    control, estimation, terminal = cost_parts(problem, path, out.integral, trace_tf)
+    t = run.t_int[:k]
+    return Evaluation(
+        cost=control + estimation + terminal,
+        control_cost=control,
+        estimation_cost=estimation,
+        terminal_cost=terminal,
+        t=t,
+        p=path.p(t),
+        u=path.u(t),
+        Sigma=Sigma_int[:k],
+        trace_MSigma=packed_int[:k] @ w,
+        min_eig_Sigma=eig_min,
+        nfev=out.sensor_evals,
+        integrator="piecewise",
+        error_estimate=out.error_estimate,
     )
 
 
