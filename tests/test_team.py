@@ -304,10 +304,12 @@ def test_team_speed_limits_and_domain_together_are_exact(paper_b):
     assert np.all(pr.domain.contains(sol.p.reshape(-1, 2)))
 
 
-@pytest.mark.parametrize("method", ["indirect", "direct", "periodic", "stay"])
+@pytest.mark.parametrize("method", ["periodic", "stay"])
 def test_one_robot_methods_refuse_a_team(paper_b, method):
     pr = paper_b.problem.replace(p0=[[22.0, 24.0], [38.0, 24.0]])
-    with pytest.raises(InputError, match="Methods that take teams: gradient, auto") as info:
+    with pytest.raises(
+        InputError, match="Methods that take teams: gradient, auto, indirect, direct"
+    ) as info:
         fw.methods.solve(pr, method)
     assert info.value.param == "p0"
 
@@ -479,16 +481,15 @@ def test_the_simulator_takes_a_team(tmp_path, capsys):
 
 
 def test_one_robot_methods_refuse_a_team_when_called_directly():
-    """Outside the registry too: the indirect, direct, periodic and baseline functions."""
+    """Outside the registry too: the periodic and baseline functions (the indirect and
+    direct methods take teams)."""
     from fieldwatch.app.scenario import load_scenario
     from fieldwatch.errors import InputError
     from fieldwatch.methods.baselines import run_baseline
-    from fieldwatch.methods.direct import solve_direct
-    from fieldwatch.methods.indirect import solve_indirect
     from fieldwatch.methods.periodic import solve_periodic
 
     team = load_scenario("team-3").problem
-    calls = (solve_indirect, solve_direct, solve_periodic, lambda p: run_baseline(p, "stay"))
+    calls = (solve_periodic, lambda p: run_baseline(p, "stay"))
     for call in calls:
         with pytest.raises(InputError, match="plans for one robot only") as info:
             call(team)
