@@ -146,8 +146,9 @@ class Evaluation:
         ``"radau"`` or ``"piecewise"``: which integrator ran.
     error_estimate : float
         The piecewise integrator's estimate of the relative error of the cost (an upper
-        estimate: lower-order error estimates carried by a logarithmic-norm bound, see
-        :mod:`fieldwatch.model.riccati_piecewise`); NaN for Radau, which has none.
+        estimate: its lower-order error estimates, the Σ defects carried on by the Möbius
+        map's stretch, see :mod:`fieldwatch.model.riccati_piecewise`); NaN for Radau,
+        which has none.
     """
 
     cost: float

@@ -18,10 +18,11 @@ of Radau. The idea, for the cost (4)/(5) of ``docs/model.md``:
               \\begin{bmatrix}X\\\\Y\\end{bmatrix}
 
   (differentiate ``X Y⁻¹`` and compare with (6)). Its 2n×2n transition matrices over
-  all panels are computed **at once** (vectorised), by the sixth-order Magnus method with
-  three Gauss points per step (Blanes, Casas, Oteo & Ros, Phys. Rep. 470 (2009) 151,
-  eq. (253)) and a Taylor exponential with scaling and squaring; every panel takes four
-  Magnus steps between its five Gauss–Lobatto nodes.
+  all panels are computed **at once** (vectorised), by a sixth-order Magnus method with
+  three Gauss points per step (Blanes, Casas & Ros, BIT 40 (2000); also in Blanes, Casas,
+  Oteo & Ros, Phys. Rep. 470 (2009)), its commutators formed blockwise (every term is a
+  Hamiltonian matrix), and a Taylor exponential with scaling and squaring; every panel
+  takes four Magnus steps between its five Gauss–Lobatto nodes.
 - **Σ is then propagated by the cheap Möbius map** ``Σ ← (Φ11 Σ + Φ12)(Φ21 Σ + Φ22)⁻¹``,
   restarted from ``[Σ_k; I]`` on every block of a few panels (the block's transition
   matrix is kept below :data:`BLOCK_GROWTH` in norm, so ``Y`` stays well conditioned),
@@ -34,18 +35,25 @@ of Radau. The idea, for the cost (4)/(5) of ``docs/model.md``:
 **Error control.** Two estimates on every panel, each comparing two orders:
 
 - the cost: the Hermite rule (degree 9) against the plain Lobatto rule on the same nodes
-  (degree 7); ``|Δ| ≤ rtol·|∫_panel f|`` is asked;
+  (degree 7); ``|Δ| ≤ rtol·|∫_panel tr(MΣ)|`` is asked;
 - Σ: the defect of the computed Σ in the integral form of (6),
-  ``Σ(b) − Σ(a) − ∫_a^b Σ'`` with the Lobatto rule on the nodes; it measures the Magnus
-  step's error in Σ (and the rule's, of degree 7); ``‖·‖_max ≤ rtol·‖Σ(b)‖_max + atol``
-  is asked.
+  ``D = Σ(b) − Σ(a) − ∫_a^b Σ'`` with the Lobatto rule on the nodes; it measures the
+  Magnus steps' error in Σ (and the rule's, of degree 7);
+  ``‖D‖_max ≤ DEFECT_SAFETY·rtol·‖Σ(b)‖_max + 1e-3·atol`` is asked (defects add up over
+  the flow's memory: :data:`DEFECT_SAFETY`).
 
-A panel that fails either is halved (its breakpoint interval's other panels are kept) and
-the Σ chain redone, up to :data:`MAX_HALVINGS` times; the sum of the cost estimates is
-the error estimate reported (:attr:`Piecewise.error_estimate`, relative, of the lower-order
-rule, so an upper estimate of the result's). Both estimates are of the lower order of
-their pair, so the result (of the higher order) is typically far more accurate than
-``rtol``.
+A panel that fails either is halved (the other panels are kept) and the Σ chain redone,
+up to :data:`MAX_HALVINGS` times per panel. Both estimates are of the lower order of their
+pair, so the result is typically more accurate than asked.
+
+**The error estimate reported** (:attr:`Piecewise.error_estimate`, relative to the cost)
+adds up the panels' cost estimates and the effect of their Σ defects, carried on to the
+end: a change δ of Σ at a panel's start leaves it as ``Y⁻ᵀ δ Y⁻¹``, which stretches the
+relative change ``‖Σ^(-1/2) δ Σ^(-1/2)‖₂`` by at most the generalised eigenvalue
+``λ_max(Σ(a), Yᵀ Σ(b) Y)`` (≤ 1 when it contracts, as Riccati maps do in Thompson's
+metric); a relative change ε of Σ on a panel changes ``∫ tr(MΣ)`` there by at most ε
+times it. This is an upper estimate: 10–30 times the error measured against Radau at
+rtol 1e-13 on paper-c's loop.
 
 Starting panels: one per breakpoint interval, more where ``‖H‖·h`` (the Hamiltonian's
 norm at the interval's ends times its length) exceeds :data:`START_THETA`.
@@ -119,13 +127,10 @@ class Piecewise:
     integral : float
         ``∫ tr(MΣ) dt`` over the horizon.
     error_estimate : float
-        Relative error estimate: for the running cost (4), the panels' cost estimates
-        plus their Σ defects carried to the end by the logarithmic-norm bound
-        ``‖δΣ(t)‖₂ ≤ exp(2∫μ₂(F))‖δΣ(t_k)‖₂`` (``F = A − ΣS``) and weighted by ``tr M``,
-        over ``∫ tr(MΣ) dt``; for the terminal cost (5) the carried defects at ``tf``
-        times ``tr M`` over ``tr(MΣ(tf))``.
-    min_eig : float
-        Smallest eigenvalue of Σ over all nodes of all panels.
+        Relative error estimate of the cost (module docstring): for the running cost (4),
+        the panels' cost estimates plus their Σ defects' effect, over ``∫ tr(MΣ) dt``;
+        for the terminal cost (5), the relative change of Σ(tf) the defects carried to
+        ``tf`` can make.
     panels : int
     halved : int
         Panels halved by the error control.
@@ -137,7 +142,6 @@ class Piecewise:
     Sigma: np.ndarray
     integral: float
     error_estimate: float
-    min_eig: float
     panels: int
     halved: int
     sensor_evals: int
@@ -333,7 +337,7 @@ class _Assessed:
     S: np.ndarray  # (P, 5, n, n): s·S there
     cost: np.ndarray  # (P,): ∫ tr(MΣ̃) by the Hermite rule
     cost_error: np.ndarray  # (P,): |Hermite − Lobatto|
-    defect: np.ndarray  # (P,): ‖Σ̃(b) − Σ̃(a) − Lobatto(Σ̃')‖_F
+    defect: np.ndarray  # (P, n, n): Σ̃(b) − Σ̃(a) − Lobatto(Σ̃')
     bad: np.ndarray  # (P,) bool: failed an estimate
 
 
@@ -366,8 +370,53 @@ def _assess(
         S=S,
         cost=hermite,
         cost_error=cost_error,
-        defect=np.sqrt(np.sum(defect**2, axis=(-1, -2))),
+        defect=defect,
         bad=bad & (panels.depth < MAX_HALVINGS),
+    )
+
+
+def _carried(Phi: np.ndarray, Sigma: np.ndarray, defect: np.ndarray):
+    """Per panel: how much the Möbius map can stretch a relative change of Σ, and the
+    panel's defect as a relative change.
+
+    Changes are measured relative to Σ, ``‖Σ^(-1/2) δ Σ^(-1/2)‖₂`` (the Finsler norm of
+    Thompson's metric, in which Riccati maps do not expand). Over a panel the map's
+    derivative is ``δ ↦ Y⁻ᵀ δ Y⁻¹`` (``Y = Φ21Σ(a) + Φ22``; ``Φ11 − Σ(b)Φ21 = Y⁻ᵀ`` for a
+    symplectic Φ), which stretches relative changes by at most
+    ``λ_max(Σ(a), YᵀΣ(b)Y)`` (the generalised eigenvalue; ``YᵀΣ(b)Y = YᵀX``).
+
+    Returns
+    -------
+    stretch, relative_defect : ndarray, shape (P,)
+    """
+    n = Sigma.shape[-1]
+    start, end = Sigma[:, 0], Sigma[:, 4]
+    X = Phi[:, :n, :n] @ start + Phi[:, :n, n:]
+    Y = Phi[:, n:, :n] @ start + Phi[:, n:, n:]
+    Z = np.swapaxes(Y, -1, -2) @ X
+    C = np.linalg.cholesky(0.5 * _sym(Z))
+    W = np.linalg.solve(C, start)  # C⁻¹ Σ(a)
+    W = np.linalg.solve(C, np.swapaxes(W, -1, -2))  # C⁻¹ Σ(a) C⁻ᵀ
+    stretch = np.linalg.eigvalsh(0.5 * _sym(W))[:, -1]
+    Ce = np.linalg.cholesky(end)
+    V = np.linalg.solve(Ce, defect)
+    V = np.linalg.solve(Ce, np.swapaxes(V, -1, -2))
+    return stretch, np.sqrt(np.sum(V**2, axis=(-1, -2)))
+
+
+def _check_positive(Sigma: np.ndarray, panels: _Panels, scale: float) -> None:
+    """Σ̃ at every node of every panel must be positive definite (a Cholesky factor each)."""
+    try:
+        np.linalg.cholesky(Sigma)
+        return
+    except np.linalg.LinAlgError:
+        pass
+    eig = np.linalg.eigvalsh(Sigma)[..., 0]
+    i, j = np.unravel_index(int(np.argmin(eig)), eig.shape)
+    t = panels.a[i] + 0.5 * (1.0 + _LOBATTO[j]) * (panels.b[i] - panels.a[i])
+    raise RuntimeError(
+        f"Riccati integration lost positive definiteness of Sigma at t = {t:.6g} "
+        f"(smallest eigenvalue {eig[i, j] * scale:.3g}); tighten rtol"
     )
 
 
@@ -428,7 +477,6 @@ def integrate(
     counts = np.maximum(1, counts).astype(int)
     atol_s = atol / scale
     M = problem.M
-    trace_M = float(np.trace(M))
 
     def check_time(t: float) -> None:
         if deadline is not None and time.perf_counter() > deadline:
@@ -441,7 +489,7 @@ def integrate(
     S0 = problem.Sigma0 / scale
     Sigma_bp[0] = S0
     integral, cost_errors, spread, carried = 0.0, 0.0, 0.0, 0.0
-    min_eig, panels_total, halved = np.inf, 0, 0
+    panels_total, halved = 0, 0
     for c0 in range(0, bp.size - 1, CHUNK):
         check_time(bp[c0])
         c1 = min(c0 + CHUNK, bp.size - 1)
@@ -460,42 +508,29 @@ def integrate(
             check_time(bp[c0])
             halved += int(np.count_nonzero(got.bad))
             panels = panels.halve(system, got.bad)
-        eig = np.linalg.eigvalsh(got.Sigma)[..., 0]  # (P, 5)
-        if not np.min(eig) > 0:
-            i, j = np.unravel_index(int(np.argmin(eig)), eig.shape)
-            t = panels.a[i] + 0.5 * (1.0 + _LOBATTO[j]) * (panels.b[i] - panels.a[i])
-            raise RuntimeError(
-                f"Riccati integration lost positive definiteness of Sigma at t = {t:.6g} "
-                f"(smallest eigenvalue {eig[i, j] * scale:.3g}); tighten rtol"
-            )
-        min_eig = min(min_eig, float(np.min(eig)) * scale)
+        _check_positive(got.Sigma, panels, scale)
         integral += float(np.sum(got.cost)) * scale
         cost_errors += float(np.sum(got.cost_error)) * scale
-        # the defects carried on by the logarithmic norm of F = A − ΣS at the panels' middles
-        F = system.A - got.Sigma[:, 2] @ got.S[:, 2]
-        mu = np.linalg.eigvalsh(0.5 * _sym(F))[:, -1]
-        h = panels.b - panels.a
-        rho = np.exp(np.minimum(2.0 * h * mu, 700.0)).tolist()
-        for rho_i, d_i, h_i in zip(rho, got.defect.tolist(), h.tolist(), strict=True):
+        # the defects carried on, relative to Σ, and their effect on the cost
+        stretch, local = _carried(panels.Phi[:, 3], got.Sigma, got.defect)
+        for rho, d, cost in zip(stretch.tolist(), local.tolist(), got.cost.tolist(), strict=True):
             before = carried
-            carried = rho_i * carried + d_i
-            spread += 0.5 * h_i * (before + carried)
+            carried = rho * carried + d
+            spread += 0.5 * cost * (before + carried)
         panels_total += panels.a.size
         last = np.flatnonzero(np.diff(np.append(panels.owner, -1)) != 0)
         Sigma_bp[panels.owner[last] + 1] = got.Sigma[last, 4]
         S0 = got.Sigma[-1, 4]
     if problem.cost == "running":
-        total = cost_errors + spread * trace_M * scale
+        total = cost_errors + spread * scale
         estimate = total / abs(integral) if integral else 0.0
     else:
-        trace_tf = float(np.trace(M @ Sigma_bp[-1]))
-        estimate = carried * trace_M / trace_tf if trace_tf else 0.0
+        estimate = carried
     return Piecewise(
         breakpoints=bp,
         Sigma=Sigma_bp * scale,
         integral=integral,
         error_estimate=float(estimate),
-        min_eig=min_eig,
         panels=panels_total,
         halved=halved,
         sensor_evals=system.evals,
