@@ -21,7 +21,8 @@ from fieldwatch.app.scenario import load_scenario
 from fieldwatch.budget import OutOfTimeError
 from fieldwatch.errors import InputError
 from fieldwatch.model import riccati_piecewise as rp
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.field import RBFBasis
+from fieldwatch.model.riccati import choose_integrator, evaluate
 from fieldwatch.model.trajectory import path_from_callables, path_from_samples
 
 AGREE = 1e-10  # the brief: agree with Radau to 1e-10 relative in J
@@ -95,9 +96,17 @@ def test_radau_stays_reachable_and_auto_picks_by_size(paper_b):
     path = _loop(problem, 2.0, dt=0.02)
     radau = evaluate(problem, path, integrator="radau", rtol=1e-9)
     assert radau.integrator == "radau" and np.isnan(radau.error_estimate)
-    assert evaluate(problem, path).integrator == "piecewise"  # 100 knots
+    assert evaluate(problem, path).integrator == "piecewise"
     few = path_from_samples([problem.t0, problem.tf], [problem.p0, problem.p0 + 5.0])
-    assert evaluate(problem, few).integrator == "radau"  # one knot interval
+    assert evaluate(problem, few).integrator == "piecewise"  # one knot interval
+    g = (np.arange(6) + 0.5) * 50 / 6
+    big = problem.replace(  # n = 36
+        basis=RBFBasis(centres=[(x, y) for y in g for x in g], sigma=8.0, K=1.0),
+        A=-np.eye(36),
+        Q=5.0,
+        Sigma0=3.0,
+    )
+    assert choose_integrator(big) == "radau" and choose_integrator(problem) == "piecewise"
 
 
 def test_a_bad_integrator_is_an_input_error(paper_a):

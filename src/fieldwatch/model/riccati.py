@@ -30,8 +30,8 @@ Numerics, two integrators (``integrator=``; :attr:`Evaluation.integrator` says w
   Magnus), panels halved where two error estimates (each comparing two orders) ask,
   Σ carried interval by interval by the Möbius map, the cost by Hermite–Lobatto
   quadrature; it reports an error estimate (:attr:`Evaluation.error_estimate`).
-- ``"auto"`` (default): piecewise where it pays (:func:`choose_integrator`: many knots,
-  few basis functions), else Radau.
+- ``"auto"`` (default): piecewise where it pays (:func:`choose_integrator`: up to 25
+  basis functions), else Radau.
 """
 
 from __future__ import annotations
@@ -249,7 +249,7 @@ def evaluate(
     run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
     path = run.path
     if integrator == "auto":
-        integrator = choose_integrator(problem, run)
+        integrator = choose_integrator(problem)
     if integrator == "piecewise":
         return _evaluate_piecewise(problem, run, deadline)
 
@@ -349,26 +349,22 @@ def evaluate(
 
 #: the values of ``evaluate(..., integrator=)``
 INTEGRATORS = ("auto", "piecewise", "radau")
-#: ``"auto"`` takes the piecewise integrator up to this many basis functions ...
-PIECEWISE_MAX_N = 12
-#: ... and from this many knot intervals of the path on
-PIECEWISE_MIN_KNOTS = 50
+#: ``"auto"`` takes the piecewise integrator up to this many basis functions
+PIECEWISE_MAX_N = 25
 
 
-def choose_integrator(problem: Problem, run: Setup) -> str:
-    """``"piecewise"`` for paths of many knots and few basis functions, else ``"radau"``.
+def choose_integrator(problem: Problem) -> str:
+    """``"piecewise"`` up to :data:`PIECEWISE_MAX_N` basis functions, else ``"radau"``.
 
-    Radau's steps are tied to the knots (it steps across each one, where the third
-    derivative of Σ jumps), so its cost grows with their number; the piecewise integrator
-    costs a few 2n×2n matrix products per knot interval, vectorised. Measured
-    (``benchmarks/EVALUATOR.md``): on paper-c (n = 3) the piecewise one is faster from a
-    few hundred knots; past n ≈ 12 its (2n)³ products per panel lose to Radau on smooth
-    paths of few knots, and its chunked arrays grow as (2n)².
+    Measured at rtol 1e-9 (``benchmarks/EVALUATOR.md``): the piecewise integrator was the
+    faster on every path tried, from 2 knots to 20,000 and n = 1 to 25 (a 2-knot line at
+    n = 25: 0.39 s against 2.3 s; paper-c's answer over 200 s: about 40 times), since Radau
+    steps across every knot and factors a dense Jacobian of the n(n+1)/2 packed entries.
+    Past n = 25 it was not measured; its 2n×2n products and arrays grow as n³ and n²
+    (the scalable evaluator, :mod:`fieldwatch.model.riccati_scalable`, is the one for
+    large n).
     """
-    knots = int(np.count_nonzero((run.path.knots > problem.t0) & (run.path.knots < problem.tf)))
-    if problem.n <= PIECEWISE_MAX_N and knots + 1 >= PIECEWISE_MIN_KNOTS:
-        return "piecewise"
-    return "radau"
+    return "piecewise" if problem.n <= PIECEWISE_MAX_N else "radau"
 
 
 def _evaluate_piecewise(problem: Problem, run: Setup, deadline: float | None) -> Evaluation:

@@ -111,8 +111,10 @@ BLOCK_GROWTH = 20.0
 DEFECT_SAFETY = 0.1
 #: at most this many halvings of one panel
 MAX_HALVINGS = 24
-#: breakpoint intervals per chunk
+#: at most this many starting panels per chunk ...
 CHUNK = 512
+#: ... and fewer where their arrays would pass this many bytes (large n)
+CHUNK_BYTES = 2.0**28
 
 
 @dataclass(frozen=True, eq=False)
@@ -420,10 +422,41 @@ def _check_positive(Sigma: np.ndarray, panels: _Panels, scale: float) -> None:
     )
 
 
+def _panel_bytes(n: int) -> float:
+    """Bytes of one panel's arrays and temporaries (≈ 75 (2n)² doubles), twice over for
+    the halvings."""
+    return 2 * 8.0 * 75 * (2 * n) ** 2
+
+
+def chunk_panels(n: int) -> int:
+    """Starting panels per chunk: :data:`CHUNK`, fewer for large n (:data:`CHUNK_BYTES`)."""
+    return int(np.clip(CHUNK_BYTES // _panel_bytes(n), 1, CHUNK))
+
+
 def memory_estimate(n: int, breakpoints: int) -> float:
-    """Bytes :func:`integrate` needs: a chunk's panels (allowing for as many again from
-    halvings), ≈ 150 (2n)² doubles each with the temporaries, and Σ at every breakpoint."""
-    return 8.0 * (150 * (2 * n) ** 2 * 2 * CHUNK + 2 * breakpoints * n * n)
+    """Bytes :func:`integrate` needs: a chunk's panels and Σ at every breakpoint."""
+    return chunk_panels(n) * _panel_bytes(n) + 8.0 * 2 * breakpoints * n * n
+
+
+def _split_long(bp: np.ndarray, counts: np.ndarray, most: int):
+    """Breakpoint intervals of more than ``most`` panels cut evenly into pieces of at most
+    ``most``, so that no chunk outgrows its memory.
+
+    Returns
+    -------
+    breakpoints, counts, given : ndarray
+        The new breakpoints, panels per new interval, and where the given ones are.
+    """
+    pieces = -(-counts // most)
+    first = np.cumsum(pieces) - pieces
+    if np.all(pieces == 1):
+        return bp, counts, np.arange(bp.size)
+    owner = np.repeat(np.arange(counts.size), pieces)
+    j = np.arange(owner.size) - first[owner]
+    starts = bp[owner] + j * (np.diff(bp) / pieces)[owner]
+    starts[first] = bp[:-1]  # the given ones exactly
+    new_counts = -(-counts // pieces)
+    return np.append(starts, bp[-1]), new_counts[owner], np.append(first, owner.size)
 
 
 def _scale(problem: Problem, S_max: float) -> float:
@@ -475,6 +508,8 @@ def integrate(
     rate = system.norm_bound(scale * S_bp)
     counts = np.ceil(np.diff(bp) * np.maximum(rate[:-1], rate[1:]) / START_THETA)
     counts = np.maximum(1, counts).astype(int)
+    per_chunk = chunk_panels(n)
+    bp_given, bp, counts, given = bp, *_split_long(bp, counts, per_chunk)
     atol_s = atol / scale
     M = problem.M
 
@@ -490,9 +525,13 @@ def integrate(
     Sigma_bp[0] = S0
     integral, cost_errors, spread, carried = 0.0, 0.0, 0.0, 0.0
     panels_total, halved = 0, 0
-    for c0 in range(0, bp.size - 1, CHUNK):
+    c1 = 0
+    ends = np.cumsum(counts)  # starting panels up to the end of each breakpoint interval
+    while c1 < bp.size - 1:
+        c0 = c1
         check_time(bp[c0])
-        c1 = min(c0 + CHUNK, bp.size - 1)
+        done = ends[c0 - 1] if c0 else 0
+        c1 = max(c0 + 1, int(np.searchsorted(ends, done + per_chunk, side="right")))
         owner = np.repeat(np.arange(c0, c1), counts[c0:c1])
         k = np.arange(owner.size) - np.repeat(
             np.cumsum(counts[c0:c1]) - counts[c0:c1], counts[c0:c1]
@@ -527,8 +566,8 @@ def integrate(
     else:
         estimate = carried
     return Piecewise(
-        breakpoints=bp,
-        Sigma=Sigma_bp * scale,
+        breakpoints=bp_given,
+        Sigma=Sigma_bp[given] * scale,
         integral=integral,
         error_estimate=float(estimate),
         panels=panels_total,
