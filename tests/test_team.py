@@ -489,7 +489,7 @@ def test_one_robot_methods_refuse_a_team_when_called_directly():
     from fieldwatch.methods.periodic import solve_periodic
 
     team = load_scenario("team-3").problem
-    calls = (solve_periodic, lambda p: run_baseline(p, "stay"))
+    calls = (solve_periodic, lambda p: run_baseline(p, "random-loops"))  # the others take teams
     for call in calls:
         with pytest.raises(InputError, match="plans for one robot only") as info:
             call(team)

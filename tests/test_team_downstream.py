@@ -249,3 +249,88 @@ def test_simulate_refuses_a_path_of_another_team_size(pair, paper_b):
         simulate(pair, one, runs=2)
     with pytest.raises(InputError, match="must carry the problem's 1 robot; it carries 2"):
         simulate(paper_b.problem, _patrols(pair), runs=2)
+
+
+# --------------------------------------------------------------------------- baselines
+
+
+@pytest.fixture(scope="module")
+def team_baselines(paper_b):
+    """Every team baseline on paper-b with two robots, one near each centre (about 4 s)."""
+    from fieldwatch.methods.baselines import TEAM_BASELINES, run_baseline
+
+    pr = _pair(paper_b, R=10.0)
+    return pr, {name: run_baseline(pr, name) for name in TEAM_BASELINES}
+
+
+def test_team_baselines_patrol_each_robot_its_own_part(team_baselines):
+    pr, sols = team_baselines
+    assert set(sols) == {"stay", "best-spot", "loop", "lawnmower", "greedy"}
+    for name, sol in sols.items():
+        assert sol.success, (name, sol.message)
+        assert sol.p.shape[1:] == (2, 2) and np.allclose(sol.p[0], pr.P0), name
+        # the cost is the evaluator's, of the trajectory the samples define
+        again = evaluate(pr, path_from_samples(sol.t, sol.p, sol.u))
+        assert again.cost == pytest.approx(sol.cost, rel=1e-6), name
+    stay = sols["stay"].cost
+    for name in ("best-spot", "greedy"):
+        assert sols[name].cost < stay - 100, name
+    # robot 1 (nearer the centre at x = 20) keeps to it, robot 2 to the one at x = 40
+    for name in ("best-spot", "greedy"):
+        end = sols[name].p[-1]
+        assert abs(end[0, 0] - 20) < 1 and abs(end[1, 0] - 40) < 1, (name, end)
+    # each robot sweeps its own strip of the domain: y above and below 17.5
+    lanes = [np.array(r["vertices"])[:, 1] for r in sols["lawnmower"].diagnostics["robots_loops"]]
+    assert sorted((lane.min() >= 17.5, lane.max() <= 17.5) for lane in lanes) == [
+        (False, True), (True, False)]  # fmt: skip
+
+
+def test_team_greedy_rule_is_the_priced_steepest_descent_of_the_teams_rate(paper_b):
+    from fieldwatch.methods.baselines import team_greedy_rollout
+
+    pr = _pair(paper_b).replace(control_weight=[1.0, 3.0])
+    tau = 0.7
+    p, _ = team_greedy_rollout(pr, np.array([tau]), 1000)
+    u0 = (p[0, 1] - p[0, 0]) / (pr.duration / 1000)
+
+    def rate(P):  # tr(M Σ̇) at Σ0 with the robots at P (docs/model.md's team Riccati term)
+        H, S = pr.H(P), pr.Sigma0
+        Sdot = pr.A @ S + S @ pr.A.T - S @ H.T @ pr.R_inv @ H @ S + pr.Q
+        return float(np.sum(pr.M * Sdot))
+
+    e = 1e-5
+    for j in range(2):
+        grad = []
+        for d in np.eye(2) * e:
+            hi, lo = pr.P0.copy(), pr.P0.copy()
+            hi[j] += d
+            lo[j] -= d
+            grad.append((rate(hi) - rate(lo)) / (2 * e))
+        np.testing.assert_allclose(u0[j], -tau / pr.weights[j] * np.array(grad), rtol=1e-6)
+
+
+def test_a_baseline_that_breaks_the_separation_says_so(team3):
+    """team-3's robots start 3 apart at a depot and must keep 2 apart; the loops through
+    their parts' centres bring two of them within 1.59 of each other near the depot: the
+    baseline is costed, but it is not a success, and it says why (about 4 s)."""
+    from fieldwatch.methods import Status
+    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.gradient import pair_distances
+
+    sol = run_baseline(team3, "loop")
+    least = sol.verification["least_separation"]
+    assert least < 2.0 and sol.status == Status.NOT_VERIFIED and not sol.success
+    assert f"its robots come within {least:.4g} of each other" in sol.message
+    assert "min_separation = 2" in sol.message
+    assert np.min(pair_distances(sol.p)) >= least - 1e-9
+    ok = run_baseline(team3, "stay")
+    assert ok.success and ok.verification["least_separation"] == pytest.approx(3.0)
+
+
+def test_random_loops_refuses_a_team(pair):
+    from fieldwatch.methods.baselines import random_loops, run_baseline
+
+    for call in (lambda: run_baseline(pair, "random-loops"), lambda: random_loops(pair)):
+        with pytest.raises(InputError, match="Baselines that take teams: stay, best-spot") as e:
+            call()
+        assert e.value.param == "p0"

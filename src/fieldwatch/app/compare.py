@@ -4,7 +4,10 @@ Every row is one method's trajectory, costed by the same evaluator: every
 method of :data:`fieldwatch.methods.REGISTRY`, the baselines first, the
 solvers (through :func:`fieldwatch.app.solve.solve_scenario`) after.
 A method that raises or returns ``success=False`` is a row too, with its
-message; it never stops the comparison.
+message; it never stops the comparison. A team's rows (``p0`` of m robots) are
+the team baselines, each robot patrolling its own part of the domain
+(:data:`fieldwatch.methods.baselines.TEAM_BASELINES`), and the solvers; the
+methods that plan for one robot only are rows with their refusal.
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import InputError
-from ..methods import REGISTRY, baseline_names, get_method
+from ..methods import REGISTRY, baseline_names
+from ..methods.baselines import run_baseline
 from ..methods.result import COST_KEYS, Solution
 from .scenario import Scenario
 
@@ -145,8 +149,8 @@ def compare(
         kind = "baseline" if m in baseline_names() else "solver"
         start = time.perf_counter()
         try:
-            if kind == "baseline":
-                sol = get_method(m).solve(scenario.problem)
+            if kind == "baseline":  # by name: a team's baselines too (methods.baselines)
+                sol = run_baseline(scenario.problem, m)
             else:
                 sol = solve(scenario, method=m, time_limit=time_limit)
             message = sol.message

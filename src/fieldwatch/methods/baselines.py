@@ -58,7 +58,7 @@ from ..model.problem import Problem
 from ..model.riccati import Evaluation, evaluate
 from ..model.riccati_scalable import evaluate_scalable
 from ..model.trajectory import Trajectory, path_from_samples
-from .contract import Method, Options, Status, require_one_robot
+from .contract import Method, Options, Status
 from .paths import smoothstep
 from .result import Solution
 from .verify import Stopwatch
@@ -72,13 +72,16 @@ def screen_steps(problem: Problem, distance: float = 0.0, *, fine: bool = True) 
     Enough that ``h · ρ <= 1/4`` (``fine``) or ``<= 1`` (coarse, for a first
     ranking of many candidates) for the filter's fastest rate
     ``ρ = ‖A‖ + K·sqrt(‖Q‖/R)`` (the closed-loop rate of a scalar filter
-    reading one basis function at its centre; case C has ``ρ ≈ 22``), and
+    reading one basis function at its centre; case C has ``ρ ≈ 22``; a team's
+    ``K·sqrt(m ‖Q‖ ‖R⁻¹‖)``), and
     that a robot travelling ``distance`` in all moves at most ``σ_c / 4`` per
     step.
     """
-    rate = np.linalg.norm(problem.A, 2) + problem.basis.K * np.sqrt(
-        np.linalg.norm(problem.Q, 2) / problem.R
-    )
+    if problem.m == 1:
+        reach = np.linalg.norm(problem.Q, 2) / problem.R
+    else:  # m sensors: ‖Hᵀ R⁻¹ H‖ <= m K² ‖R⁻¹‖
+        reach = problem.m * np.linalg.norm(problem.Q, 2) * np.linalg.norm(problem.R_inv, 2)
+    rate = np.linalg.norm(problem.A, 2) + problem.basis.K * np.sqrt(reach)
     n = max(
         2000,
         int(np.ceil((4 if fine else 1) * rate * problem.duration)),
@@ -110,10 +113,10 @@ def screen_costs(
     problem : Problem
     positions : callable
         Times ``t`` of shape (K,) -> positions of the ``B`` paths, shape
-        (B, K, 2); called with the step midpoints ``t0 + (k + ½) h``, a chunk
-        of steps at a time.
-    energy : ndarray, shape (B,)
-        ``∫ ½‖u‖² dt`` of each path (unweighted).
+        (B, K, 2) (a team's (B, K, m, 2)); called with the step midpoints
+        ``t0 + (k + ½) h``, a chunk of steps at a time.
+    energy : ndarray, shape (B,) (a team's (B, m))
+        ``∫ ½‖u‖² dt`` of each path (of each robot; unweighted).
     N : int
         Steps (:func:`screen_steps`).
 
@@ -123,8 +126,10 @@ def screen_costs(
         Approximate J (cost (4) or (5)); about ``1e-5`` relative on the paper's
         cases with the steps of :func:`screen_steps`, ``1e-4`` on case C.
     """
-    energy = np.atleast_1d(np.asarray(energy, dtype=float))
-    B, n, h = energy.size, problem.n, problem.duration / N
+    team = problem.m > 1
+    energy = np.asarray(energy, dtype=float)
+    energy = energy.reshape(-1, problem.m) if team else np.atleast_1d(energy)
+    B, n, h = energy.shape[0], problem.n, problem.duration / N
     step = _Stepper(problem, h)
     tm = _midpoints(problem, N)
     Sigma = np.broadcast_to(problem.Sigma0, (B, n, n)).copy()
@@ -132,10 +137,10 @@ def screen_costs(
     traces[:, 0] = np.einsum("ij,bji->b", problem.M, Sigma)
     Sigma = step.half(Sigma)
     for start in range(0, N, chunk):
-        C = problem.C(positions(tm[start : start + chunk]))  # (B, K, n)
+        C = problem.C(positions(tm[start : start + chunk]))  # (B, K, n), a team's (B, K, m, n)
         for j in range(C.shape[1]):
             k = start + j
-            Sigma = step.update(Sigma, C[:, j])
+            Sigma = step.update_team(Sigma, C[:, j]) if team else step.update(Sigma, C[:, j])
             traces[:, k + 1] = step.trace_after_half(Sigma)
             if k < N - 1:
                 Sigma = step.full(Sigma)
@@ -143,11 +148,14 @@ def screen_costs(
 
 
 def _total(problem: Problem, traces: np.ndarray, h: float, energy: np.ndarray) -> np.ndarray:
-    """``w_u · energy`` plus ``∫ tr(MΣ)`` (trapezoid) or ``tr(MΣ(tf))``."""
+    """``w_u · energy`` (a team's ``Σ_j w_j energy_j``) plus ``∫ tr(MΣ)`` (trapezoid) or
+    ``tr(MΣ(tf))``."""
     if problem.cost == "running":
         est = h * (traces.sum(axis=1) - 0.5 * (traces[:, 0] + traces[:, -1]))
     else:
         est = traces[:, -1]
+    if problem.m > 1:
+        return np.asarray(energy, dtype=float).reshape(-1, problem.m) @ problem.weights + est
     return problem.control_weight * np.asarray(energy, dtype=float) + est
 
 
@@ -155,7 +163,10 @@ class _Stepper:
     """Exact predictions over ``h/2`` and ``h``, and the reading update, batched over paths."""
 
     def __init__(self, problem: Problem, h: float):
-        self.r = problem.R / h  # variance of a reading averaged over h
+        if problem.m == 1:
+            self.r = problem.R / h  # variance of a reading averaged over h
+        else:  # a team's readings whitened: W (R/h) Wᵀ = I
+            self.W = np.linalg.inv(np.linalg.cholesky(problem.R_matrix / h))
         self.F2, self.Q2 = discretize(problem.A, problem.Q, h / 2)
         self.F1, self.Q1 = discretize(problem.A, problem.Q, h)
         # tr(M (F Σ Fᵀ + Q)) = tr(FᵀMF Σ) + tr(MQ): the trace half a step ahead without Σ
@@ -179,6 +190,18 @@ class _Stepper:
         Sc = np.einsum("bij,bj->bi", Sigma, c)  # Σ cᵀ
         s = self.r + np.einsum("bi,bi->b", c, Sc)  # R/h + c Σ cᵀ
         return Sigma - Sc[:, :, None] * Sc[:, None, :] / s[:, None, None]
+
+    def update_team(self, Sigma: np.ndarray, H: np.ndarray) -> np.ndarray:
+        """A team's m readings at once, ``H`` of shape (B, m, n): the rank-m update
+        ``Σ − ΣHᵀ(HΣHᵀ + R/h)⁻¹HΣ``, as m rank-one updates of the whitened rows ``W H``
+        (whose noises are independent, of unit variance)."""
+        Hw = np.einsum("ij,bjn->bin", self.W, H)
+        for i in range(Hw.shape[1]):
+            c = Hw[:, i]
+            Sc = np.einsum("bij,bj->bi", Sigma, c)
+            s = 1.0 + np.einsum("bi,bi->b", c, Sc)
+            Sigma = Sigma - Sc[:, :, None] * Sc[:, None, :] / s[:, None, None]
+        return Sigma
 
     def trace_after_half(self, Sigma: np.ndarray) -> np.ndarray:
         return Sigma.reshape(Sigma.shape[0], -1) @ self.MF + self.MQ
@@ -207,11 +230,16 @@ def flight_energy(distance: np.ndarray, duration: np.ndarray) -> np.ndarray:
 
 def flight_positions(problem: Problem, q: np.ndarray, T: np.ndarray) -> Positions:
     """Screening positions of cubic flights to spots ``q`` (B, 2) in times ``T`` (B,)."""
+    return _flights(problem, problem.p0, q, T)
+
+
+def _flights(problem: Problem, start: np.ndarray, q: np.ndarray, T: np.ndarray) -> Positions:
+    """:func:`flight_positions` from ``start`` (a team's robot's)."""
     q, T = np.atleast_2d(q), np.atleast_1d(T)
 
     def at(t: np.ndarray) -> np.ndarray:
         s, _ = smoothstep((t[None, :] - problem.t0) / T[:, None])
-        return problem.p0 + s[..., None] * (q - problem.p0)[:, None, :]
+        return start + s[..., None] * (q - start)[:, None, :]
 
     return at
 
@@ -313,7 +341,17 @@ def loop_path(problem: Problem, loop: Loop, speed: float) -> Trajectory:
     corner, where it turns on a short cubic.
     """
     v = float(speed)
+    grid = loop_knots(problem, loop, v)
+    p, unit = loop.at(v * (grid - problem.t0))
+    return path_from_samples(grid, p, v * unit)
+
+
+def loop_knots(problem: Problem, loop: Loop, speed: float) -> np.ndarray:
+    """Sample times of :func:`loop_path`: the regular grid and the knots round the corners."""
+    v = float(speed)
     grid = _samples(problem, v * problem.duration)
+    if v == 0:
+        return grid
     tc = problem.t0 + loop.corners(v * problem.duration) / v
     eps = 0.1 * (grid[1] - grid[0])
     if tc.size > 1:
@@ -323,8 +361,7 @@ def loop_path(problem: Problem, loop: Loop, speed: float) -> Trajectory:
         near[[0, -1]] = False
         extra = np.concatenate([tc - eps, tc + eps])
         grid = np.union1d(grid[~near], extra[(extra > problem.t0) & (extra < problem.tf)])
-    p, unit = loop.at(v * (grid - problem.t0))
-    return path_from_samples(grid, p, v * unit)
+    return grid
 
 
 def shortest_tour(points: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -376,14 +413,22 @@ def centre_loops(problem: Problem) -> list[Loop]:
     return _both_ways(problem.p0, _clip(problem, vertices))
 
 
-def lawnmower_loop(problem: Problem, spacing: float | None = None) -> Loop:
+def lawnmower_loop(
+    problem: Problem,
+    spacing: float | None = None,
+    *,
+    box: np.ndarray | None = None,
+    start: np.ndarray | None = None,
+) -> Loop:
     """A boustrophedon over the domain and back along it, from the corner nearest ``p0``.
 
     Lanes run along x, about ``spacing`` apart (default ``2σ_c``, the width of
     one basis function's footprint), inset from the boundary by half the lane
-    spacing.
+    spacing. ``box`` (``[[x0, x1], [y0, y1]]``, default the domain) and
+    ``start`` (default ``p0``) sweep a part of the domain from a team's robot.
     """
-    (x0, x1), (y0, y1) = problem.domain.x, problem.domain.y
+    (x0, x1), (y0, y1) = problem.domain.bounds if box is None else box
+    start = problem.p0 if start is None else np.asarray(start, dtype=float)
     spacing = 2 * problem.basis.sigma if spacing is None else float(spacing)
     if not spacing > 0:
         raise InputError(f"spacing must be > 0; got {spacing!r}", param="spacing")
@@ -399,9 +444,9 @@ def lawnmower_loop(problem: Problem, spacing: float | None = None) -> Loop:
     mirrored = pts * [-1, 1] + [xa + xb, 0]
     pts = min(
         (pts, pts[::-1], mirrored, mirrored[::-1]),
-        key=lambda q: float(np.linalg.norm(q[0] - problem.p0)),
+        key=lambda q: float(np.linalg.norm(q[0] - start)),
     )
-    return Loop(problem.p0, np.vstack([pts, pts[-2:0:-1]]))
+    return Loop(start, np.vstack([pts, pts[-2:0:-1]]))
 
 
 def _clip(problem: Problem, vertices: np.ndarray) -> np.ndarray:
@@ -522,28 +567,43 @@ def _finish(
     ev: Evaluation = judge(problem, path) if rtol is None else judge(problem, path, rtol=rtol)
     if rtol is not None:
         diag = {**diag, "evaluator_rtol": rtol}
-    speed = np.linalg.norm(ev.u, axis=1)
+    speed = np.linalg.norm(ev.u, axis=-1)  # (N,), a team's (N, m)
+    verification = {
+        "cost_evaluator": ev.cost,
+        "min_eig_Sigma": ev.min_eig_Sigma,
+        "max_speed": float(speed.max()),
+        "u_tf_norm": float(np.max(speed[-1])),
+    }
+    status = Status.VERIFIED
+    if problem.m > 1:
+        from .gradient import least_separation
+
+        least = least_separation(problem, ev.t, ev.p, ev.u)
+        verification["least_separation"] = least
+        sep = problem.min_separation
+        if sep is not None and least < sep * (1 - 1e-9):
+            status = Status.NOT_VERIFIED
+            message += (
+                f"; its robots come within {least:.4g} of each other, closer than "
+                f"min_separation = {sep:g} (a baseline does not keep them apart)"
+            )
     return Solution.from_evaluation(
         problem,
         name,
-        Status.VERIFIED,
+        status,
         message,
         ev,
-        verification={
-            "cost_evaluator": ev.cost,
-            "min_eig_Sigma": ev.min_eig_Sigma,
-            "max_speed": float(speed.max()),
-            "u_tf_norm": float(speed[-1]),
-        },
+        verification=verification,
         diagnostics=diag,
         wall_time=clock.elapsed,
     )
 
 
 def stay(problem: Problem, *, rtol: float | None = None) -> Solution:
-    """The robot never moves: ``p(t) = p0``, ``u = 0``."""
+    """The robot never moves: ``p(t) = p0``, ``u = 0`` (a team: no robot moves)."""
     clock = Stopwatch()
-    return _finish(problem, "stay", _stay_path(problem), clock, "held at p0", {}, rtol)
+    path = _stay_path(problem) if problem.m == 1 else _team_path(problem, _stay_legs(problem))
+    return _finish(problem, "stay", path, clock, "held at p0", {}, rtol)
 
 
 def best_spot(
@@ -574,6 +634,8 @@ def best_spot(
     rounds : int
         Rounds of the local search.
     """
+    if problem.m > 1:
+        return _team_best_spot(problem, rtol)
     clock = Stopwatch()
     b = problem.domain.bounds
     X, Y = np.meshgrid(np.linspace(*b[0], grid), np.linspace(*b[1], grid))
@@ -659,7 +721,13 @@ def centre_loop(
     loop (the better direction) at one constant speed until ``tf``; the speed
     is found by :func:`best_speed`. With one basis function the loop is a
     circle of radius ``σ_c`` around it (:func:`centre_loops`).
+
+    A team: each robot loops through the centres of its own part (:func:`_team_centre_loops`)
+    at its own constant speed (:func:`_team_speeds`).
     """
+    if problem.m > 1:
+        return _team_speeds(problem, "loop", _team_centre_loops(problem),
+                            "each robot loops through its part's centres", rtol)  # fmt: skip
     return _speed_baseline(
         problem,
         "loop",
@@ -680,7 +748,11 @@ def lawnmower(
     rtol: float | None = None,
 ) -> Solution:
     """A lawnmower sweep of the domain (:func:`lawnmower_loop`) at the best constant speed
-    (:func:`best_speed`), entered straight from ``p0``."""
+    (:func:`best_speed`), entered straight from ``p0``. A team: each robot sweeps its own
+    strip (:func:`_team_lawnmower_loops`) at its own speed (:func:`_team_speeds`)."""
+    if problem.m > 1:
+        return _team_speeds(problem, "lawnmower", _team_lawnmower_loops(problem, spacing),
+                            "each robot sweeps its own strip", rtol)  # fmt: skip
     return _speed_baseline(
         problem,
         "lawnmower",
@@ -758,8 +830,11 @@ def greedy(problem: Problem, *, taus: int = 8, rtol: float | None = None) -> Sol
     A robot that starts where no basis function reaches barely moves.
 
     ``τ`` is the best by the controller's own cost estimate of ``taus``
-    log-spaced values from ``(tf − t0)/1000`` to ``tf − t0``.
+    log-spaced values from ``(tf − t0)/1000`` to ``tf − t0``. A team: every robot by the
+    same rule on the team's rate (:func:`team_greedy_rollout`).
     """
+    if problem.m > 1:
+        return _team_greedy(problem, taus, rtol)
     clock = Stopwatch()
     tau = problem.duration * np.geomspace(1e-3, 1.0, taus)
     N = screen_steps(problem)
@@ -801,8 +876,9 @@ def random_loops(
     halved each round). Vertices are kept in the domain. Every loop, both
     directions, is screened coarsely at ``speeds`` log-spaced constant speeds
     (:func:`screen_costs`); the winner's speed is then found by
-    :func:`best_speed`.
+    :func:`best_speed`. One robot only (a team is refused: InputError naming ``p0``).
     """
+    _one_robot(problem, "random-loops")
     clock = Stopwatch()
     rng = np.random.default_rng(seed)
     b = problem.domain.bounds
@@ -857,6 +933,311 @@ def random_loops(
     return _finish(problem, "random-loops", path, clock, msg, diag, rtol)
 
 
+# --------------------------------------------------------------------------- teams
+#
+# A team (docs/model.md, "A team of m robots"; problem.m > 1): each robot patrols its own
+# part of the domain, the parts of :func:`fieldwatch.methods.starts.team_parts` (a weighted
+# k-means of the centres, assigned to the robots nearest them). A robot's choice (its spot,
+# its loop's direction, its speed) is searched with the others' held (one pass over the
+# robots, robot 1 first, each starting from rest at p0), every candidate screened with the
+# whole team's readings (:meth:`_Stepper.update_team`); the team's path is re-costed by the
+# evaluator as one robot's is. A baseline does not keep robots apart: where a team's
+# ``min_separation`` is broken it says so (status NOT_VERIFIED).
+
+
+@dataclass(frozen=True, eq=False)
+class _Leg:
+    """One robot's part of a team baseline.
+
+    Attributes
+    ----------
+    at : callable
+        Times (K,) -> positions (K, 2) and velocities (K, 2), exact.
+    knots : ndarray
+        Sample times its path needs (the Hermite spline through them is the leg).
+    energy : float
+        ``∫ ½‖u‖² dt``, unweighted.
+    what : str
+        For the message.
+    """
+
+    at: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+    knots: np.ndarray
+    energy: float
+    what: str
+
+
+def _stay_legs(problem: Problem) -> list[_Leg]:
+    t = _samples(problem)
+
+    def held(q: np.ndarray) -> _Leg:
+        return _Leg(lambda s: (np.tile(q, (np.size(s), 1)), np.zeros((np.size(s), 2))), t, 0.0,
+                    "stays")  # fmt: skip
+
+    return [held(q) for q in problem.P0]
+
+
+def _flight_leg(problem: Problem, start: np.ndarray, q: np.ndarray, T: float) -> _Leg:
+    """From ``start`` to ``q`` in ``T`` (the cubic rest to rest of :func:`flight_path`)."""
+    d = np.asarray(q, dtype=float) - start
+    t = _samples(problem)
+    if T < problem.duration:
+        t = np.union1d(t, [problem.t0 + T])
+
+    def at(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x, dx = smoothstep((np.asarray(s) - problem.t0) / T)
+        return start + x[:, None] * d, (dx / T)[:, None] * d
+
+    energy = float(flight_energy(np.linalg.norm(d), T))
+    return _Leg(at, t, energy, f"flies to ({q[0]:.4g}, {q[1]:.4g}) in {T:.4g}")
+
+
+def _loop_leg(problem: Problem, loop: Loop, v: float) -> _Leg:
+    """Round ``loop`` at constant speed ``v`` (:func:`loop_path`)."""
+
+    def at(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p, unit = loop.at(v * (np.asarray(s) - problem.t0))
+        return p, v * unit
+
+    laps = max(v * problem.duration - loop.approach, 0.0) / loop.perimeter if loop.perimeter else 0
+    what = f"{len(loop.vertices)} vertices at speed {v:.4g} ({laps:.3g} laps)"
+    if v == 0:
+        what = "stays (no constant speed round its loop beats never moving)"
+    return _Leg(at, loop_knots(problem, loop, v), 0.5 * v**2 * problem.duration, what)
+
+
+def _team_path(problem: Problem, legs: list[_Leg]) -> Trajectory:
+    """The team flying its legs: one path through the union of the legs' knots."""
+    t = legs[0].knots
+    for leg in legs[1:]:
+        t = np.union1d(t, leg.knots)
+    pu = [leg.at(t) for leg in legs]
+    return path_from_samples(t, np.stack([a for a, _ in pu], 1), np.stack([b for _, b in pu], 1))
+
+
+def _screen_robot(
+    problem: Problem, legs: list[_Leg], j: int, positions: Positions, energy: np.ndarray, N: int
+) -> np.ndarray:
+    """Screened J of the team with robot ``j``'s leg replaced by each of ``B`` candidates
+    (``positions``: t (K,) -> (B, K, 2), ``energy`` (B,))."""
+    energy = np.atleast_1d(np.asarray(energy, dtype=float))
+    energies = np.tile([leg.energy for leg in legs], (energy.size, 1))
+    energies[:, j] = energy
+
+    def team(t: np.ndarray) -> np.ndarray:
+        mine = positions(t)
+        held = np.stack([leg.at(t)[0] for leg in legs], axis=1)  # (K, m, 2)
+        out = np.broadcast_to(held, (mine.shape[0], *held.shape)).copy()
+        out[:, :, j] = mine
+        return out
+
+    return screen_costs(problem, team, energies, N)
+
+
+def _team_finish(
+    problem: Problem, name: str, legs: list[_Leg], clock: Stopwatch, what: str, diag: dict,
+    rtol: float | None,
+) -> Solution:  # fmt: skip
+    parts = "; ".join(f"robot {j + 1} {leg.what}" for j, leg in enumerate(legs))
+    diag = {**diag, "robots": [leg.what for leg in legs]}
+    return _finish(problem, name, _team_path(problem, legs), clock, f"{what}: {parts}", diag, rtol)
+
+
+def _team_stay_cost(problem: Problem) -> float:
+    held = np.asarray(problem.P0)
+    return float(screen_costs(
+        problem, lambda t: np.broadcast_to(held, (1, t.size, *held.shape)),
+        np.zeros((1, problem.m)), screen_steps(problem),
+    )[0])  # fmt: skip
+
+
+def _team_best_spot(problem: Problem, rtol: float | None, durations: int = 3,
+                    rounds: int = 2) -> Solution:  # fmt: skip
+    """best-spot for a team: each robot flies to one spot of its part and stays.
+
+    Robot j's spots are its part's points and their weighted centroid, each with
+    ``durations`` flight times from ``(tf − t0)/100`` to ``(tf − t0)/2`` (none faster
+    than its ``u_max``), screened coarsely; then ``rounds`` rounds of a 3 × 3 pattern
+    search round the best (``σ_c/2`` apart, shrinking threefold), with the flight time
+    and its two neighbours a grid ratio apart.
+    """
+    from .starts import team_parts
+
+    clock = Stopwatch()
+    b = problem.domain.bounds
+    P0, limits = np.asarray(problem.P0), problem.speed_limits
+    legs = _stay_legs(problem)
+    Ts = np.geomspace(problem.duration / 100, problem.duration / 2, durations)
+    ratio = float(Ts[1] / Ts[0]) if durations > 1 else 2.0
+    coarse, N = screen_steps(problem, fine=False), screen_steps(problem)
+    offsets = np.linspace(-1, 1, 3)
+    dq0 = np.stack(np.meshgrid(offsets, offsets), axis=-1).reshape(-1, 2)
+    screened = 0
+
+    def screen(j: int, q: np.ndarray, T: np.ndarray, steps: int):
+        if problem.stay_in_domain:
+            q = np.clip(q, b[:, 0], b[:, 1])
+        dist = np.linalg.norm(q - P0[j], axis=1)
+        if limits is not None:  # the cubic's peak speed is 1.5 d / T
+            T = np.maximum(T, 1.5 * dist / limits[j])
+        return q, T, _screen_robot(problem, legs, j, _flights(problem, P0[j], q, T),
+                                   flight_energy(dist, T), steps)  # fmt: skip
+
+    for j, (points, weights) in enumerate(team_parts(problem)):
+        centroid = np.average(points, axis=0, weights=np.maximum(weights, 1e-300))
+        spots = np.vstack([points, centroid])
+        q, T, c = screen(j, np.repeat(spots, durations, axis=0), np.tile(Ts, len(spots)), coarse)
+        screened += len(c)
+        k = int(np.argmin(c))
+        best_q, best_T, best = q[k], float(T[k]), np.inf
+        step, r = np.full(2, 0.5 * problem.basis.sigma), ratio
+        for _ in range(max(rounds, 1)):
+            fT = r ** np.linspace(-1, 1, 3)
+            q, T, c = screen(j, np.repeat(best_q + dq0 * step, 3, axis=0),
+                             np.tile(best_T * fT, len(dq0)), N)  # fmt: skip
+            screened += len(c)
+            k = int(np.argmin(c))
+            if c[k] < best:
+                best_q, best_T, best = q[k], float(T[k]), float(c[k])
+            step, r = step / 3, r ** (1 / 3)
+        legs[j] = _flight_leg(problem, P0[j], best_q, best_T)
+    diag = {"screened_cost": best, "screened_candidates": screened, "screen_steps": N,
+            "spots": [leg.what for leg in legs]}  # fmt: skip
+    return _team_finish(problem, "best-spot", legs, clock, "each robot to a spot of its part",
+                        diag, rtol)  # fmt: skip
+
+
+def _team_speeds(problem: Problem, name: str, loops: list[list[Loop]], what: str,
+                 rtol: float | None, speeds: int = 12, rounds: int = 2) -> Solution:  # fmt: skip
+    """Robot j flies one of ``loops[j]`` at a constant speed: for each robot in turn (the
+    others held), speed 0 and ``speeds − 1`` log-spaced speeds up to its
+    :func:`speed_ceiling` on every loop of its own, screened coarsely, then ``rounds`` rounds
+    of 9 speeds spanning the best one's neighbours (as :func:`best_speed`)."""
+    clock = Stopwatch()
+    legs = _stay_legs(problem)
+    stay_cost = _team_stay_cost(problem)
+    limits, weights = problem.speed_limits, problem.weights
+    found = []
+    for j, own in enumerate(loops):
+        vmax = float(np.sqrt(2 * stay_cost / (weights[j] * problem.duration)))
+        vmax = vmax if limits is None else min(vmax, float(limits[j]))
+        grid = np.concatenate([[0.0], np.geomspace(vmax / 300, vmax, speeds - 1)])
+        distance = vmax * problem.duration
+        positions = _stack([lp.positions(problem, grid) for lp in own])
+        energy = np.tile(0.5 * grid**2 * problem.duration, len(own))
+        c = _screen_robot(problem, legs, j, positions, energy,
+                          screen_steps(problem, distance, fine=False)).reshape(len(own), speeds)
+        i, k = np.unravel_index(int(np.argmin(c)), c.shape)
+        loop, v, best = own[i], float(grid[k]), np.inf
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, speeds - 1)]
+        N = screen_steps(problem, distance)
+        for _ in range(rounds):
+            trial = np.linspace(lo, hi, 9) if lo == 0 else np.geomspace(lo, hi, 9)
+            c = _screen_robot(problem, legs, j, loop.positions(problem, trial),
+                              0.5 * trial**2 * problem.duration, N)  # fmt: skip
+            k = int(np.argmin(c))
+            if c[k] < best:
+                v, best = float(trial[k]), float(c[k])
+            lo, hi = trial[max(k - 1, 0)], trial[min(k + 1, 8)]
+        legs[j] = _loop_leg(problem, loop, v)
+        found.append({"speed": v, "vertices": loop.vertices.tolist(), "perimeter": loop.perimeter})
+    diag = {"screened_cost": best, "robots_loops": found}
+    return _team_finish(problem, name, legs, clock, what, diag, rtol)
+
+
+def _team_centre_loops(problem: Problem) -> list[list[Loop]]:
+    """Each robot's loops: through its part's points in shortest order, both ways (one
+    point: a circle of radius σ_c round it, a 24-gon)."""
+    from .starts import team_parts
+
+    out = []
+    for start, (points, _) in zip(problem.P0, team_parts(problem), strict=True):
+        if len(points) == 1:
+            a = 2 * np.pi * np.arange(24) / 24
+            ring = points[0] + problem.basis.sigma * np.column_stack([np.cos(a), np.sin(a)])
+            first = int(np.argmin(np.linalg.norm(ring - start, axis=1)))
+            vertices = np.roll(ring, -first, axis=0)
+        else:
+            vertices = points[shortest_tour(points, start)]
+        out.append(_both_ways(start, _clip(problem, vertices)))
+    return out
+
+
+def _team_lawnmower_loops(problem: Problem, spacing: float | None) -> list[list[Loop]]:
+    """Each robot sweeps its own strip: the domain cut across y into m strips of equal
+    height, given to the robots by least total distance from their starts."""
+    from scipy.optimize import linear_sum_assignment
+
+    (x0, x1), (y0, y1) = problem.domain.bounds
+    m = problem.m
+    edges = np.linspace(y0, y1, m + 1)
+    mids = np.column_stack([np.full(m, 0.5 * (x0 + x1)), 0.5 * (edges[1:] + edges[:-1])])
+    P0 = np.asarray(problem.P0)
+    _, strip = linear_sum_assignment(np.linalg.norm(P0[:, None] - mids[None], axis=-1))
+    return [
+        [lawnmower_loop(problem, spacing, box=np.array([[x0, x1], edges[k : k + 2]]),
+                        start=P0[j])]  # fmt: skip
+        for j, k in enumerate(strip)
+    ]
+
+
+def team_greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`greedy_rollout` for a team: every robot's velocity from the team's rate.
+
+    The rate's gradient in robot j's position (docs/model.md's team sensor term) is
+    ``−2 (∂C/∂p)(p_j) Σ M Σ Hᵀ R⁻¹ e_j``, so robot j flies
+    ``u_j = (2τ / w_j) (∂C/∂p)(p_j) Σ M Σ Hᵀ R⁻¹ e_j`` (capped at its ``u_max``).
+
+    Returns
+    -------
+    p : ndarray, shape (B, N + 1, m, 2)
+    cost : ndarray, shape (B,)
+    """
+    tau = np.atleast_1d(np.asarray(tau, dtype=float))
+    B, n, m, h = tau.size, problem.n, problem.m, problem.duration / N
+    step = _Stepper(problem, h)
+    M, Rinv, w = problem.M, problem.R_inv, problem.weights
+    limits = problem.speed_limits
+    Sigma = np.broadcast_to(problem.Sigma0, (B, n, n)).copy()
+    p = np.empty((B, N + 1, m, 2))
+    p[:, 0] = problem.P0
+    traces = np.empty((B, N + 1))
+    traces[:, 0] = np.einsum("ij,bji->b", M, Sigma)
+    energy = np.zeros((B, m))
+    for k in range(N):
+        pk = p[:, k]
+        H, dC = problem.H(pk), problem.basis.dC_dp(pk)  # (B, m, n), (B, m, 2, n)
+        V = Sigma @ M @ Sigma @ np.swapaxes(H, 1, 2) @ Rinv  # Σ M Σ Hᵀ R⁻¹, (B, n, m)
+        u = 2.0 * (tau[:, None, None] / w[None, :, None]) * np.einsum("bjan,bnj->bja", dC, V)
+        if limits is not None:
+            speed = np.linalg.norm(u, axis=-1, keepdims=True)
+            u = u * np.minimum(1.0, limits[None, :, None] / np.maximum(speed, 1e-300))
+        energy += 0.5 * h * np.sum(u**2, axis=-1)
+        Sigma = step.half(Sigma)
+        Sigma = step.update_team(Sigma, problem.H(pk + 0.5 * h * u))
+        traces[:, k + 1] = step.trace_after_half(Sigma)
+        Sigma = step.half(Sigma)
+        p[:, k + 1] = pk + h * u
+    return p, _total(problem, traces, h, energy)
+
+
+def _team_greedy(problem: Problem, taus: int, rtol: float | None) -> Solution:
+    clock = Stopwatch()
+    tau = problem.duration * np.geomspace(1e-3, 1.0, taus)
+    N = screen_steps(problem)
+    p, screened = team_greedy_rollout(problem, tau, N)
+    k = int(np.argmin(screened))
+    stride = int(np.ceil(N / 4000))
+    t = problem.t0 + (problem.duration / N) * np.arange(N + 1)
+    keep = np.unique(np.append(np.arange(0, N + 1, stride), N))
+    path = path_from_samples(t[keep], p[k, keep])
+    diag = {"tau": float(tau[k]), "tau_grid": tau.tolist(), "screened_costs": screened.tolist(),
+            "steps": N}  # fmt: skip
+    ends = ", ".join(f"({q[0]:.4g}, {q[1]:.4g})" for q in p[k, -1])
+    msg = f"greedy feedback of every robot, look-ahead tau = {tau[k]:.4g}; the robots end at {ends}"
+    return _finish(problem, "greedy", path, clock, msg, diag, rtol)
+
+
 #: the baselines by name, in the order reports list them
 BASELINES: dict[str, Callable[..., Solution]] = {
     "stay": stay,
@@ -868,15 +1249,30 @@ BASELINES: dict[str, Callable[..., Solution]] = {
 }
 
 
+#: the baselines that plan for a team (each robot its own part of the domain)
+TEAM_BASELINES = ("stay", "best-spot", "loop", "lawnmower", "greedy")
+
+
+def _one_robot(problem: Problem, name: str) -> None:
+    """Refuse a team for a baseline that plans for one robot (an InputError naming ``p0``)."""
+    if problem.m > 1:
+        raise InputError(
+            f"p0 holds {problem.m} robots; baseline {name!r} plans for one robot only. "
+            f"Baselines that take teams: {', '.join(TEAM_BASELINES)}",
+            param="p0",
+        )
+
+
 def run_baseline(problem: Problem, name: str, **options: Any) -> Solution:
     """Run one baseline by name (a key of :data:`BASELINES`).
 
     Raises
     ------
     InputError
-        Unknown name.
+        Unknown name; a team given to a baseline not in :data:`TEAM_BASELINES`.
     """
-    require_one_robot(problem, name)
+    if name in BASELINES and name not in TEAM_BASELINES:
+        _one_robot(problem, name)
     if name not in BASELINES:
         raise InputError(
             f"baseline must be one of {list(BASELINES)}; got {name!r}", param="baseline"
