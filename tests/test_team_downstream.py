@@ -334,3 +334,22 @@ def test_random_loops_refuses_a_team(pair):
         with pytest.raises(InputError, match="Baselines that take teams: stay, best-spot") as e:
             call()
         assert e.value.param == "p0"
+
+
+def test_compare_lists_a_teams_baselines_against_its_optimum(paper_b):
+    """paper-b's two robots over tf = 4 (about 8 s): the team baselines are rows, the
+    gradient method's team optimum is the best, random-loops is a row with its refusal."""
+    import dataclasses
+
+    from fieldwatch.app.compare import compare, format_table
+
+    scenario = dataclasses.replace(
+        paper_b, problem=_pair(paper_b, R=10.0).replace(tf=4.0), guess=None, plot_times=()
+    )
+    rows = {r.method: r for r in compare(scenario, ["stay", "greedy", "random-loops", "gradient"])}
+    assert rows["stay"].success and rows["greedy"].success and rows["gradient"].success
+    assert rows["gradient"].relative == 1.0
+    assert rows["greedy"].cost < rows["stay"].cost
+    assert not rows["random-loops"].success
+    assert "plans for one robot only" in rows["random-loops"].message
+    assert "greedy" in format_table("paper-b", list(rows.values()))
