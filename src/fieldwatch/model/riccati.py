@@ -358,8 +358,9 @@ def choose_integrator(problem: Problem) -> str:
 
     Measured at rtol 1e-9 (``benchmarks/EVALUATOR.md``): the piecewise integrator was the
     faster on every path tried, from 2 knots to 20,000 and n = 1 to 25 (a 2-knot line at
-    n = 25: 0.39 s against 2.3 s; paper-c's answer over 200 s: about 40 times), since Radau
-    steps across every knot and factors a dense Jacobian of the n(n+1)/2 packed entries.
+    n = 25: 0.27 s against 0.91 s; paper-c's answers over 200 s: 50 to 190 times), since
+    Radau steps across every knot and factors a dense Jacobian of the n(n+1)/2 packed
+    entries.
     Past n = 25 it was not measured; its 2n×2n products and arrays grow as n³ and n²
     (the scalable evaluator, :mod:`fieldwatch.model.riccati_scalable`, is the one for
     large n).
