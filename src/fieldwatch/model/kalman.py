@@ -262,14 +262,15 @@ def team_covariance_pass(
 
     Returns
     -------
-    K : list of ndarray, shape (n, k_g) each
-        Gains used (``gain_scale`` times the Kalman gain).
+    K : list of ndarray, shape (n, k_g) each, or ndarray (N, n, k)
+        Gains used (``gain_scale`` times the Kalman gain); one array when ``H``
+        is one array (every reading of the same k robots, as the simulator's).
     P : ndarray, shape (N, n, n)
         Error covariance after each update of the filter actually run.
     """
     N = len(F)
     n = Sigma0.shape[0]
-    K: list[np.ndarray] = []
+    K: Any = np.empty((N, n, H.shape[1])) if isinstance(H, np.ndarray) else [None] * N
     Pout = np.empty((N, n, n))
     P = Pg = Sigma0
     for k in range(N):
@@ -281,7 +282,7 @@ def team_covariance_pass(
             _, Pg = team_update(Pg, H[k], Rk[k], gain=g)
         else:
             Pg = P
-        K.append(g)
+        K[k] = g
         Pout[k] = Pg
     return K, Pout
 

@@ -297,8 +297,8 @@ def filter_covariance(
     else:
         H = problem.H(path.p(s))  # (N, m, n)
         Rh = problem.R_matrix / h
-        gains, Pplus = team_covariance_pass(problem.Sigma0, F1, Q1, H, [Rh] * N, gain_scale)
-        K = np.stack(gains)
+        Rs = np.broadcast_to(Rh, (N, *Rh.shape))
+        K, Pplus = team_covariance_pass(problem.Sigma0, F1, Q1, H, Rs, gain_scale)
     P = np.empty((N + 1, n, n))
     P[0] = problem.Sigma0
     P[1:] = Fh @ Pplus @ Fh.T + Qh  # predict the remaining half step to t_{k+1}
