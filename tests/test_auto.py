@@ -168,3 +168,35 @@ def test_the_top_level_solve_takes_a_problem_a_scenario_or_a_name(paper_a, monke
     monkeypatch.undo()
     with pytest.raises(InputError, match="method"):
         fw.solve(paper_a.problem, method="newton")
+
+
+def test_a_long_horizon_gets_a_turnpike_start_and_no_polish(monkeypatch, paper_b, gradient_a):
+    """Over 60 s on paper-b: the periodic loop (real, about 10 s) flown from p0 starts the
+    gradient method, and, with the polish limited to 50 s, solve_bvp's mesh is not asked
+    to span the horizon."""
+    import numpy as np
+
+    monkeypatch.setattr("fieldwatch.methods.auto.POLISH_MAX_DURATION", 50.0)
+    seen = {}
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, seen, 0.0))
+
+    def no_polish(problem, start, **kwargs):
+        raise AssertionError("no PMP polish on a long horizon")
+
+    monkeypatch.setattr(indirect, "polish", no_polish)
+    pr = paper_b.problem.replace(tf=60.0)
+    sol = solve_auto(pr)
+    record = sol.diagnostics["turnpike"]
+    assert record["success"], record["message"]
+    assert 0 < record["period"] <= 60.0 / 8
+    (name, path), = [s for s in seen["gradient"]["extra_starts"] if s[0].startswith("turnpike")]
+    assert f"T = {record['period']:.4g} s" in name
+    assert path.t0 == 0.0 and path.tf == 60.0
+    assert np.allclose(path.p(0.0), pr.p0)
+    assert sol.diagnostics["path"].startswith("gradient (horizon 60 s > 50 s")
+    assert "not polished" in sol.message
+    # a short horizon has no periodic stage
+    from fieldwatch.budget import Budget
+    from fieldwatch.methods.auto import _turnpike
+
+    assert _turnpike(paper_b.problem, Budget.of(None), lambda line: None) == ([], None)

@@ -325,3 +325,47 @@ def test_method_and_options_refuse_what_a_loop_cannot_take(periodic_scenario, pr
     assert info.value.param == "u_max"
     with pytest.raises(InputError, match="running cost"):
         solve(problem.replace(cost="terminal"), "periodic")
+
+
+def test_parked_average_cost_is_the_least_parking_rate(problem):
+    """The search beats every point of a 21 x 21 grid (SciPy's CARE there), and its
+    eigenvector solution of the algebraic Riccati equation agrees with SciPy's."""
+    from fieldwatch.methods.periodic_gradient import parked_average_cost, steady_covariance
+
+    rho, where = parked_average_cost(problem)
+    grid = []
+    for q in problem.domain.grid(21).reshape(-1, 2):
+        C = problem.C(q)[None, :]
+        S = solve_continuous_are(problem.A.T, C.T, problem.Q, np.array([[problem.R]]))
+        grid.append(float(np.trace(problem.M @ S)))
+    assert rho <= min(grid) * (1 + 1e-12)
+    assert rho >= min(grid) * (1 - 0.01)  # a grid point is near the best spot
+    C = problem.C(where)
+    S = solve_continuous_are(problem.A.T, C[:, None], problem.Q, np.array([[problem.R]]))
+    mine = steady_covariance(problem.A, problem.Q, np.outer(C, C) / problem.R)
+    assert np.allclose(mine, S, rtol=1e-12, atol=1e-12 * np.abs(S).max())
+
+
+@pytest.mark.slow
+def test_a_long_horizon_settles_on_the_cheapest_steady_behaviour(paper_b):
+    """The held-out-style check: the finite-horizon optimum's average cost over its middle
+    third is the infinite-horizon rate. On paper-b over 60 s that rate is parking's
+    (531.92 per unit time, below the best loop's 556.14): auto's turnpike stage finds the
+    loop and says parking is cheaper; the PMP-verified answer parks (about 25 s)."""
+    from scipy.integrate import trapezoid
+
+    from fieldwatch.methods.auto import solve_auto
+    from fieldwatch.methods.periodic_gradient import parked_average_cost
+
+    pr = paper_b.problem.replace(tf=60.0)
+    sol = solve_auto(pr)
+    assert sol.success, sol.message
+    loop = sol.diagnostics["turnpike"]
+    assert loop["success"] and "parking at" in loop["message"]
+    rho_park, _ = parked_average_cost(pr)
+    assert rho_park < loop["average_cost"]
+    t = sol.t
+    rate = 0.5 * pr.control_weight * np.sum(sol.u**2, axis=1) + sol.trace_MSigma
+    mid = (t >= 20.0) & (t <= 40.0)
+    average = trapezoid(rate[mid], t[mid]) / (t[mid][-1] - t[mid][0])
+    assert average == pytest.approx(rho_park, rel=1e-4)  # measured: 1e-12

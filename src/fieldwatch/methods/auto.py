@@ -4,12 +4,20 @@
    (:mod:`fieldwatch.methods.baselines`): their paths join the gradient method's
    starts, and the answer must be at or below their J (if one is cheaper, it
    is returned, labelled not verified);
+0'. where the horizon is long (``duration ≥ LONG_HORIZON``) and a loop can be
+   (one robot, running cost, two bases or more, no constraints), the periodic
+   loop of least average cost (:mod:`fieldwatch.methods.periodic_gradient`,
+   at least ``TURNPIKE_MIN_LAPS`` laps in the horizon), flown from p0: a
+   *turnpike* start. A long horizon's optimum is a short transient into that
+   loop, the loop repeated, and a final leg; the gradient method finds the two
+   legs from it;
 1. :func:`~fieldwatch.methods.gradient.solve_gradient`: L-BFGS on the
    controls with the exact adjoint gradient, from the plain starts, on grids
    refined until the evaluator's J settles. Its cost per step grows like n²
    (diagonal A), so it runs at any size, and every accepted step lowers J;
    its verification is first order (the gradient vanishes).
-2. Where the problem has no constraints and is small (``n ≤ POLISH_MAX_N``),
+2. Where the problem has no constraints, is small (``n ≤ POLISH_MAX_N``) and its
+   horizon short enough for solve_bvp's mesh (``duration ≤ POLISH_MAX_DURATION``),
    its answer starts :func:`~fieldwatch.methods.indirect.polish`, which
    solves the necessary conditions (16) to solve_bvp's tolerance: a
    PMP-verified answer (Hamiltonian constant, ``u = −λ``, ``u(tf) = 0``).
@@ -38,6 +46,15 @@ from .verify import COST_RTOL, VERIFY_RTOL, Progress, Stopwatch, no_progress
 #: the PMP polish runs up to this many bases: its BVP has n(n+1) + 4 unknowns per
 #: mesh node and an n⁴ Jacobian block
 POLISH_MAX_N = 10
+#: the PMP polish runs on horizons up to this long (s): solve_bvp's mesh grows with the
+#: horizon; on paper-c (200 s) it reached 113k nodes and 4 GB and did not converge
+POLISH_MAX_DURATION = 60.0
+#: a horizon at least this long (s) gets a turnpike start (the periodic loop from p0)
+LONG_HORIZON = 60.0
+#: ... when the loop fits this many times in the horizon at least
+TURNPIKE_MIN_LAPS = 8
+#: the periodic stage may use at most this fraction of the time limit
+TURNPIKE_TIME_SHARE = 0.25
 #: the baseline patrols whose paths also start the gradient method, when the problem
 #: is small enough for them to be cheap (n ≤ BASELINE_MAX_N, horizon ≤ BASELINE_MAX_DURATION)
 BASELINE_STARTS = ("best-spot", "greedy", "random-loops", "loop")
@@ -93,19 +110,27 @@ def solve_auto(
     if problem.m > 1:
         return _team(problem, budget, progress, gradient_options, clock, tol, max_nodes)
     baselines = _baselines(problem, budget, progress)
+    turnpike, turnpike_record = _turnpike(problem, budget, progress)
     progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
     options = dict(gradient_options or {})
     options.setdefault("time_limit", budget)
     options.setdefault(
         "extra_starts",
-        [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u)) for b in baselines],
+        [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u)) for b in baselines]
+        + turnpike,
     )
-    if not problem.has_constraints and problem.n <= POLISH_MAX_N:
+    polishable = (
+        not problem.has_constraints
+        and problem.n <= POLISH_MAX_N
+        and problem.duration <= POLISH_MAX_DURATION
+    )
+    if polishable:
         options.setdefault("tol", TOL_BEFORE_POLISH)
     first = gradient.solve_gradient(problem, progress=progress, **options)
     diagnostics: dict = {
         "gradient": _stage_record(first),
         "baselines": {b.method: b.cost for b in baselines},
+        "turnpike": turnpike_record,
     }
 
     def finish(sol: Solution, path: str, message: str) -> Solution:
@@ -147,6 +172,13 @@ def solve_auto(
             f"gradient (n = {problem.n} > {POLISH_MAX_N}: no PMP polish)",
             f"{first.message}; not polished: n = {problem.n} bases is beyond the "
             f"indirect method's size (n ≤ {POLISH_MAX_N})",
+        )
+    if problem.duration > POLISH_MAX_DURATION:
+        return finish(
+            first,
+            f"gradient (horizon {problem.duration:g} s > {POLISH_MAX_DURATION:g} s: no PMP polish)",
+            f"{first.message}; not polished: a {problem.duration:g} s horizon is beyond the "
+            f"indirect method's mesh (≤ {POLISH_MAX_DURATION:g} s)",
         )
     if budget.expired():
         return finish(
@@ -247,6 +279,48 @@ def _team(
     else:
         why = "the polish did not converge"
     return finish(first, f"gradient ({team}, polish rejected)", f"{first.message}; {why}")
+
+
+def _turnpike(problem: Problem, budget: Budget, progress: Progress) -> tuple[list, dict | None]:
+    """A long horizon's turnpike start: the loop of least average cost, flown from p0.
+
+    Returns the start (``[(name, Trajectory)]``, empty when there is none) and a
+    record of the periodic stage (None where the horizon is short): its status,
+    period T, average cost ρ, seconds and message.
+    """
+    from ..errors import InputError
+    from .periodic import tiled_loop
+    from .periodic_gradient import check_periodic_problem, solve_periodic_gradient
+
+    if problem.duration < LONG_HORIZON:
+        return [], None
+    try:
+        check_periodic_problem(problem)
+    except InputError as exc:
+        return [], {"success": False, "message": f"no loop sought: {exc}"}
+    share = None if budget.limit is None else TURNPIKE_TIME_SHARE * budget.left()
+    progress("auto: a long horizon: the periodic loop of least average cost (turnpike start)")
+    clock = Stopwatch()
+    loop = solve_periodic_gradient(
+        problem,
+        period_bounds=(problem.duration / 1000, problem.duration / TURNPIKE_MIN_LAPS),
+        time_limit=share,
+        progress=progress,
+    )
+    periodic = loop.diagnostics.get("periodic") or {}
+    record = {
+        "success": bool(loop.success),
+        "message": loop.message,
+        "period": periodic.get("period"),
+        "average_cost": periodic.get("average_cost"),
+        "seconds": clock.elapsed,
+    }
+    if not loop.success:
+        progress(f"auto: no verified loop ({loop.message}); no turnpike start")
+        return [], record
+    T = float(record["period"])
+    path = tiled_loop(loop.t, loop.p, loop.u, problem.t0, problem.tf, start=problem.p0)
+    return [(f"turnpike (loop T = {T:.4g} s, ρ = {record['average_cost']:.8g})", path)], record
 
 
 def _baselines(problem: Problem, budget: Budget, progress: Progress) -> list[Solution]:

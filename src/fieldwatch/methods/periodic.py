@@ -47,6 +47,7 @@ from ..model.riccati import Evaluation, evaluate, riccati_jacobian, riccati_rhs
 from ..model.symmetric import pack, trace_weights, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
 from .contract import require_one_robot
+from .paths import smootherstep
 from .verify import COST_RTOL, Progress, Stopwatch, no_progress
 
 
@@ -92,35 +93,52 @@ class PeriodicOrbit:
     evaluation: Evaluation | None = None
 
     def path(self, t0: float, tf: float, start: np.ndarray | None = None) -> Trajectory:
-        """The loop repeated over [t0, tf]; with ``start``, a smooth 1-unit-of-time
-        approach from ``start`` to the loop point nearest to it."""
-        curve = CubicHermiteSpline(self.t, self.p, self.u, axis=0)
-        T = self.period
-        k = 0 if start is None else int(np.argmin(np.linalg.norm(self.p - start, axis=1)))
-        phase0 = self.t[k]
-        lead = 0.0 if start is None else min(1.0, 0.25 * (tf - t0))
-        target = self.p[k]
+        """The loop repeated over [t0, tf] (:func:`tiled_loop`)."""
+        return tiled_loop(self.t, self.p, self.u, t0, tf, start)
 
-        def p(t):
-            t = np.asarray(t, dtype=float)
-            out = curve((phase0 + t - t0 - lead) % T)
-            if lead > 0:
-                x = np.clip((t - t0) / lead, 0.0, 1.0)[..., None]
-                s = x**3 * (10 - 15 * x + 6 * x**2)
-                out = np.where(x < 1, start + (target - start) * s, out)
-            return out
 
-        def u(t):
-            t = np.asarray(t, dtype=float)
-            out = curve((phase0 + t - t0 - lead) % T, 1)
-            if lead > 0:
-                x = np.clip((t - t0) / lead, 0.0, 1.0)[..., None]
-                ds = 30 * x**2 * (1 - x) ** 2 / lead
-                out = np.where(x < 1, (target - start) * ds, out)
-            return out
+def tiled_loop(
+    t: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    t0: float,
+    tf: float,
+    start: np.ndarray | None = None,
+) -> Trajectory:
+    """One lap (samples ``t`` from 0 to T, ``p``, ``u``) repeated over [t0, tf].
 
-        laps = (tf - t0) / T
-        return path_from_callables(p, u, t0, tf, knots=int(max(200, 80 * laps)))
+    With ``start``, the path begins there with a smooth approach (a smootherstep
+    of one unit of time, or a quarter of the horizon if shorter) to the lap's
+    point nearest to it: the transient leg of a turnpike start. The last leg is
+    the loop's own (it does not come to rest at tf; a solver started from it
+    finds the final leg).
+    """
+    t = np.asarray(t, dtype=float)
+    curve = CubicHermiteSpline(t, p, u, axis=0)
+    T = float(t[-1] - t[0])
+    k = 0 if start is None else int(np.argmin(np.linalg.norm(p - start, axis=1)))
+    phase0 = t[k] - t[0]
+    lead = 0.0 if start is None else min(1.0, 0.25 * (tf - t0))
+    target = p[k]
+
+    def position(s):
+        s = np.asarray(s, dtype=float)
+        out = curve(t[0] + (phase0 + s - t0 - lead) % T)
+        if lead > 0:
+            x = np.clip((s - t0) / lead, 0.0, 1.0)[..., None]
+            out = np.where(x < 1, start + (target - start) * smootherstep(x)[0], out)
+        return out
+
+    def velocity(s):
+        s = np.asarray(s, dtype=float)
+        out = curve(t[0] + (phase0 + s - t0 - lead) % T, 1)
+        if lead > 0:
+            x = np.clip((s - t0) / lead, 0.0, 1.0)[..., None]
+            out = np.where(x < 1, (target - start) * smootherstep(x)[1] / lead, out)
+        return out
+
+    laps = (tf - t0) / T
+    return path_from_callables(position, velocity, t0, tf, knots=int(max(200, 80 * laps)))
 
 
 def _circle_guess(problem: Problem, radius: float, period: float, nodes: int):

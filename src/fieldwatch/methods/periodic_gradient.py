@@ -589,6 +589,51 @@ def unwind(cost: PeriodicCost, theta: np.ndarray, k: int) -> np.ndarray:
 # --------------------------------------------------------------------------- the method
 
 
+def steady_covariance(A: np.ndarray, Q: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """The stabilising solution of ``AΣ + ΣAᵀ − ΣSΣ + Q = 0`` (eq. (6) at rest, S = CᵀR⁻¹C).
+
+    From the stable invariant subspace ``[U1; U2]`` of the Hamiltonian matrix
+    ``[[Aᵀ, −S], [−Q, −A]]``: ``Σ = U2 U1⁻¹`` (symmetrised), a 2n×2n eigenproblem
+    (scipy's ``solve_continuous_are`` does the same by a QZ, 100× slower here).
+    """
+    n = A.shape[0]
+    w, V = np.linalg.eig(np.block([[A.T, -S], [-Q, -A]]))
+    U = V[:, np.argsort(w.real)[:n]]
+    Sigma = np.real(np.linalg.solve(U[:n].T, U[n:].T).T)
+    return 0.5 * (Sigma + Sigma.T)
+
+
+def parked_average_cost(problem: Problem) -> tuple[float, np.ndarray]:
+    """The least average cost of parking, and where: ``min_p tr(M Σ∞(p))``.
+
+    A robot held at p forever has ``u = 0`` and, with ``C(p)`` constant, Σ settles
+    on the stabilising solution of the algebraic Riccati equation (6) with
+    ``Σ̇ = 0`` (:func:`steady_covariance`). A loop is only worth flying if its ρ
+    is below this; a parked robot is a degenerate loop the periodic search does
+    not start from. Nelder–Mead from the best of the centres, their centroid and
+    a grid over the domain.
+    """
+    from scipy.optimize import minimize
+
+    A, Q, M = (np.asarray(x, dtype=float) for x in (problem.A, problem.Q, problem.M))
+    lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
+
+    def rate(p):
+        C = problem.C(np.clip(p, lo, hi))
+        return float(np.trace(M @ steady_covariance(A, Q, np.outer(C, C) / problem.R)))
+
+    # screen the centres, their centroid and a 6 x 6 grid; refine the best
+    centres = problem.basis.centres
+    gx, gy = (np.linspace(a, b, 6) for a, b in zip(lo, hi, strict=True))
+    screen = [*centres, centres.mean(axis=0), *np.stack(np.meshgrid(gx, gy), -1).reshape(-1, 2)]
+    start = min(screen, key=rate)
+    res = minimize(
+        rate, start, method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-9, "maxfev": 400}
+    )
+    best = (float(res.fun), np.clip(res.x, lo, hi))
+    return best
+
+
 def default_period_bounds(problem: Problem) -> tuple[float, float]:
     """Without bounds from a scenario: from a thousandth of the horizon to the horizon."""
     return (DEFAULT_PERIOD_MIN_FRACTION * problem.duration, problem.duration)
@@ -926,6 +971,8 @@ def periodic_solution(
         "contraction_laps": contraction["laps"],
         "rho_reevaluated": rho_re,
     }
+    rho_park, p_park = parked_average_cost(problem)
+    figures.update(parked_average_cost=rho_park, parked_at=[float(x) for x in p_park])
     ok = not failures
     for rec in verified_records:
         rec["verified"] = ok
@@ -936,6 +983,12 @@ def periodic_solution(
             f"PMP-verified periodic loop: period {T:.6g}, average cost {rho:.10g} "
             f"(Floquet |μ| <= {radius:.2e}, Σ contracts {contraction['worst']:.2e} per lap)"
         )
+        if rho_park < rho * (1 - COST_RTOL):
+            message += (
+                f"; but parking at ({p_park[0]:.6g}, {p_park[1]:.6g}) costs less, "
+                f"{rho_park:.10g} per unit time: this loop is the cheapest loop found, "
+                "not the cheapest way to monitor"
+            )
     else:
         status = Status.TIME_LIMIT if budget.expired() else Status.NOT_VERIFIED
         message = "periodic loop found, not verified: " + "; ".join(failures)
