@@ -304,11 +304,11 @@ def test_team_speed_limits_and_domain_together_are_exact(paper_b):
     assert np.all(pr.domain.contains(sol.p.reshape(-1, 2)))
 
 
-@pytest.mark.parametrize("method", ["periodic", "stay"])
+@pytest.mark.parametrize("method", ["periodic", "random-loops"])
 def test_one_robot_methods_refuse_a_team(paper_b, method):
     pr = paper_b.problem.replace(p0=[[22.0, 24.0], [38.0, 24.0]])
     with pytest.raises(
-        InputError, match="Methods that take teams: gradient, auto, indirect, direct"
+        InputError, match="Methods that take teams: gradient, auto, indirect, direct, stay"
     ) as info:
         fw.methods.solve(pr, method)
     assert info.value.param == "p0"

@@ -623,9 +623,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("estimate", help="run the filter on sensor readings (CSV t,x,y,reading)")
+    p = sub.add_parser(
+        "estimate", help="run the filter on sensor readings (CSV t,x,y,reading; a team's t,robot,...)"
+    )
     p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
-    p.add_argument("--readings", required=True, metavar="CSV", help="CSV with header t,x,y,reading")
+    p.add_argument(
+        "--readings",
+        required=True,
+        metavar="CSV",
+        help="CSV with header t,x,y,reading, or t,robot,x,y,reading for a team (robots 1..m)",
+    )
     p.add_argument("--out", default=None, metavar="DIR", help="output directory")
     p.add_argument(
         "--times", type=float, nargs="+", default=None, metavar="T", help="times of the field plot"

@@ -58,7 +58,7 @@ from ..model.problem import Problem
 from ..model.riccati import Evaluation, evaluate
 from ..model.riccati_scalable import evaluate_scalable
 from ..model.trajectory import Trajectory, path_from_samples
-from .contract import Method, Options, Status
+from .contract import Method, Options, Status, require_one_robot
 from .paths import smoothstep
 from .result import Solution
 from .verify import Stopwatch
@@ -878,7 +878,7 @@ def random_loops(
     (:func:`screen_costs`); the winner's speed is then found by
     :func:`best_speed`. One robot only (a team is refused: InputError naming ``p0``).
     """
-    _one_robot(problem, "random-loops")
+    require_one_robot(problem, "random-loops")
     clock = Stopwatch()
     rng = np.random.default_rng(seed)
     b = problem.domain.bounds
@@ -1249,30 +1249,16 @@ BASELINES: dict[str, Callable[..., Solution]] = {
 }
 
 
-#: the baselines that plan for a team (each robot its own part of the domain)
-TEAM_BASELINES = ("stay", "best-spot", "loop", "lawnmower", "greedy")
-
-
-def _one_robot(problem: Problem, name: str) -> None:
-    """Refuse a team for a baseline that plans for one robot (an InputError naming ``p0``)."""
-    if problem.m > 1:
-        raise InputError(
-            f"p0 holds {problem.m} robots; baseline {name!r} plans for one robot only. "
-            f"Baselines that take teams: {', '.join(TEAM_BASELINES)}",
-            param="p0",
-        )
-
-
 def run_baseline(problem: Problem, name: str, **options: Any) -> Solution:
     """Run one baseline by name (a key of :data:`BASELINES`).
 
     Raises
     ------
     InputError
-        Unknown name; a team given to a baseline not in :data:`TEAM_BASELINES`.
+        Unknown name; a team given to a baseline not in :data:`~fieldwatch.methods.contract.TEAM_BASELINES`.
     """
-    if name in BASELINES and name not in TEAM_BASELINES:
-        _one_robot(problem, name)
+    if name in BASELINES:
+        require_one_robot(problem, name)  # a team, for a baseline not in TEAM_BASELINES
     if name not in BASELINES:
         raise InputError(
             f"baseline must be one of {list(BASELINES)}; got {name!r}", param="baseline"

@@ -179,8 +179,10 @@ class Method:
         return self.run(problem, Options(**options))
 
 
+#: the baselines that plan for a team (each robot its own part of the domain)
+TEAM_BASELINES = ("stay", "best-spot", "loop", "lawnmower", "greedy")
 #: the methods that plan for a team of robots (``p0`` of shape (m, 2), m > 1)
-TEAM_METHODS = ("gradient", "auto", "indirect", "direct")
+TEAM_METHODS = ("gradient", "auto", "indirect", "direct", *TEAM_BASELINES)
 
 
 def require_one_robot(problem: Problem, method: str) -> None:
