@@ -624,7 +624,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser(
-        "estimate", help="run the filter on sensor readings (CSV t,x,y,reading; a team's t,robot,...)"
+        "estimate", help="run the filter on sensor readings (CSV t,x,y,reading; teams: t,robot,…)"
     )
     p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
     p.add_argument(

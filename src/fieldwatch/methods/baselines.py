@@ -1255,7 +1255,8 @@ def run_baseline(problem: Problem, name: str, **options: Any) -> Solution:
     Raises
     ------
     InputError
-        Unknown name; a team given to a baseline not in :data:`~fieldwatch.methods.contract.TEAM_BASELINES`.
+        Unknown name; a team given to a baseline not in
+        :data:`~fieldwatch.methods.contract.TEAM_BASELINES`.
     """
     if name in BASELINES:
         require_one_robot(problem, name)  # a team, for a baseline not in TEAM_BASELINES
