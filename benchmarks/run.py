@@ -7,8 +7,12 @@ For each scenario (the paper's cases A, B, C and two larger ones,
 ``benchmarks/scenarios/grid-3x3.toml`` and ``grid-5x5.toml``) it measures the
 time to a verified solution and its J for
 
-- every fieldwatch method in ``fieldwatch.methods.METHODS`` (through
-  ``fieldwatch.methods.solve``, which verifies its own answer);
+- every fieldwatch solver in ``fieldwatch.methods.METHODS`` (the registry's methods of
+  kind ``"solver"``: auto, gradient, direct, indirect), through
+  ``fieldwatch.app.solve.solve_scenario``, which verifies its own answer. The periodic
+  method (kind ``"periodic"``) is left out: it solves a periodic scenario (the loop of
+  least average cost, ``benchmarks/periodic.py``), not these finite horizons; the
+  baselines are run apart (below);
 - reference (a), the paper's method as a user would write it: ``solve_bvp`` on
   eq. (16), finite-difference Jacobians, the paper's guess and mesh
   (``references.paper_bvp``);
@@ -24,9 +28,9 @@ take the benchmark down. Times are medians over repeats; a run slower than
 ``--repeat-below`` seconds is not repeated.
 
 Budgets: each run gets ``--budget`` seconds unless :data:`BUDGETS` names its
-scenario and method (paper-c's direct and auto runs need minutes to verify;
+scenario and method (paper-c's auto and direct runs need minutes to verify;
 runs that have never finished in minutes are capped short and reported as
-capped). One default run is planned to finish in under 20 minutes on 2 cores;
+capped). One default run is planned to finish in under 25 minutes on 2 cores;
 ``--deadline`` enforces it: a run gets its budget, or less when what is left
 of the deadline (less the baselines' reserve and :data:`MIN_BUDGET` for each
 run still to do) is less, and such a run is reported as trimmed.
@@ -69,7 +73,9 @@ import fieldwatch.methods as solvers  # noqa: E402
 # recorded at the start, even if the working tree changes while the benchmark runs
 import fieldwatch.methods.auto  # noqa: E402, F401
 import fieldwatch.methods.direct  # noqa: E402, F401
+import fieldwatch.methods.gradient  # noqa: E402, F401  (JAX imported, no backend started)
 import fieldwatch.methods.indirect  # noqa: E402, F401
+import fieldwatch.methods.periodic_gradient  # noqa: E402, F401  (auto's turnpike start)
 from fieldwatch.app.scenario import load_scenario  # noqa: E402
 from fieldwatch.app.solve import solve_scenario  # noqa: E402
 from fieldwatch.methods.baselines import BASELINES, run_baseline  # noqa: E402
@@ -106,20 +112,31 @@ class Budget:
 
 
 #: budgets by scenario and method where ``--budget`` (120 s) is not right, with the times
-#: they are based on (measured on the 2-core benchmark machine, 2026-12-13). The plan:
-#: paper-a and paper-b ≈ 2 min with repeats, paper-c ≈ 9 min, the grids ≈ 4.5 min, the
-#: baselines ≈ 1.5 min; the 19-minute deadline is the guard.
+#: they are based on (measured on the 2-core benchmark machine, 2026-12-13 to 2026-12-17).
+#: The plan: paper-a and paper-b ≈ 2 min with repeats, paper-c ≤ 14 min, the grids ≈ 7 min,
+#: the baselines ≈ 1.5 min; the 25-minute deadline is the guard.
 BUDGETS: dict[str, dict[str, Budget]] = {
     "paper-c": {
         "auto": Budget(
-            420,
-            "verifies in ≈ 280 s: the direct stage ≈ 140 s, the polish ≈ 120 s (the time "
-            "limit, which stops the polish inside solve_bvp, leaves it room); no memory limit: "
-            "under 4 GB and 12 GB address-space limits the polish's sparse LU (SuperLU, 113k "
-            "nodes) failed to allocate",
-            memory_gb=0,
+            300,
+            "≈ 135 s when it was written (a6cede2): the periodic loop of least average cost "
+            "(at most a quarter of the time limit), flown from p0 as a turnpike start, then "
+            "the gradient method to 8000 steps; no PMP polish past 60 s (the old polish's "
+            "solve_bvp mesh reached 113k nodes and 3.9 GB)",
         ),
-        "direct": Budget(240, "verifies in ≈ 150 s, 38 s of it the evaluator's check"),
+        "gradient": Budget(
+            180,
+            "capped: from plain starts alone it ran 406 s to a NOT_VERIFIED answer "
+            "(EVALUATOR.md's run, an older stopping rule); the time limit stops it and it "
+            "returns its best path, not verified",
+            capped=True,
+            time_limit=135,
+        ),
+        "direct": Budget(
+            180,
+            "verified in 126 s on 2026-12-13, 38 s of it the evaluator's check (Radau then; "
+            "the piecewise integrator now)",
+        ),
         "indirect": Budget(
             60,
             "capped: its first candidate (held at p0) fails in ≈ 110 s (solve_bvp directly, "
@@ -149,7 +166,6 @@ BUDGETS: dict[str, dict[str, Budget]] = {
             capped=True,
             time_limit=20,
         ),
-        "auto": Budget(40, "capped: its direct stage, as direct", capped=True, time_limit=20),
         "indirect": Budget(
             90,
             "its first candidate fails in ≈ 37 s, the second verifies by ≈ 55 s; the time limit "
@@ -166,7 +182,6 @@ BUDGETS: dict[str, dict[str, Budget]] = {
             "IPOPT's first iteration",
             capped=True,
         ),
-        "auto": Budget(20, "capped: its direct stage, as direct", capped=True),
         "indirect": Budget(30, "capped: timed out at 55 s in the previous run", capped=True),
         REF_A: Budget(15, "out of its 4 GB within 5 s"),
         REF_B: Budget(15, "capped: timed out at 105 s in the previous run", capped=True),
@@ -233,6 +248,9 @@ def _execute(
             "time": seconds,
             "time_limit": options.get("time_limit"),
         }
+        label = _verification(sol.verification or {})
+        if label:
+            out["verification"] = label
         if sol.success:
             out.update(cost=sol.cost, end=sol.p[-1].tolist())
         return out
@@ -256,6 +274,18 @@ def _execute(
         )
     out["time"] = time.perf_counter() - start
     return out
+
+
+def _verification(figures: dict) -> str | None:
+    """What the answer's verification was: the gradient method names it (``first-order``);
+    a solve_bvp answer on (16) is ``pmp``; IPOPT's is ``kkt`` (its NLP's conditions)."""
+    if figures.get("kind"):
+        return str(figures["kind"])
+    if "bvp_nodes" in figures:
+        return "pmp"
+    if "ipopt_status" in figures:
+        return "kkt"
+    return None
 
 
 def run_once(job: tuple, budget: float, memory_gb: float) -> dict[str, Any]:
@@ -429,6 +459,8 @@ def _memory(r: dict) -> str:
 
 def _outcome(r: dict) -> str:
     text = r["outcome"]
+    if r.get("verification") and r["outcome"] == "verified":
+        text += f" ({r['verification']})"
     if "outcomes" in r:
         text += " (" + ", ".join(r["outcomes"]) + ")"
     return text
@@ -473,7 +505,7 @@ def report(
     if short:
         notes.append(
             f"On {', '.join(short)} runs timed out with less than their planned budget: the "
-            f"deadline ({settings['deadline']:g} s for the whole benchmark, to stay under 20 "
+            f"deadline ({settings['deadline']:g} s for the whole benchmark, to stay under 25 "
             "minutes) trimmed it. For full budgets run "
             "`python benchmarks/run.py --deadline 2400` (about 40 minutes)."
         )
@@ -634,12 +666,18 @@ def report(
         "",
         "## The set-ups",
         "",
-        "- **fieldwatch methods**: `fieldwatch.solve(scenario, method=m)` with default "
-        "settings and no hand-set guess (the scenario's `[guess]` is one candidate among its "
-        "own), and `time_limit` = "
+        "- **fieldwatch methods**: `fieldwatch.app.solve.solve_scenario(scenario, method=m)` "
+        "with default settings and no hand-set guess (the scenario's `[guess]` is one "
+        "candidate among its own), and `time_limit` = "
         f"{FIELDWATCH_LIMIT:g} × the budget unless the budgets table sets another (it then "
-        "stops IPOPT, or starts no new solve_bvp attempt, and returns its best verified answer "
-        "so far); the time includes its verification.",
+        "stops IPOPT or L-BFGS, or starts no new solve_bvp attempt, and returns its best "
+        "verified answer so far; auto gives its periodic and baseline stages a quarter of it "
+        "each); the time includes its verification. The outcome column names the "
+        "verification: `pmp` (the necessary conditions (16) solved and checked), "
+        "`first-order` (the gradient method's: the projected gradient vanishes and J settled "
+        "under grid refinement), `kkt` (the direct method's: IPOPT converged, the evaluator's J "
+        "agrees with the NLP's). The periodic method is not run "
+        "here (a periodic scenario's loop, not a finite horizon: see PERIODIC.md).",
         f"- **{REF_A}**: `scipy.integrate.solve_bvp` on eq. (16) with full n×n matrices "
         "flattened into the state, finite-difference Jacobians (no `fun_jac`), the scenario's "
         "constant `[guess]` (the paper's for A, B, C; paper-b style for the grids: p at the "
@@ -687,7 +725,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--memory-gb", type=float, default=4.0, help="memory per run (0: none)")
     parser.add_argument(
-        "--deadline", type=float, default=1140.0, help="seconds for the whole benchmark (19 min)"
+        "--deadline", type=float, default=1500.0, help="seconds for the whole benchmark (25 min)"
     )
     parser.add_argument(
         "--baseline-scenarios",
