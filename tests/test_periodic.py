@@ -369,3 +369,40 @@ def test_a_long_horizon_settles_on_the_cheapest_steady_behaviour(paper_b):
     mid = (t >= 20.0) & (t <= 40.0)
     average = trapezoid(rate[mid], t[mid]) / (t[mid][-1] - t[mid][0])
     assert average == pytest.approx(rho_park, rel=1e-4)  # measured: 1e-12
+
+
+def test_compare_on_a_periodic_scenario_ranks_patrols_by_their_rate(periodic_scenario):
+    """`fieldwatch compare paper-c-periodic`: rates per unit time. The loop baseline's
+    polygon flown forever from its steady Σ, stay parked at p0 (the algebraic Riccati
+    equation), greedy refused (no closed loop), the periodic method's loop the best
+    (measured: 544.1976 against the loop's 588.29 and staying's 604.09; about 10 s)."""
+    from fieldwatch.app.compare import compare, format_table
+    from fieldwatch.methods.periodic_gradient import steady_covariance
+
+    rows = {
+        r.method: r
+        for r in compare(periodic_scenario, ["stay", "loop", "greedy", "periodic"])
+    }
+    assert rows["periodic"].success and rows["periodic"].relative == 1.0
+    assert rows["periodic"].cost == pytest.approx(544.1975803, rel=1e-8)
+    assert rows["loop"].success and rows["loop"].cost > rows["periodic"].cost
+    assert rows["loop"].control_cost > 0 and "flown forever" in rows["loop"].message
+    pr = periodic_scenario.problem
+    C = pr.C(pr.p0)
+    parked = np.trace(pr.M @ steady_covariance(pr.A, pr.Q, np.outer(C, C) / pr.R))
+    assert rows["stay"].cost == pytest.approx(parked, rel=1e-12)
+    assert not rows["greedy"].success and "not a closed loop" in rows["greedy"].message
+    assert "ρ (per s)" in format_table("paper-c-periodic", list(rows.values()), "ρ (per s)")
+
+
+def test_closed_loop_rate_of_the_orbit_is_its_rho(periodic_scenario, periodic_solution):
+    """The periodic method's own lap, flown forever from Σ0 by the evaluator: ρ again."""
+    from fieldwatch.methods.periodic import closed_loop_rate
+    from fieldwatch.model.trajectory import path_from_samples
+
+    sol = periodic_solution
+    lap = path_from_samples(sol.t, sol.p, sol.u)
+    rate = closed_loop_rate(periodic_scenario.problem, lap)
+    assert rate["converged"] and rate["laps"] < 50
+    rho = sol.diagnostics["periodic"]["average_cost"]
+    assert rate["average_cost"] == pytest.approx(rho, rel=1e-7)

@@ -482,7 +482,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare import as_json, check_methods, compare, format_table, plot
 
     scenario = load_scenario(args.scenario)
-    methods = check_methods(args.methods)
+    # a periodic scenario compares loops (compare_loops checks its own methods)
+    methods = args.methods if scenario.periodic is not None else check_methods(args.methods)
     if args.plot is not None and not FilePath(args.plot).resolve().parent.is_dir():
         raise InputError(f"--plot {args.plot!r}: no such directory", param="plot")
     progress = _ProgressPrinter(args.quiet)
@@ -493,7 +494,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if args.json:
         print(_json(as_json(scenario.name, rows)))
     else:
-        print(format_table(scenario.name, rows))
+        quantity = "ρ (per s)" if scenario.periodic is not None else "J"
+        print(format_table(scenario.name, rows, quantity))
     if args.plot is not None:
         plot(scenario.name, rows, args.plot)
         if not args.json:

@@ -8,6 +8,14 @@ message; it never stops the comparison. A team's rows (``p0`` of m robots) are
 the team baselines, each robot patrolling its own part of the domain
 (:data:`fieldwatch.methods.contract.TEAM_BASELINES`), and the solvers; the
 methods that plan for one robot only are rows with their refusal.
+
+A periodic scenario (``[horizon] kind = "periodic"``) compares *rates*: the
+average cost per unit time ρ of a patrol flown forever (:func:`compare_loops`).
+The periodic method's loop is one row; each baseline's patrol is flown as a
+closed loop (its polygon at its best constant speed, from the steady Σ:
+:func:`fieldwatch.methods.periodic.closed_loop_rate`), or parked (stay,
+best-spot: ``tr(M Σ∞(p))``); the cheapest baseline row is the baselines' best
+closed loop.
 """
 
 from __future__ import annotations
@@ -144,6 +152,8 @@ def compare(
     ):
         raise InputError(f"time_limit must be a number > 0; got {time_limit!r}", param="time_limit")
     progress = progress or (lambda message: None)
+    if scenario.periodic is not None:
+        return compare_loops(scenario, methods, time_limit=time_limit, progress=progress)
     rows = []
     for m in check_methods(methods):
         kind = "baseline" if m in baseline_names() else "solver"
@@ -163,6 +173,108 @@ def compare(
     return with_relative(rows)
 
 
+#: the rows of a periodic scenario's comparison by default: the baselines that patrol a
+#: closed loop or park, and the periodic method
+LOOP_METHODS = ("stay", "best-spot", "loop", "lawnmower", "random-loops", "periodic")
+
+
+def compare_loops(
+    scenario: Scenario,
+    methods: Sequence[str] | None = None,
+    *,
+    time_limit: float | None = None,
+    progress: Progress | None = None,
+) -> list[Row]:
+    """A periodic scenario's comparison: each patrol's average cost per unit time ρ.
+
+    A row's ``cost`` is ρ, ``control_cost`` and ``estimation_cost`` its parts (per
+    unit time). A baseline is run on the scenario's finite horizon to find its
+    patrol (polygon and speed, or spot), which is then flown forever; a baseline
+    without a closed loop (greedy) is a row with that message.
+    """
+    from ..methods.periodic import closed_loop_rate
+    from ..methods.periodic_gradient import steady_covariance
+    from .solve import solve_scenario
+
+    progress = progress or (lambda message: None)
+    known = [*LOOP_METHODS, "greedy", "auto"]
+    methods = list(LOOP_METHODS if methods is None else methods)
+    for m in methods:
+        if m not in known:
+            raise InputError(
+                f"methods: {m!r} is not compared on a periodic scenario (known: "
+                f"{', '.join(known)})",
+                param="methods",
+            )
+    pr = scenario.problem
+    rows = []
+    for m in methods:
+        kind = "baseline" if m in baseline_names() else "solver"
+        start = time.perf_counter()
+        rate, message = None, ""
+        try:
+            if kind == "solver":
+                sol = solve_scenario(scenario, method=m, time_limit=time_limit)
+                if sol.success:
+                    T = sol.diagnostics["periodic"]["period"]
+                    rate = {
+                        "average_cost": sol.cost / T,
+                        "control_rate": sol.control_cost / T,
+                        "estimation_rate": sol.estimation_cost / T,
+                    }
+                message = sol.message
+            else:
+                sol = run_baseline(pr, m)
+                rate, message = _patrol_rate(pr, sol, closed_loop_rate, steady_covariance)
+        except Exception as exc:  # a failure is a row, never the end of the comparison
+            message = f"{type(exc).__name__}: {exc}"
+        seconds = time.perf_counter() - start
+        if rate is None:
+            nan = math.nan
+            row = Row(m, kind, False, message, nan, nan, nan, nan, seconds)
+        else:
+            row = Row(
+                m, kind, True, message, rate["average_cost"], rate["control_rate"],
+                rate["estimation_rate"], 0.0, seconds,
+            )  # fmt: skip
+        rows.append(row)
+        outcome = f"ρ = {row.cost:.10g}" if row.success else f"failed: {row.message}"
+        progress(f"{m}: {outcome} ({row.wall_time:.1f} s)")
+    return with_relative(rows)
+
+
+def _patrol_rate(problem, sol: Solution, closed_loop_rate, steady_covariance):
+    """(rate dict or None, message) of a baseline's patrol flown forever."""
+    import numpy as np
+
+    from ..methods.baselines import Loop, loop_path
+
+    d = sol.diagnostics or {}
+    speed = float(d.get("speed", 0.0) or 0.0)
+    if "vertices" in d and speed > 0:
+        vertices = np.asarray(d["vertices"], dtype=float)
+        loop = Loop(vertices[0], vertices)
+        T = loop.perimeter / speed
+        lap = loop_path(problem.replace(t0=0.0, tf=T, p0=vertices[0]), loop, speed)
+        rate = closed_loop_rate(problem, lap)
+        if not rate["converged"]:
+            return None, f"Σ did not settle in {rate['laps']} laps of its loop"
+        return rate, (
+            f"its loop ({len(vertices)} vertices, perimeter {loop.perimeter:.4g}) at speed "
+            f"{speed:.4g}, period {T:.4g}, flown forever"
+        )
+    if d.get("vertices") is not None or sol.method in ("stay", "best-spot"):
+        where = np.asarray(sol.p[-1], dtype=float)
+        C = problem.C(where)
+        Sigma = steady_covariance(
+            np.asarray(problem.A), np.asarray(problem.Q), np.outer(C, C) / problem.R
+        )
+        rho = float(np.trace(np.asarray(problem.M) @ Sigma))
+        rate = {"average_cost": rho, "control_rate": 0.0, "estimation_rate": rho}
+        return rate, f"parked at ({where[0]:.6g}, {where[1]:.6g}) forever"
+    return None, f"{sol.method} is not a closed loop (no rate per unit time)"
+
+
 def with_relative(rows: list[Row]) -> list[Row]:
     """The rows with ``relative = J / J_best`` filled in."""
     costs = [r.cost for r in rows if r.success]
@@ -180,11 +292,12 @@ def best_row(rows: Sequence[Row]) -> Row | None:
     return min(ok, key=lambda r: r.cost) if ok else None
 
 
-def format_table(scenario_name: str, rows: Sequence[Row]) -> str:
-    """A plain-text table: J, its parts, wall time, J relative to the best."""
+def format_table(scenario_name: str, rows: Sequence[Row], quantity: str = "J") -> str:
+    """A plain-text table: J (or ``quantity``, e.g. ρ per unit time), its parts, wall time,
+    relative to the best."""
     lines = [
         f"scenario {scenario_name}",
-        f"  {'method':13s} {'kind':8s} {'J':>14s} {'control':>12s} {'estimation':>14s} "
+        f"  {'method':13s} {'kind':8s} {quantity:>14s} {'control':>12s} {'estimation':>14s} "
         f"{'terminal':>12s} {'time/s':>8s} {'vs best':>9s}",
     ]
     for r in rows:

@@ -48,7 +48,7 @@ from ..model.symmetric import pack, trace_weights, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
 from .contract import require_one_robot
 from .paths import smootherstep
-from .verify import COST_RTOL, Progress, Stopwatch, no_progress
+from .verify import COST_RTOL, VERIFY_RTOL, Progress, Stopwatch, no_progress
 
 
 @dataclass(frozen=True, eq=False)
@@ -581,3 +581,40 @@ def lap_contraction(
         worst = max([worst, *ratios])
     out["worst"] = worst
     return out
+
+
+def closed_loop_rate(
+    problem: Problem, lap: Trajectory, *, max_laps: int = 400, tol: float = 1e-11
+) -> dict:
+    """Average cost per unit time of one closed lap flown forever, by the evaluator.
+
+    The lap (a Trajectory from 0 to T that ends where it starts) is flown again and
+    again from the problem's Σ0; each lap's Σ(T) starts the next (eq. (6) by
+    :func:`~fieldwatch.model.riccati.evaluate`), until Σ at the lap's end moves
+    less than ``tol`` relative. The last lap's cost over T is the rate ρ of (4)'s
+    integrand in the steady patrol, the quantity the periodic method minimises;
+    a baseline's loop is compared with its loop by this rate.
+
+    Returns
+    -------
+    dict
+        ``average_cost`` ρ, ``control_rate`` and ``estimation_rate`` (its parts),
+        ``period`` T, ``laps`` flown, ``converged`` (Σ settled within ``max_laps``).
+    """
+    T = float(lap.tf - lap.t0)
+    Sigma = np.asarray(problem.Sigma0, dtype=float)
+    laps, moved = 0, np.inf
+    while laps < max_laps and not moved <= tol:
+        one = problem.replace(t0=lap.t0, tf=lap.tf, p0=lap.p(lap.t0), Sigma0=Sigma, name="lap")
+        ev = evaluate(one, lap, rtol=VERIFY_RTOL)
+        moved = float(np.linalg.norm(ev.Sigma[-1] - Sigma) / np.linalg.norm(ev.Sigma[-1]))
+        Sigma = 0.5 * (ev.Sigma[-1] + ev.Sigma[-1].T)
+        laps += 1
+    return {
+        "average_cost": ev.cost / T,
+        "control_rate": ev.control_cost / T,
+        "estimation_rate": ev.estimation_cost / T,
+        "period": T,
+        "laps": laps,
+        "converged": moved <= tol,
+    }
