@@ -49,9 +49,13 @@ def test_one_robot_evaluators_give_the_numbers_of_before(paper_b):
     pr = paper_b.problem
     assert pr.m == 1 and pr.p0.shape == (2,)
     t = np.linspace(0, 10, 101)
-    ev = evaluate(pr, t, _wavy(t))
+    ev = evaluate(pr, t, _wavy(t), integrator="radau")  # the integrator of before
     got = (ev.cost, ev.control_cost, ev.estimation_cost, float(ev.Sigma[50, 0, 1]))
     np.testing.assert_allclose(got, BEFORE["eval"], rtol=1e-12, atol=0)
+    # the default (the piecewise integrator since, for many knots): within its own accuracy
+    ev = evaluate(pr, t, _wavy(t))
+    got = (ev.cost, ev.control_cost, ev.estimation_cost, float(ev.Sigma[50, 0, 1]))
+    np.testing.assert_allclose(got, BEFORE["eval"], rtol=1e-10, atol=0)
     assert evaluate_scalable(pr, t, _wavy(t)).cost == pytest.approx(BEFORE["scalable"], rel=1e-12)
     dc = DiscreteCost(pr, make_grid(100))
     J, g = dc.value_and_grad(np.c_[np.cos(dc.t), np.sin(2 * dc.t)])
