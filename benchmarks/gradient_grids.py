@@ -15,7 +15,8 @@ instrumented, not changed:
   (``jax.monitoring``); their union is the compile time, and each span is charged to the
   call it happened in (screening, a ``value_and_grad`` of a descent), so that the
   solve's other times exclude it;
-- **screening**: ``DiscreteCost.batch_value`` (the starts costed at once);
+- **screening**: ``gradient._screen`` (the starts costed: batched, or one by one with the
+  descent's ``value_and_grad`` where the work is small);
 - **descent**: ``_descend`` (L-BFGS-B), and within it ``_Objective.value_and_grad``;
 - **evaluator**: ``judge`` (Radau for n ≤ 12, :func:`fieldwatch.model.riccati_scalable.
   evaluate_scalable` above), which re-costs each level's answer.
@@ -233,7 +234,6 @@ def child_gradient(case: str) -> dict[str, Any]:
     import numpy as np
 
     import fieldwatch.methods.gradient as grad
-    import fieldwatch.methods.gradient_cost as grad_cost
     from fieldwatch.app.scenario import load_scenario
 
     imported = time.perf_counter() - t_start
@@ -245,7 +245,7 @@ def child_gradient(case: str) -> dict[str, Any]:
     jax.monitoring.register_event_time_span_listener(
         lambda event, a, b, **kw: spans.append((a, b)) if event in COMPILE_EVENTS else None
     )
-    calls: dict[str, list] = {"vg": [], "batch": [], "descend": [], "judge": []}
+    calls: dict[str, list] = {"vg": [], "screen": [], "descend": [], "judge": []}
 
     def timed(kind, fn, info=None):
         def wrapper(*args, **kwargs):
@@ -259,7 +259,7 @@ def child_gradient(case: str) -> dict[str, Any]:
     grad._Objective.value_and_grad = timed(
         "vg", grad._Objective.value_and_grad, lambda args, out: {"N": args[0].N}
     )
-    grad_cost.DiscreteCost.batch_value = timed("batch", grad_cost.DiscreteCost.batch_value)
+    grad._screen = timed("screen", grad._screen)  # batched, or start by start (small work)
     grad._descend = timed(
         "descend",
         grad._descend,
@@ -305,9 +305,12 @@ def child_gradient(case: str) -> dict[str, Any]:
         d["per_iteration"] = (d["seconds"] - d["compile"]) / max(d["iterations"], 1)
     parts = {
         "compile": compile_total,
-        "screening": sum(net(c) for c in calls["batch"]),
+        "screening": sum(net(c) for c in calls["screen"]),
         "descent": sum(d["seconds"] - d["compile"] for d in descents),
-        "value_and_grad": sum(net(c) for c in calls["vg"]),
+        "value_and_grad": sum(  # those of the descents (screening may use it too)
+            net(v) for v in calls["vg"]
+            if any(c["a"] <= v["a"] <= c["b"] for c in calls["descend"])
+        ),
         "evaluator": sum(net(c) for c in calls["judge"]),
     }
     parts["other"] = wall - sum(parts[k] for k in ("compile", "screening", "descent", "evaluator"))
@@ -611,7 +614,7 @@ def report(doc: dict[str, Any]) -> str:
         "",
         "## Where the time goes",
         "",
-        "Seconds of the wall time: compile (all grids), screening the starts (batched), the "
+        "Seconds of the wall time: compile (all grids), screening the starts, the "
         "descents without their compiling (L-BFGS-B, of which the `value_and_grad` calls), the "
         "evaluator re-costing each grid's answer, and the rest.",
         "",

@@ -236,3 +236,25 @@ def test_a_too_coarse_grid_is_refined_until_the_answer_verifies(paper_b):
     assert len(levels) >= 2 and sol.verification["steps"] > 20
     ref = solve_indirect(paper_b.problem, guess=paper_b.guess)
     assert sol.cost == pytest.approx(ref.cost, rel=1e-5)
+
+
+@pytest.mark.parametrize("limits", [False, True])
+def test_screening_one_by_one_equals_the_batched_screening(paper_a, limits):
+    """Small work is screened with the descent's own value_and_grad (no batched function to
+    compile); its values are the batched ones, and a start the descent's variables cannot
+    represent exactly (over the speed limit) sends the screening back to the batch."""
+    from fieldwatch.budget import Budget
+    from fieldwatch.methods import gradient as grad
+
+    pr = paper_a.problem.replace(u_max=3.0) if limits else paper_a.problem
+    dc = DiscreteCost(pr, make_grid(40))
+    obj = grad.objective(dc, pr)
+    cands = grad._start_controls(pr, dc.t, None, 0)[:7]
+    cands = [(name, np.clip(u, -1.5, 1.5)) for name, u in cands]  # speeds ≤ 1.5·√2 < 3
+    assert grad._screen_one_by_one(dc, obj, cands)
+    one, _ = grad._screen(dc, cands, Budget.of(None), obj)
+    batched, _ = grad._screen(dc, cands, Budget.of(None))
+    np.testing.assert_allclose(one, batched, rtol=1e-12)
+    if limits:
+        fast = cands + [("fast", np.full_like(cands[0][1], 4.0))]
+        assert not grad._screen_one_by_one(dc, obj, fast)

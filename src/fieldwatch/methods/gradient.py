@@ -80,6 +80,11 @@ RADAU_MAX_N = 12
 DEFAULT_KEEP = 6
 #: a screening batch holds about this many entries of Σ over its steps (time per pass)
 SCREEN_WORK = 200_000_000
+#: starts × steps × n² up to which the starts are screened one by one with the descent's
+#: compiled value_and_grad, not a batched function compiled for it (grid-3x3: 1.4e6, 0.1 s
+#: against 0.6-1 s of compiling; grid-5x5: 1.3e7, 0.3 s; grid-10x10: 2e8, 3.7 s against 1.3 s
+#: batched + its compiling)
+SEQUENTIAL_SCREEN_WORK = 30_000_000
 #: starts descended differ by this fraction of the domain's diagonal (RMS over the path)
 DIVERSITY = 0.02
 #: L-BFGS iterations per start and grid
@@ -749,14 +754,19 @@ def _screen_chunk(n: int, N: int) -> int:
 
 
 def _screen(
-    dc, cands: list[tuple[str, np.ndarray]], budget: Budget
+    dc, cands: list[tuple[str, np.ndarray]], budget: Budget, obj: _Objective | None = None
 ) -> tuple[np.ndarray, float]:
-    """``J_Δ`` of every start, in batches (``vmap``) of one compiled size; NaN where not costed.
+    """``J_Δ`` of every start; NaN where not costed.
 
-    Screening stops once a quarter of the time limit is used (the first batch
-    always runs), so that descents keep most of it. Also returns the seconds
-    one start's pass took (the slowest batch's, per start).
+    Small work (:func:`_screen_one_by_one`): one start after another with the descent's own
+    compiled ``value_and_grad`` (``obj``), which saves compiling a second, batched function
+    (0.6–1 s, more than costing the starts takes there). Otherwise in batches (``vmap``) of one
+    compiled size. Screening stops once a quarter of the time limit is used (the first batch
+    or start always runs), so that descents keep most of it. Also returns the seconds one
+    start's forward pass took (the slowest batch's, per start).
     """
+    if obj is not None and _screen_one_by_one(dc, obj, cands):
+        return _screen_sequential(obj, cands, budget)
     n, N = dc.problem.n, dc.grid.N
     chunk = min(_screen_chunk(n, N), len(cands))
     U = np.stack([u for _, u in cands])
@@ -771,6 +781,45 @@ def _screen(
         start = time.perf_counter()
         out[a : a + chunk] = dc.batch_value(part)[: min(chunk, len(cands) - a)]
         per_start = max(per_start, (time.perf_counter() - start) / chunk)
+    return out, per_start
+
+
+def _screen_one_by_one(dc, obj: _Objective, cands: list[tuple[str, np.ndarray]]) -> bool:
+    """Whether to screen with the descent's ``value_and_grad``, start by start: the work
+    (starts × steps × n²) is at most ``SEQUENTIAL_SCREEN_WORK`` and every start is exactly
+    representable in the descent's variables (``to_u(from_u(u)) = u``: within the speed
+    limits, its B-spline inside the domain), so that the value is the batched one's."""
+    pr = dc.problem
+    if len(cands) * dc.grid.N * pr.n**2 > SEQUENTIAL_SCREEN_WORK:
+        return False
+    U = np.stack([u for _, u in cands])  # (S, K, 2) or a team's (S, K, m, 2)
+    speed = np.linalg.norm(U, axis=-1)
+    limits = pr.speed_limits if pr.m > 1 else pr.u_max
+    if limits is not None and not np.all(speed <= np.asarray(limits)):
+        return False
+    if pr.stay_in_domain and any(_hull_excess(pr, dc, u) > 0.0 for u in U):
+        return False
+    return True
+
+
+def _screen_sequential(
+    obj: _Objective, cands: list[tuple[str, np.ndarray]], budget: Budget
+) -> tuple[np.ndarray, float]:
+    """:func:`_screen` start by start with ``obj.value_and_grad`` (its penalty weight 0)."""
+    out = np.full(len(cands), np.nan)
+    weight, obj.weight = obj.weight, 0.0
+    seconds = []
+    try:
+        for a, (_, u) in enumerate(cands):
+            if a and budget.limit is not None and budget.elapsed > 0.25 * budget.limit:
+                break
+            start = time.perf_counter()
+            out[a] = obj.value_and_grad(obj.from_u(u))[0]
+            seconds.append(time.perf_counter() - start)
+    finally:
+        obj.weight = weight
+    # a value_and_grad is about three forward passes; the first call paid for compiling
+    per_start = max(seconds[1:] or seconds) / 3.0
     return out, per_start
 
 
@@ -876,7 +925,7 @@ def solve_gradient(
     cands = _start_controls(problem, dc.t, starts, seed)
     cands += [(name, np.asarray(path.u(dc.t), dtype=float)) for name, path in extra_starts or []]
     say(f"gradient: {len(cands)} starts to cost on {grid.N} steps (Δt = {dc.dt:.3g} s)")
-    screened, per_start = _screen(dc, cands, budget)
+    screened, per_start = _screen(dc, cands, budget, obj)
     if np.isnan(screened).any():
         say(f"gradient: {int(np.sum(~np.isnan(screened)))} of {len(cands)} starts costed "
             "(screening stopped at a quarter of the time limit)")
