@@ -305,3 +305,23 @@ def test_the_hermite_rule_is_exact_to_degree_nine():
         exact = (1 - (-1) ** (d + 1)) / (d + 1)
         assert q @ rp._HERMITE_W + dq @ rp._HERMITE_V == pytest.approx(exact, abs=1e-14)
         assert d > 7 or x**d @ rp._LOBATTO_W == pytest.approx(exact, abs=1e-14)
+
+
+def test_a_tolerance_below_rounding_stops_halving_instead_of_exploding(paper_c):
+    """rtol 1e-15: halves whose error no longer falls are kept; the panels stay bounded."""
+    pr = paper_c.problem.replace(tf=2.0)
+    path = _loop(pr, 2.0)
+    start = time.perf_counter()
+    out = rp.integrate(pr, path, path.knots, rtol=1e-15, atol=1e-15)
+    assert time.perf_counter() - start < 20
+    assert out.panels <= rp.GROWTH * 200
+    ref = evaluate(pr, path, integrator="radau", rtol=1e-12)
+    assert abs(out.integral - ref.estimation_cost) <= AGREE * ref.estimation_cost
+
+
+def test_an_unstable_field_is_a_runtime_error_not_a_crash(paper_b):
+    """A = +20 over 10 s: Σ grows like e^400; Radau fails too (step size underflow)."""
+    pr = paper_b.problem.replace(A=20.0, R=1.0)
+    path = path_from_samples([pr.t0, pr.tf], [pr.p0, pr.p0])
+    with pytest.raises(RuntimeError, match="Riccati integration"):
+        evaluate(pr, path, integrator="piecewise")

@@ -109,8 +109,13 @@ BLOCK_GROWTH = 20.0
 #: the Σ defect of a panel may be this fraction of ``rtol·‖Σ‖`` (defects add up over the
 #: flow's memory; measured on paper-c: 1 gives 3e-12 in J at rtol 1e-11, 0.1 gives 5e-13)
 DEFECT_SAFETY = 0.1
-#: at most this many halvings of one panel
+#: at most this many halvings of one panel ...
 MAX_HALVINGS = 24
+#: ... and at most this many times the starting panels in a chunk (memory)
+GROWTH = 8
+#: a panel whose two estimates are below this many ulps of what they measure is not
+#: halved (its error is rounding; a tolerance below that is not met, and reported)
+ROUNDING = 64
 #: at most this many starting panels per chunk ...
 CHUNK = 512
 #: ... and fewer where their arrays would pass this many bytes (large n)
@@ -340,7 +345,8 @@ class _Assessed:
     cost: np.ndarray  # (P,): ∫ tr(MΣ̃) by the Hermite rule
     cost_error: np.ndarray  # (P,): |Hermite − Lobatto|
     defect: np.ndarray  # (P, n, n): Σ̃(b) − Σ̃(a) − Lobatto(Σ̃')
-    bad: np.ndarray  # (P,) bool: failed an estimate
+    ratio: np.ndarray  # (P,): the larger estimate over its tolerance
+    bad: np.ndarray  # (P,) bool: failed an estimate, and halving it may help
 
 
 def _assess(
@@ -364,16 +370,26 @@ def _assess(
         Sig[:, 4] - Sig[:, 0] - half[:, None, None] * np.einsum("k,pkij->pij", _LOBATTO_W, dSig)
     )
     size = np.max(np.abs(Sig[:, 4]), axis=(-1, -2))
-    bad = (cost_error > rtol * np.abs(hermite)) | (
-        np.max(np.abs(defect), axis=(-1, -2)) > DEFECT_SAFETY * rtol * size + 1e-3 * atol
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.maximum(
+            cost_error / (rtol * np.abs(hermite)),
+            np.max(np.abs(defect), axis=(-1, -2)) / (DEFECT_SAFETY * rtol * size + 1e-3 * atol),
+        )
+    ratio = np.nan_to_num(ratio, nan=np.inf)
+    # halving helps unless both estimates are at the rounding floor
+    floor = ROUNDING * np.finfo(float).eps
+    rounding = (cost_error <= floor * np.abs(hermite)) & (
+        np.max(np.abs(defect), axis=(-1, -2)) <= floor * size
     )
+    helps = (panels.depth < MAX_HALVINGS) & ~rounding
     return _Assessed(
         Sigma=Sig,
         S=S,
         cost=hermite,
         cost_error=cost_error,
         defect=defect,
-        bad=bad & (panels.depth < MAX_HALVINGS),
+        ratio=ratio,
+        bad=(ratio > 1.0) & helps,
     )
 
 
@@ -406,6 +422,17 @@ def _carried(Phi: np.ndarray, Sigma: np.ndarray, defect: np.ndarray):
     return stretch, np.sqrt(np.sum(V**2, axis=(-1, -2)))
 
 
+def _singular_is_failure(fun, t: float, *args):
+    """``fun(*args)``, a singular matrix in it a RuntimeError saying where (as Radau's)."""
+    try:
+        return fun(*args)
+    except np.linalg.LinAlgError:
+        raise RuntimeError(
+            f"Riccati integration failed after t = {t:.6g}: a singular matrix in the Möbius "
+            f"map (Sigma beyond what double precision resolves: an unstable A?)"
+        ) from None
+
+
 def _check_positive(Sigma: np.ndarray, panels: _Panels, scale: float) -> None:
     """Σ̃ at every node of every panel must be positive definite (a Cholesky factor each)."""
     try:
@@ -423,9 +450,9 @@ def _check_positive(Sigma: np.ndarray, panels: _Panels, scale: float) -> None:
 
 
 def _panel_bytes(n: int) -> float:
-    """Bytes of one panel's arrays and temporaries (≈ 75 (2n)² doubles), twice over for
-    the halvings."""
-    return 2 * 8.0 * 75 * (2 * n) ** 2
+    """Bytes of one starting panel's arrays and temporaries (≈ 75 (2n)² doubles), the
+    halvings included (:data:`GROWTH` panels)."""
+    return GROWTH * 8.0 * 75 * (2 * n) ** 2
 
 
 def chunk_panels(n: int) -> int:
@@ -539,19 +566,29 @@ def integrate(
         width = (bp[owner + 1] - bp[owner]) / counts[owner]
         a = bp[owner] + k * width
         b = np.where(k == counts[owner] - 1, bp[owner + 1], a + width)
-        panels = _Panels(a, b, owner, np.zeros(a.size, dtype=int), system.transitions(a, b))
+        zero = np.zeros(a.size, dtype=int)
+        panels = _Panels(a, b, owner, zero, system.transitions(a, b))
+        most = GROWTH * a.size
         while True:
-            got = _assess(system, panels, S0, M, rtol, atol_s)
-            if not got.bad.any():
+            got = _singular_is_failure(_assess, bp[c0], system, panels, S0, M, rtol, atol_s)
+            bad = got.bad
+            if not bad.any():
                 break
+            room = most - panels.a.size  # memory: halve the worst first
+            if room <= 0:
+                break
+            if np.count_nonzero(bad) > room:
+                bad = bad & (got.ratio >= np.sort(got.ratio[bad])[-room])
             check_time(bp[c0])
-            halved += int(np.count_nonzero(got.bad))
-            panels = panels.halve(system, got.bad)
+            halved += int(np.count_nonzero(bad))
+            panels = panels.halve(system, bad)
         _check_positive(got.Sigma, panels, scale)
         integral += float(np.sum(got.cost)) * scale
         cost_errors += float(np.sum(got.cost_error)) * scale
         # the defects carried on, relative to Σ, and their effect on the cost
-        stretch, local = _carried(panels.Phi[:, 3], got.Sigma, got.defect)
+        stretch, local = _singular_is_failure(
+            _carried, bp[c0], panels.Phi[:, 3], got.Sigma, got.defect
+        )
         for rho, d, cost in zip(stretch.tolist(), local.tolist(), got.cost.tolist(), strict=True):
             before = carried
             carried = rho * carried + d
