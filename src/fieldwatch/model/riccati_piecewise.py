@@ -43,8 +43,11 @@ of Radau. The idea, for the cost (4)/(5) of ``docs/model.md``:
   the flow's memory: :data:`DEFECT_SAFETY`).
 
 A panel that fails either is halved (the other panels are kept) and the Σ chain redone,
-up to :data:`MAX_HALVINGS` times per panel. Both estimates are of the lower order of their
-pair, so the result is typically more accurate than asked.
+up to :data:`MAX_HALVINGS` times per panel and :data:`GROWTH` times the starting panels per
+chunk (the worst first), and not where both estimates are at the rounding floor
+(:data:`ROUNDING` ulps): a tolerance that cannot be met shows in the error estimate instead
+of exhausting memory. Both estimates are of the lower order of their pair, so the result
+is typically more accurate than asked.
 
 **The error estimate reported** (:attr:`Piecewise.error_estimate`, relative to the cost)
 adds up the panels' cost estimates and the effect of their Σ defects, carried on to the
