@@ -299,7 +299,7 @@ MOMENTS = [
     (signal.SIGTERM, "direct", "direct stay: iter", 0.0),  # inside IPOPT
     (signal.SIGINT, "direct", "direct line-0: iter", 0.0),
     (signal.SIGTERM, "direct", "verifying", 0.0),  # the evaluator
-    (signal.SIGTERM, "direct", "direct: start line-0", 0.05),  # (0.3 s: done, evaluator now fast)
+    (signal.SIGTERM, "direct", "direct: start line-0", 0.0),  # its NLP (done ~0.1 s later)
     (signal.SIGINT, "auto", "polishing", 0.1),  # solve_bvp
     (signal.SIGTERM, "direct", "line-0: verifying", 0.15),  # verifying, choosing, saving
     (signal.SIGINT, "direct", "line-0: verifying", 0.25),
