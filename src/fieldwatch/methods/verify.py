@@ -108,7 +108,9 @@ def verify_trajectory(
         The evaluator's verdict, to be reported as the cost.
     figures : dict
         ``cost_solver``, ``cost_evaluator``, ``cost_relative_error``,
-        ``u_tf_norm``, ``max_speed``, ``min_eig_Sigma`` and, where the problem
+        ``u_tf_norm``, ``max_speed``, ``min_eig_Sigma``, ``evaluator_integrator``
+        (which ran), ``evaluator_error_estimate`` (the piecewise integrator's
+        relative error estimate of the cost, when it ran) and, where the problem
         has them, constraint figures.
     failures : list of str
         Checks that failed (empty when all passed).
@@ -128,7 +130,10 @@ def verify_trajectory(
         "u_tf_norm": float(speed[-1]),
         "max_speed": float(speed.max()),
         "min_eig_Sigma": ev.min_eig_Sigma,
+        "evaluator_integrator": ev.integrator,
     }
+    if np.isfinite(ev.error_estimate):  # the piecewise integrator's own estimate
+        figures["evaluator_error_estimate"] = float(ev.error_estimate)
     failures = []
     if not rel <= COST_RTOL:
         failures.append(
