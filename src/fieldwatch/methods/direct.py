@@ -27,7 +27,7 @@ A team of ``m`` robots (``docs/model.md``, "A team of m robots") is the same
 transcription with every robot's position and control in the state
 (:mod:`fieldwatch.methods.collocation`), a separation held at the nodes; its starts
 are :func:`team_starts`, without continuation in tf, and its answer is checked by
-:func:`~fieldwatch.methods.indirect.verify_team_trajectory` (the separation on the
+:func:`~fieldwatch.methods.verify.verify_trajectory` (the separation on the
 whole returned path).
 """
 
@@ -63,7 +63,6 @@ from .collocation import (
     transcribe,
 )
 from .contract import Method, Options, Status, candidate_record, require_one_robot
-from .indirect import verify_team_trajectory
 from .paths import smoothstep
 from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
@@ -597,9 +596,8 @@ def solve_direct(
     def finish(name: str, nlp: Transcription, res: NLPResult, record: dict[str, Any]) -> _Final:
         nodes = samples(nlp, res)
         say(f"direct {name}: verifying J = {res.cost:.10g} with the evaluator")
-        check = verify_team_trajectory if problem.m > 1 else verify_trajectory
         try:
-            ev, figures, failures = check(
+            ev, figures, failures = verify_trajectory(
                 problem, nodes.t, nodes.p, nodes.u, res.cost, deadline=budget.final
             )
         except TooLargeError:

@@ -48,8 +48,6 @@ from .guess import Guess
 from .paths import smootherstep
 from .result import Solution
 from .verify import (
-    COST_RTOL,
-    VERIFY_RTOL,
     Progress,
     Stopwatch,
     no_progress,
@@ -472,10 +470,7 @@ def _verify(problem: Problem, sol, label: str, deadline: float | None = None):
     _, p, _, lam = nc.layout.split(sol.y)
     u = nc.control(lam)
     J = bvp_cost(nc, sol)
-    if problem.m > 1:
-        ev, figures, failures = verify_team_trajectory(problem, sol.x, p, u, J, deadline)
-    else:
-        ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J, deadline=deadline)
+    ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J, deadline=deadline)
     H = nc.hamiltonian(sol.y)
     drift = float((H.max() - H.min()) / max(np.max(np.abs(H)), np.finfo(float).tiny))
     figures.update(
@@ -492,64 +487,6 @@ def _verify(problem: Problem, sol, label: str, deadline: float | None = None):
         who = " (largest of the robots')" if problem.m > 1 else ""
         failures.append(f"u(tf) = {figures['u_tf_norm']:.3g}{who} is not ~0")
     return ev, figures, failures, H
-
-
-def verify_team_trajectory(
-    problem: Problem, t, p, u, solver_cost: float, deadline: float | None = None
-):
-    """A team's answer re-costed by the evaluator and checked as one robot's is
-    (:func:`~fieldwatch.methods.verify.verify_trajectory`): cost agreement, Σ ≻ 0,
-    ``‖u_j(tf)‖`` of every robot (``u_tf_norm`` is the largest), and where the team
-    has them each robot's speed limit, the domain, and the separation on the path
-    (:func:`~fieldwatch.methods.gradient.least_separation`: 16 points per step).
-
-    Returns ``(evaluation, figures, failures)`` as ``verify_trajectory``."""
-    ev = evaluate(problem, path_from_samples(t, p, u), rtol=VERIFY_RTOL, deadline=deadline)
-    rel = abs(solver_cost - ev.cost) / max(abs(ev.cost), np.finfo(float).tiny)
-    speed = np.linalg.norm(u, axis=-1)  # (N, m)
-    figures = {
-        "cost_solver": float(solver_cost),
-        "cost_evaluator": ev.cost,
-        "cost_relative_error": float(rel),
-        "u_tf_norm": float(np.max(speed[-1])),
-        "max_speed": float(speed.max()),
-        "min_eig_Sigma": ev.min_eig_Sigma,
-        "robots": problem.m,
-        "max_speed_per_robot": speed.max(axis=0).tolist(),
-        "u_tf_norm_per_robot": speed[-1].tolist(),
-    }
-    failures = []
-    if not rel <= COST_RTOL:
-        failures.append(
-            f"solver cost {solver_cost:.10g} and evaluator cost {ev.cost:.10g} differ by "
-            f"{rel:.2e} relative (> {COST_RTOL:g})"
-        )
-    if not ev.min_eig_Sigma > 0:
-        failures.append("Sigma is not positive definite")
-    limits = problem.speed_limits
-    if limits is not None:
-        ratio = speed / limits[None, :]
-        figures["speed_limit_excess"] = float(ratio.max() - 1.0)
-        if ratio.max() - 1.0 > 1e-6:
-            j = int(np.argmax(ratio.max(axis=0)))
-            failures.append(f"robot {j + 1}'s speed exceeds its u_max = {limits[j]:g}")
-    if problem.stay_in_domain:
-        inside = problem.domain.contains(ev.p.reshape(-1, 2), tol=1e-6 * problem.domain.size)
-        figures["outside_domain_samples"] = int(np.sum(~inside))
-        if not np.all(inside):
-            failures.append(f"{int(np.sum(~inside))} samples lie outside the domain")
-    if problem.min_separation is not None:
-        from .gradient import least_separation
-
-        dmin = least_separation(problem, t, p, u)
-        figures["min_separation"] = problem.min_separation
-        figures["least_separation"] = dmin
-        if not dmin >= problem.min_separation * (1.0 - 1e-6):
-            failures.append(
-                f"two robots come {dmin:.6g} apart on the path, closer than min_separation = "
-                f"{problem.min_separation:g}"
-            )
-    return ev, figures, failures
 
 
 def solve_indirect(

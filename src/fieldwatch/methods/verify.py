@@ -93,7 +93,7 @@ def verify_trajectory(
     ----------
     problem : Problem
     t : ndarray, shape (N,)
-    p, u : ndarray, shape (N, 2)
+    p, u : ndarray, shape (N, 2), or (N, m, 2) for a team
         The trajectory as returned (u at the samples; the path is the cubic
         Hermite spline through them, see :mod:`fieldwatch.model.trajectory`).
     solver_cost : float
@@ -110,7 +110,11 @@ def verify_trajectory(
         ``cost_solver``, ``cost_evaluator``, ``cost_relative_error``,
         ``u_tf_norm``, ``max_speed``, ``min_eig_Sigma``, ``evaluator_integrator``
         (which ran), ``evaluator_error_estimate`` (the piecewise integrator's
-        relative error estimate of the cost, when it ran) and, where the problem
+        relative error estimate of the cost, when it ran); for a team ``robots``,
+        ``max_speed_per_robot``, ``u_tf_norm_per_robot`` (``u_tf_norm`` and
+        ``max_speed`` are the largest), each robot's speed limit and the separation
+        on the path (:func:`~fieldwatch.methods.gradient.least_separation`: 16 points
+        per step); and, where the problem
         has them, constraint figures.
     failures : list of str
         Checks that failed (empty when all passed).
@@ -122,18 +126,25 @@ def verify_trajectory(
     """
     ev = evaluate(problem, path_from_samples(t, p, u), rtol=VERIFY_RTOL, deadline=deadline)
     rel = abs(solver_cost - ev.cost) / max(abs(ev.cost), np.finfo(float).tiny)
-    speed = np.linalg.norm(u, axis=1)
+    speed = np.linalg.norm(u, axis=-1)  # (N,) for one robot, (N, m) for a team
     figures: dict[str, Any] = {
         "cost_solver": float(solver_cost),
         "cost_evaluator": ev.cost,
         "cost_relative_error": float(rel),
-        "u_tf_norm": float(speed[-1]),
+        "u_tf_norm": float(np.max(speed[-1])),
         "max_speed": float(speed.max()),
         "min_eig_Sigma": ev.min_eig_Sigma,
         "evaluator_integrator": ev.integrator,
     }
     if np.isfinite(ev.error_estimate):  # the piecewise integrator's own estimate
         figures["evaluator_error_estimate"] = float(ev.error_estimate)
+    team = problem.m > 1
+    if team:
+        figures.update(
+            robots=problem.m,
+            max_speed_per_robot=speed.max(axis=0).tolist(),
+            u_tf_norm_per_robot=speed[-1].tolist(),
+        )
     failures = []
     if not rel <= COST_RTOL:
         failures.append(
@@ -142,10 +153,30 @@ def verify_trajectory(
         )
     if not ev.min_eig_Sigma > 0:
         failures.append("Sigma is not positive definite")
-    check_speed_limit(problem, speed, figures, failures, rtol=1e-6)
+    if team and problem.speed_limits is not None:
+        ratio = speed / problem.speed_limits[None, :]
+        figures["speed_limit_excess"] = float(ratio.max() - 1.0)
+        if ratio.max() - 1.0 > 1e-6:
+            j = int(np.argmax(ratio.max(axis=0)))
+            failures.append(
+                f"robot {j + 1}'s speed exceeds its u_max = {problem.speed_limits[j]:g}"
+            )
+    elif not team:
+        check_speed_limit(problem, speed, figures, failures, rtol=1e-6)
     if problem.stay_in_domain:
-        inside = problem.domain.contains(ev.p, tol=1e-6 * problem.domain.size)
+        inside = problem.domain.contains(ev.p.reshape(-1, 2), tol=1e-6 * problem.domain.size)
         figures["outside_domain_samples"] = int(np.sum(~inside))
         if not np.all(inside):
             failures.append(f"{int(np.sum(~inside))} samples lie outside the domain")
+    if team and problem.min_separation is not None:
+        from .gradient import least_separation  # (JAX: only where a separation is asked)
+
+        dmin = least_separation(problem, t, p, u)
+        figures["min_separation"] = problem.min_separation
+        figures["least_separation"] = dmin
+        if not dmin >= problem.min_separation * (1.0 - 1e-6):
+            failures.append(
+                f"two robots come {dmin:.6g} apart on the path, closer than min_separation = "
+                f"{problem.min_separation:g}"
+            )
     return ev, figures, failures
