@@ -190,6 +190,8 @@ class _Objective:
         import jax
         import jax.numpy as jnp
 
+        from .gradient_cost import jit
+
         self.dc = dc
         self.problem = problem
         self.N = dc.grid.N
@@ -246,9 +248,9 @@ class _Objective:
             return dc.cost(to_u(x))
 
         self._to_u = to_u
-        self._vg = jax.jit(jax.value_and_grad(fun))
+        self._vg = jit(jax.value_and_grad(fun))
         if self.mode == "polar-hull":  # the clipping is a scan: compiled once, also outside
-            self._to_u_jit = jax.jit(to_u)
+            self._to_u_jit = jit(to_u)
 
     def to_u(self, x: np.ndarray) -> np.ndarray:
         if self.mode == "polar-hull":
@@ -398,6 +400,8 @@ class _TeamObjective(_Objective):
         import jax
         import jax.numpy as jnp
 
+        from .gradient_cost import jit
+
         self.dc = dc
         self.problem = problem
         self.N = dc.grid.N
@@ -475,9 +479,9 @@ class _TeamObjective(_Objective):
             return J
 
         self._to_u = to_u
-        self._vg = jax.jit(jax.value_and_grad(fun))
+        self._vg = jit(jax.value_and_grad(fun))
         if self.mode == "polar-hull":
-            self._to_u_jit = jax.jit(to_u)
+            self._to_u_jit = jit(to_u)
 
     def separation_constraints(self, u, xp=np):
         """``c = (s'² − d²_ij) / s'² ≤ 0`` for every pair at the nodes and three points inside

@@ -47,6 +47,7 @@ diffrax's ``RecursiveCheckpointAdjoint``, one level deep).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass
@@ -86,6 +87,33 @@ from ..model.problem import Problem  # noqa: E402
 
 #: steps of the inner scan unrolled (fewer loop iterations for XLA on small n)
 UNROLL = 1
+
+#: XLA's options for every function compiled here, on a CPU: the element-wise loop emitters
+#: instead of the newer "fusion emitters" (MLIR). Measured on grid-3x3 (200 steps) with JAX
+#: 0.10.2, CPU seconds to compile the descent's value_and_grad 0.66-0.87 against 1.04-1.46,
+#: one evaluation as fast (0.8 ms); grid-10x10 0.64-0.76 s against 1.12-1.26 s to compile
+#: and 18.5 ms against 30-50 ms per evaluation; the same J and gradient to 15 digits.
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+@functools.cache
+def compiler_options() -> dict | None:
+    """:data:`CPU_COMPILER_OPTIONS` where this JAX and backend take them, else ``None``."""
+    try:
+        if jax.default_backend() != "cpu":
+            return None
+        jax.jit(lambda x: x + 1.0, compiler_options=CPU_COMPILER_OPTIONS)(np.zeros(1))
+        return dict(CPU_COMPILER_OPTIONS)
+    except Exception:  # an older JAX or XLA without the option: its defaults
+        return None
+
+
+def jit(fun, **kwargs):
+    """``jax.jit`` with :func:`compiler_options`."""
+    options = compiler_options()
+    if options:
+        kwargs["compiler_options"] = options
+    return jax.jit(fun, **kwargs)
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,10 +178,10 @@ class DiscreteCost:
         if self.team:
             self._data["r"] = jnp.asarray(pr.R_matrix / self.dt)  # R/Δ, shape (m, m)
             self._data["w"] = jnp.asarray(pr.weights)
-        self._fun = jax.jit(self.cost)
-        self._value_and_grad = jax.jit(jax.value_and_grad(self.cost))
-        self._batch = jax.jit(jax.vmap(self.cost))
-        self._trace = jax.jit(self._trace_path)
+        self._fun = jit(self.cost)
+        self._value_and_grad = jit(jax.value_and_grad(self.cost))
+        self._batch = jit(jax.vmap(self.cost))
+        self._trace = jit(self._trace_path)
 
     # ------------------------------------------------------------------ the recursion
 
