@@ -102,7 +102,7 @@ def solve_auto(
         it is, ``diagnostics["gradient"]`` and ``diagnostics["polish"]`` hold
         both stages' records, ``diagnostics["baselines"]`` the baselines' J.
     """
-    from . import gradient, indirect
+    from . import gradient
 
     progress = progress or no_progress
     clock = Stopwatch()
@@ -116,8 +116,7 @@ def solve_auto(
     options.setdefault("time_limit", budget)
     options.setdefault(
         "extra_starts",
-        [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u)) for b in baselines]
-        + turnpike,
+        [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u)) for b in baselines] + turnpike,
     )
     polishable = (
         not problem.has_constraints
@@ -158,54 +157,9 @@ def solve_auto(
             f"best found, optimality not verified: the baseline {b.method!r} (J = "
             f"{b.cost:.10g}) is cheaper than the gradient method's answer ({first.message})",
         )
-    if not first.cost == first.cost:  # NaN: no re-costed trajectory to polish
-        return finish(first, "gradient (not re-costed)", first.message)
-    if problem.has_constraints:
-        return finish(
-            first,
-            "gradient (constraints: no PMP polish)",
-            f"{first.message}; not polished: eq. (16) is for the unconstrained problem",
-        )
-    if problem.n > POLISH_MAX_N:
-        return finish(
-            first,
-            f"gradient (n = {problem.n} > {POLISH_MAX_N}: no PMP polish)",
-            f"{first.message}; not polished: n = {problem.n} bases is beyond the "
-            f"indirect method's size (n ≤ {POLISH_MAX_N})",
-        )
-    if problem.duration > POLISH_MAX_DURATION:
-        return finish(
-            first,
-            f"gradient (horizon {problem.duration:g} s > {POLISH_MAX_DURATION:g} s: no PMP polish)",
-            f"{first.message}; not polished: a {problem.duration:g} s horizon is beyond the "
-            f"indirect method's mesh (≤ {POLISH_MAX_DURATION:g} s)",
-        )
-    if budget.expired():
-        return finish(
-            first,
-            "gradient (time limit: no polish)",
-            f"{first.message}; not polished: the time limit of {budget.limit:g} s was used up",
-        )
-    progress("auto: polishing the gradient answer with the indirect method (solve_bvp)")
-    polished = indirect.polish(
-        problem, first, tol=tol, max_nodes=max_nodes, time_limit=budget, progress=progress
+    return _polish_stage(
+        problem, first, budget, finish, diagnostics, tol=tol, max_nodes=max_nodes, progress=progress
     )
-    diagnostics["polish"] = _stage_record(polished)
-    if polished.success and polished.cost <= first.cost * (1 + COST_RTOL):
-        rel = abs(polished.cost - first.cost) / abs(first.cost)
-        return finish(
-            polished,
-            "gradient -> indirect polish",
-            f"PMP-verified: gradient J = {first.cost:.10g} polished to J = "
-            f"{polished.cost:.10g} ({rel:.1e} relative)",
-        )
-    if polished.success:
-        why = f"the polish found a costlier point (J = {polished.cost:.10g})"
-    elif polished.status is Status.TIME_LIMIT:
-        why = f"the polish was stopped by the time limit of {budget.limit:g} s"
-    else:
-        why = "the polish did not converge"
-    return finish(first, "gradient (polish rejected)", f"{first.message}; {why}")
 
 
 def _team(
@@ -215,9 +169,13 @@ def _team(
     where the team has no constraints and ``n ≤ POLISH_MAX_N``, the indirect polish on the
     team's necessary conditions (docs/model.md), kept by the one-robot rule: when it
     verifies and costs no more than the gradient answer (to ``COST_RTOL``)."""
-    from . import gradient, indirect
+    from . import gradient
 
-    polishable = not problem.has_constraints and problem.n <= POLISH_MAX_N
+    polishable = (
+        not problem.has_constraints
+        and problem.n <= POLISH_MAX_N
+        and problem.duration <= POLISH_MAX_DURATION
+    )
     progress(
         f"auto: a team of {problem.m} robots: the gradient method"
         + (", then the PMP polish" if polishable else " (no PMP polish)")
@@ -237,29 +195,69 @@ def _team(
             sol, method="auto", message=message, diagnostics=diagnostics, wall_time=clock.elapsed
         )
 
+    return _polish_stage(
+        problem, first, budget, finish, diagnostics, tol=tol, max_nodes=max_nodes,
+        progress=progress, team=team,
+    )  # fmt: skip
+
+
+def _polish_stage(
+    problem: Problem,
+    first: Solution,
+    budget: Budget,
+    finish,
+    diagnostics: dict,
+    *,
+    tol: float,
+    max_nodes: int | None,
+    progress: Progress,
+    team: str = "",
+) -> Solution:
+    """Stage 2 for one robot and a team alike: the indirect polish of the gradient answer
+    ``first``, or why there is none (not re-costed, constraints, ``n > POLISH_MAX_N``, a
+    horizon past ``POLISH_MAX_DURATION``, the time used up). The polished answer is kept
+    when it verifies and costs no more than ``first`` (to ``COST_RTOL``). ``finish(sol,
+    path, message)`` builds the result; ``team`` names a team in its path and messages."""
+    from . import indirect
+
+    tag = f"{team}, " if team else ""
     if not first.cost == first.cost:  # NaN: no re-costed trajectory to polish
-        return finish(first, f"gradient ({team}, not re-costed)", first.message)
+        return finish(first, f"gradient ({tag}not re-costed)", first.message)
     if problem.has_constraints:
+        why = (
+            "the team's conditions are for the unconstrained problem (a separation is a "
+            "state constraint)"
+            if team
+            else "eq. (16) is for the unconstrained problem"
+        )
         return finish(
             first,
-            f"gradient ({team}, constraints: no PMP polish)",
-            f"{first.message}; not polished: the team's conditions are for the unconstrained "
-            f"problem (a separation is a state constraint)",
+            f"gradient ({tag}constraints: no PMP polish)",
+            f"{first.message}; not polished: {why}",
         )
     if problem.n > POLISH_MAX_N:
         return finish(
             first,
-            f"gradient ({team}, n = {problem.n} > {POLISH_MAX_N}: no PMP polish)",
+            f"gradient ({tag}n = {problem.n} > {POLISH_MAX_N}: no PMP polish)",
             f"{first.message}; not polished: n = {problem.n} bases is beyond the "
             f"indirect method's size (n ≤ {POLISH_MAX_N})",
+        )
+    if problem.duration > POLISH_MAX_DURATION:
+        return finish(
+            first,
+            f"gradient ({tag}horizon {problem.duration:g} s > {POLISH_MAX_DURATION:g} s: "
+            "no PMP polish)",
+            f"{first.message}; not polished: a {problem.duration:g} s horizon is beyond the "
+            f"indirect method's mesh (≤ {POLISH_MAX_DURATION:g} s)",
         )
     if budget.expired():
         return finish(
             first,
-            f"gradient ({team}, time limit: no polish)",
+            f"gradient ({tag}time limit: no polish)",
             f"{first.message}; not polished: the time limit of {budget.limit:g} s was used up",
         )
-    progress("auto: polishing the team's gradient answer with the indirect method (solve_bvp)")
+    whose = "the team's" if team else "the"
+    progress(f"auto: polishing {whose} gradient answer with the indirect method (solve_bvp)")
     polished = indirect.polish(
         problem, first, tol=tol, max_nodes=max_nodes, time_limit=budget, progress=progress
     )
@@ -268,7 +266,7 @@ def _team(
         rel = abs(polished.cost - first.cost) / abs(first.cost)
         return finish(
             polished,
-            f"gradient -> indirect polish ({team})",
+            "gradient -> indirect polish" + (f" ({team})" if team else ""),
             f"PMP-verified: gradient J = {first.cost:.10g} polished to J = "
             f"{polished.cost:.10g} ({rel:.1e} relative)",
         )
@@ -278,7 +276,7 @@ def _team(
         why = f"the polish was stopped by the time limit of {budget.limit:g} s"
     else:
         why = "the polish did not converge"
-    return finish(first, f"gradient ({team}, polish rejected)", f"{first.message}; {why}")
+    return finish(first, f"gradient ({tag}polish rejected)", f"{first.message}; {why}")
 
 
 def _turnpike(problem: Problem, budget: Budget, progress: Progress) -> tuple[list, dict | None]:
