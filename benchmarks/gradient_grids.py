@@ -221,8 +221,9 @@ def code_version() -> dict[str, str]:
         check=False,
     ).stdout.strip()
     out = {"head": head or "?"}
-    for path in sorted((ROOT / "src" / "fieldwatch" / "solvers").glob("*.py")):
-        out[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    for ring in ("methods", "model"):  # (before the rings: src/fieldwatch/solvers)
+        for path in sorted((ROOT / "src" / "fieldwatch" / ring).glob("*.py")):
+            out[f"{ring}/{path.name}"] = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
     return out
 
 
@@ -500,7 +501,11 @@ def _f(x, fmt="{:.1f}", none="—"):
 
 def _iterations(r: dict) -> str:
     """L-BFGS iterations: every start on the coarsest grid, then each refined grid."""
-    starts = [c["iterations"] or 0 for c in r["candidates"] if c["outcome"] != "screened"]
+    starts = [  # (rows of older runs: candidate records with "descended", no "outcome")
+        c.get("iterations") or 0
+        for c in r["candidates"]
+        if c.get("outcome", "descended" if c.get("descended") else "screened") != "screened"
+    ]
     levels = [lv["iterations"] for lv in r["levels"][1:]]
     first = r["levels"][0]["steps"] if r["levels"] else "?"
     return f"{'+'.join(map(str, starts))} @ {first}" + "".join(
@@ -529,6 +534,18 @@ def _code_note(rows) -> list[str]:
     lines = ["**The runs measured different versions of the gradient code** (shared tree):", ""]
     lines += [f"- {key}: {', '.join(labels)}" for key, labels in seen.items()]
     return [*lines, ""]
+
+
+def _kept_note(doc: dict[str, Any]) -> list[str]:
+    kept = doc.get("kept", [])
+    if not kept:
+        return []
+    when = ", ".join(f"{c} ({doc['kept_dates'].get(c, '?')})" for c in kept)
+    return [
+        f"**Rows kept from earlier runs** (not run this time; machine and load as they were "
+        f"then, in the JSON): {when}.",
+        "",
+    ]
 
 
 def report(doc: dict[str, Any]) -> str:
@@ -562,6 +579,7 @@ def report(doc: dict[str, Any]) -> str:
         f"{doc['busy']:g} cores was run once more (while the deadline allowed) and the faster "
         "run kept (both attempts are in the JSON).",
         "",
+        *_kept_note(doc),
         *_code_note(rows),
         "## Results",
         "",
@@ -800,10 +818,22 @@ def main() -> int:
     }
     previous = json.loads(OUT_JSON.read_text(encoding="utf-8")) if OUT_JSON.exists() else {}
     doc["notes_md"] = previous.get("notes_md", [])  # the hand-written analysis, kept
+    # the cases not run this time keep their previous rows (each row names its code version)
+    doc["kept"] = sorted(
+        {c for c in previous.get("results", {}) if c not in args.cases}
+        | set(previous.get("kept_dates", {})) - set(args.cases),
+        key=list(CASES).index,
+    )
+    doc["kept_dates"] = {
+        c: previous.get("kept_dates", {}).get(c, previous.get("date", "?")) for c in doc["kept"]
+    }
+    doc["results"] = {c: previous["results"][c] for c in doc["kept"]}
+    doc["baselines"] = dict(previous.get("baselines", {}))
 
     def write() -> None:
         doc["date"] = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
         doc["elapsed"] = time.perf_counter() - started
+        doc["results"] = {c: doc["results"][c] for c in CASES if c in doc["results"]}
         doc["growth"] = analyse(doc["results"])
         OUT_JSON.write_text(json.dumps(_finite(doc), indent=1) + "\n", encoding="utf-8")
         OUT_MD.write_text(report(doc), encoding="utf-8")
@@ -828,7 +858,7 @@ def main() -> int:
             doc["machine"].setdefault("jax", r["jax"])
             doc["machine"].setdefault("devices", ", ".join(r["devices"]))
         write()
-    doc["variants"] = []
+    doc["variants"] = [v for v in previous.get("variants", []) if v["case"] not in args.cases]
     for case in variants:
         # the same run with OpenBLAS on one thread (L-BFGS-B's BLAS calls), cold; and with the
         # compilation cache that the kept run filled (a second solve of the same size)
@@ -842,7 +872,7 @@ def main() -> int:
             r = measure_gradient(case, args, log, spare, env, f" ({label})")
             doc["variants"].append({"case": case, "label": label, **r})
             write()
-    for r in [*doc["results"].values(), *doc["variants"]]:
+    for r in [*(doc["results"][c] for c in args.cases), *doc["variants"]]:
         where = r.get("cache_dir")
         if where and where.startswith(tempfile.gettempdir()):
             shutil.rmtree(where, ignore_errors=True)
