@@ -258,3 +258,21 @@ def test_screening_one_by_one_equals_the_batched_screening(paper_a, limits):
     if limits:
         fast = cands + [("fast", np.full_like(cands[0][1], 4.0))]
         assert not grad._screen_one_by_one(dc, obj, fast)
+
+
+def test_compiler_options_are_taken_and_change_no_number(paper_b):
+    """The CPU compile option (fewer seconds compiling, gradient_cost.CPU_COMPILER_OPTIONS) is
+    accepted by this JAX, and the cost and gradient it compiles equal XLA's defaults'."""
+    import jax
+
+    from fieldwatch.methods import gradient_cost as gc
+
+    if jax.default_backend() != "cpu":
+        pytest.skip("a CPU option")
+    assert gc.compiler_options() == gc.CPU_COMPILER_OPTIONS
+    dc = DiscreteCost(paper_b.problem, make_grid(40))
+    u = np.random.default_rng(2).normal(size=(dc.grid.N + 1, 2))
+    J, g = dc.value_and_grad(u)
+    J0, g0 = jax.jit(jax.value_and_grad(dc.cost))(u)
+    assert J == pytest.approx(float(J0), rel=1e-13)
+    np.testing.assert_allclose(g, np.asarray(g0), rtol=1e-10, atol=1e-12 * np.abs(g0).max())
