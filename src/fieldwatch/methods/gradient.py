@@ -8,7 +8,8 @@ A), against the n⁴ Jacobians of the full-space methods.
 
 1. **Starts**: the start library (:mod:`.starts`: stay, flights to each
    centre and to a grid of spots, circles, tours through the centres, seeded
-   random loops), all costed at once on the coarsest grid (``vmap``); the best ``keep`` are
+   random loops), all costed on the coarsest grid (batched with ``vmap``, or one by one with
+   the descent's compiled gradient where that is cheaper than compiling); the best ``keep`` are
    (whose paths differ) descended ``SCREEN_ITER`` iterations each, and the
    cheapest of them on to convergence.
 2. **Descent**: L-BFGS (SciPy's ``L-BFGS-B``, whose line search only accepts
