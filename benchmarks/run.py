@@ -39,6 +39,7 @@ run still to do) is less, and such a run is reported as trimmed.
 from __future__ import annotations
 
 import argparse
+import importlib
 import inspect
 import json
 import math
@@ -70,12 +71,14 @@ import scipy  # noqa: E402
 import fieldwatch.methods as solvers  # noqa: E402
 
 # every solver module imported before forking, so that every run uses the code of the commit
-# recorded at the start, even if the working tree changes while the benchmark runs
+# recorded at the start, even if the working tree changes while the benchmark runs; but not
+# the JAX ones (gradient, periodic_gradient): JAX adds ≈ 0.3 GB of address space to every
+# child, and under the 4 GB address-space limit ref-a on paper-b then fails to allocate
+# (MemoryError) where it used to reach solve_bvp's mesh cap. A fieldwatch run's child imports
+# them before its clock starts (JAX_MODULES).
 import fieldwatch.methods.auto  # noqa: E402, F401
 import fieldwatch.methods.direct  # noqa: E402, F401
-import fieldwatch.methods.gradient  # noqa: E402, F401  (JAX imported, no backend started)
 import fieldwatch.methods.indirect  # noqa: E402, F401
-import fieldwatch.methods.periodic_gradient  # noqa: E402, F401  (auto's turnpike start)
 from fieldwatch.app.scenario import load_scenario  # noqa: E402
 from fieldwatch.app.solve import solve_scenario  # noqa: E402
 from fieldwatch.methods.baselines import BASELINES, run_baseline  # noqa: E402
@@ -91,6 +94,8 @@ SCENARIOS = {
 PAPER_NODES = {"paper-a": 1000, "paper-b": 5000, "paper-c": 5000}
 DEFAULT_NODES = 1000
 REF_A, REF_B = "ref-a: paper by hand", "ref-b: trapezoid NLP"
+#: imported inside a fieldwatch run's child, before its clock starts (see the imports above)
+JAX_MODULES = ("fieldwatch.methods.gradient", "fieldwatch.methods.periodic_gradient")
 #: fraction of the run's budget passed to fieldwatch as its own time_limit
 FIELDWATCH_LIMIT = 0.75
 #: seconds kept for each run still to do when the deadline trims a budget
@@ -113,7 +118,7 @@ class Budget:
 
 #: budgets by scenario and method where ``--budget`` (120 s) is not right, with the times
 #: they are based on (measured on the 2-core benchmark machine, 2026-12-13 to 2026-12-17).
-#: The plan: paper-a and paper-b ≈ 2 min with repeats, paper-c ≤ 14 min, the grids ≈ 7 min,
+#: The plan: paper-a and paper-b ≈ 2 min with repeats, paper-c ≤ 15 min, the grids ≈ 7 min,
 #: the baselines ≈ 1.5 min; the 25-minute deadline is the guard.
 BUDGETS: dict[str, dict[str, Budget]] = {
     "paper-c": {
@@ -133,9 +138,10 @@ BUDGETS: dict[str, dict[str, Budget]] = {
             time_limit=135,
         ),
         "direct": Budget(
-            180,
-            "verified in 126 s on 2026-12-13, 38 s of it the evaluator's check (Radau then; "
-            "the piecewise integrator now)",
+            240,
+            "verified in 126 s on 2026-12-13 (load ≈ 1.3), 38 s of it the evaluator's check "
+            "(Radau then; the piecewise integrator now); on 2026-12-17 at load ≈ 5 a 135 s "
+            "time limit stopped IPOPT short of convergence (last iterate J = 109075.7647)",
         ),
         "indirect": Budget(
             60,
@@ -233,6 +239,9 @@ def _execute(
     """One timed run inside the child."""
     scenario = load_scenario(scenario_ref)
     pr = scenario.problem
+    if kind == "fieldwatch":
+        for module in JAX_MODULES:  # imports excluded from the time, as for every method
+            importlib.import_module(module)
     start = time.perf_counter()
     if kind == "fieldwatch":
         options = {}
@@ -707,9 +716,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
     parser.add_argument(
         "--methods",
-        nargs="+",
+        nargs="*",
         default=None,
-        help="fieldwatch methods (default: all of fieldwatch.methods.METHODS)",
+        help="fieldwatch methods (default: all of fieldwatch.methods.METHODS; none: the "
+        "references alone)",
     )
     parser.add_argument("--no-references", action="store_true")
     parser.add_argument("--no-baselines", action="store_true")
@@ -765,7 +775,7 @@ def main(argv: list[str] | None = None) -> int:
 
     started = time.perf_counter()
     MACHINE.update(machine())
-    fw_methods = list(args.methods or solvers.METHODS)
+    fw_methods = list(solvers.METHODS if args.methods is None else args.methods)
     notes = []
     missing = [m for m in ("direct", "auto") if m not in solvers.METHODS]
     if missing:
