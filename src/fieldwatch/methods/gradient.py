@@ -62,6 +62,7 @@ from .verify import (
     Progress,
     Stopwatch,
     check_speed_limit,
+    check_team_limits,
     no_progress,
 )
 
@@ -1111,7 +1112,10 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
     if not ev.min_eig_Sigma > 0:
         failures.append("Sigma is not positive definite")
     if problem.m > 1:
-        _check_team(problem, last, speed, verification, failures)
+        check_team_limits(
+            problem, last.t, last.evaluation.p, last.descent.u, speed, verification, failures,
+            rtol=1e-9,
+        )
     else:
         check_speed_limit(problem, speed, verification, failures, rtol=1e-9)
     if problem.stay_in_domain:
@@ -1148,26 +1152,6 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
         },
         wall_time=clock.elapsed,
     )
-
-
-def _check_team(problem: Problem, level: _Level, speed, figures: dict, failures: list) -> None:
-    """A team's speed limits (each robot's) and minimum separation on the returned path."""
-    limits = problem.speed_limits
-    if limits is not None:
-        excess = float(np.max(speed / limits[None, :]) - 1.0)
-        figures["speed_limit_excess"] = excess
-        if excess > 1e-9:
-            j = int(np.argmax(np.max(speed / limits[None, :], axis=0)))
-            failures.append(f"robot {j + 1}'s speed exceeds its u_max = {limits[j]:g}")
-    if problem.min_separation is not None:
-        dmin = least_separation(problem, level.t, level.evaluation.p, level.descent.u)
-        figures["min_separation"] = problem.min_separation
-        figures["least_separation"] = dmin
-        if not dmin >= problem.min_separation * (1.0 - 1e-9):
-            failures.append(
-                f"two robots come {dmin:.6g} apart, closer than min_separation = "
-                f"{problem.min_separation:g}"
-            )
 
 
 def _run(problem: Problem, options: Options) -> Solution:

@@ -78,6 +78,42 @@ def check_speed_limit(
         failures.append(f"speed {speed.max():.6g} exceeds u_max = {problem.u_max:g}")
 
 
+def check_team_limits(
+    problem: Problem,
+    t: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    speed: np.ndarray,
+    figures: dict,
+    failures: list,
+    *,
+    rtol: float,
+) -> None:
+    """A team's constraints on its path, recorded in ``figures`` and ``failures``: each
+    robot's speed limit (``speed`` of shape (N, m); ``speed_limit_excess``, relative) and
+    the minimum separation (``least_separation`` on the path,
+    :func:`~fieldwatch.methods.gradient.least_separation`: 16 points per step), each
+    allowed ``rtol`` relative."""
+    limits = problem.speed_limits
+    if limits is not None:
+        ratio = speed / limits[None, :]
+        figures["speed_limit_excess"] = float(ratio.max() - 1.0)
+        if ratio.max() - 1.0 > rtol:
+            j = int(np.argmax(ratio.max(axis=0)))
+            failures.append(f"robot {j + 1}'s speed exceeds its u_max = {limits[j]:g}")
+    if problem.min_separation is not None:
+        from .gradient import least_separation  # (JAX: only where a separation is asked)
+
+        dmin = least_separation(problem, t, p, u)
+        figures["min_separation"] = problem.min_separation
+        figures["least_separation"] = dmin
+        if not dmin >= problem.min_separation * (1.0 - rtol):
+            failures.append(
+                f"two robots come {dmin:.6g} apart on the path, closer than min_separation = "
+                f"{problem.min_separation:g}"
+            )
+
+
 def verify_trajectory(
     problem: Problem,
     t: np.ndarray,
@@ -153,30 +189,13 @@ def verify_trajectory(
         )
     if not ev.min_eig_Sigma > 0:
         failures.append("Sigma is not positive definite")
-    if team and problem.speed_limits is not None:
-        ratio = speed / problem.speed_limits[None, :]
-        figures["speed_limit_excess"] = float(ratio.max() - 1.0)
-        if ratio.max() - 1.0 > 1e-6:
-            j = int(np.argmax(ratio.max(axis=0)))
-            failures.append(
-                f"robot {j + 1}'s speed exceeds its u_max = {problem.speed_limits[j]:g}"
-            )
-    elif not team:
+    if team:
+        check_team_limits(problem, t, p, u, speed, figures, failures, rtol=1e-6)
+    else:
         check_speed_limit(problem, speed, figures, failures, rtol=1e-6)
     if problem.stay_in_domain:
         inside = problem.domain.contains(ev.p.reshape(-1, 2), tol=1e-6 * problem.domain.size)
         figures["outside_domain_samples"] = int(np.sum(~inside))
         if not np.all(inside):
             failures.append(f"{int(np.sum(~inside))} samples lie outside the domain")
-    if team and problem.min_separation is not None:
-        from .gradient import least_separation  # (JAX: only where a separation is asked)
-
-        dmin = least_separation(problem, t, p, u)
-        figures["min_separation"] = problem.min_separation
-        figures["least_separation"] = dmin
-        if not dmin >= problem.min_separation * (1.0 - 1e-6):
-            failures.append(
-                f"two robots come {dmin:.6g} apart on the path, closer than min_separation = "
-                f"{problem.min_separation:g}"
-            )
     return ev, figures, failures
