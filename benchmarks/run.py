@@ -175,7 +175,7 @@ BUDGETS: dict[str, dict[str, Budget]] = {
         "indirect": Budget(
             90,
             "its first candidate fails in ≈ 37 s, the second verifies by ≈ 55 s; the time limit "
-            "(45 s) stops it after that one",
+            "(45 s) stops it after that one (at load ≈ 5 on 2026-12-17 the first took all 45 s)",
             time_limit=45,
         ),
         REF_A: Budget(30, "out of its 4 GB within 15–52 s in earlier runs"),
@@ -185,10 +185,16 @@ BUDGETS: dict[str, dict[str, Budget]] = {
         "direct": Budget(
             20,
             "capped: building the NLP (n = 25: 325 covariance states) took over 200 s, before "
-            "IPOPT's first iteration",
+            "IPOPT's first iteration; since 2026-12-17 it refuses at once (its memory estimate, "
+            "7.8 GiB, over the 3 GiB allowed)",
             capped=True,
         ),
-        "indirect": Budget(30, "capped: timed out at 55 s in the previous run", capped=True),
+        "indirect": Budget(
+            30,
+            "capped: timed out at 55 s in an earlier run; since 2026-12-17 it refuses at once "
+            "(its memory estimate, 12 GiB, over the 3 GiB allowed)",
+            capped=True,
+        ),
         REF_A: Budget(15, "out of its 4 GB within 5 s"),
         REF_B: Budget(15, "capped: timed out at 105 s in the previous run", capped=True),
     },
