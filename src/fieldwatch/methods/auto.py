@@ -5,7 +5,7 @@
    starts, and the answer must be at or below their J (if one is cheaper, it
    is returned, labelled not verified);
 0'. where the horizon is long (``duration ≥ LONG_HORIZON``) and a loop can be
-   (one robot, running cost, two bases or more, no constraints), the periodic
+   (one robot, running cost, two to ``POLISH_MAX_N`` bases, no constraints), the periodic
    loop of least average cost (:mod:`fieldwatch.methods.periodic_gradient`,
    at least ``TURNPIKE_MIN_LAPS`` laps in the horizon), flown from p0: a
    *turnpike* start. A long horizon's optimum is a short transient into that
@@ -292,6 +292,12 @@ def _turnpike(problem: Problem, budget: Budget, progress: Progress) -> tuple[lis
 
     if problem.duration < LONG_HORIZON:
         return [], None
+    if problem.n > POLISH_MAX_N:  # its loop is polished by Newton on (16): full-space
+        return [], {
+            "success": False,
+            "message": f"no loop sought: n = {problem.n} bases is beyond the periodic "
+            f"method's Newton polish (n ≤ {POLISH_MAX_N})",
+        }
     try:
         check_periodic_problem(problem)
     except InputError as exc:
