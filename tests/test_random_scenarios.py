@@ -104,7 +104,8 @@ def test_bad_seed_refused():
 @pytest.mark.slow
 def test_a_time_limit_that_cuts_the_default_solve_writes_a_trajectory_at_the_baselines(tmp_path):
     """A real cut, no fakes: random-10 (seven bases, a robot reaching 98 units/s) takes the
-    default method about 90 s to verify on two shared cores; 15 s stops it. The trajectory
+    default method about 60 s to its first-order answer on two cores (15 s now ends at
+    another, costlier, first-order stationary point); 9 s stops it. The trajectory
     is still written, with the evaluator's J, at or below every baseline patrol's J (each
     run here as `fieldwatch compare` runs it), and the status says it is not verified."""
     import json
@@ -119,7 +120,7 @@ def test_a_time_limit_that_cuts_the_default_solve_writes_a_trajectory_at_the_bas
     scen = tmp_path / "random-10.toml"
     scen.write_text(scenario_to_toml(random_scenario(10)))
     out = tmp_path / "run"
-    assert main(["solve", str(scen), "--time-limit", "15", "--quiet", "--out", str(out)]) == 1
+    assert main(["solve", str(scen), "--time-limit", "9", "--quiet", "--out", str(out)]) == 1
     summary = json.loads((out / "solution.json").read_text())
     assert summary["success"] is False and summary["method"] == "auto"
     assert "not verified" in summary["message"]
