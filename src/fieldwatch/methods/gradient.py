@@ -767,19 +767,21 @@ def _screen(
     Small work (:func:`_screen_one_by_one`): one start after another with the descent's own
     compiled ``value_and_grad`` (``obj``), which saves compiling a second, batched function
     (0.6–1 s, more than costing the starts takes there). Otherwise in batches (``vmap``) of one
-    compiled size. Screening stops once a quarter of the time limit is used (the first batch
-    or start always runs), so that descents keep most of it. Also returns the seconds one
+    compiled size. Screening stops once it has used a quarter of the time that was left when
+    it began (the first batch or start always runs; the time auto's earlier stages took is
+    not counted against it), so that descents keep most of it. Also returns the seconds one
     start's forward pass took (the slowest batch's, per start).
     """
     if obj is not None and _screen_one_by_one(dc, obj, cands):
         return _screen_sequential(obj, cands, budget)
+    over = _screening_over(budget)
     n, N = dc.problem.n, dc.grid.N
     chunk = min(_screen_chunk(n, N), len(cands))
     U = np.stack([u for _, u in cands])
     out = np.full(len(cands), np.nan)
     per_start = 0.0
     for a in range(0, len(cands), chunk):
-        if a and budget.limit is not None and budget.elapsed > 0.25 * budget.limit:
+        if a and over():
             break
         part = U[a : a + chunk]
         if part.shape[0] < chunk:  # pad to the compiled batch size
@@ -788,6 +790,15 @@ def _screen(
         out[a : a + chunk] = dc.batch_value(part)[: min(chunk, len(cands) - a)]
         per_start = max(per_start, (time.perf_counter() - start) / chunk)
     return out, per_start
+
+
+def _screening_over(budget: Budget):
+    """A test that screening has used a quarter of the time left when it began (never true
+    without a time limit)."""
+    if budget.limit is None:
+        return lambda: False
+    stop = time.perf_counter() + 0.25 * budget.left()
+    return lambda: time.perf_counter() > stop
 
 
 def _screen_one_by_one(dc, obj: _Objective, cands: list[tuple[str, np.ndarray]]) -> bool:
@@ -813,11 +824,12 @@ def _screen_sequential(
 ) -> tuple[np.ndarray, float]:
     """:func:`_screen` start by start with ``obj.value_and_grad`` (its penalty weight 0)."""
     out = np.full(len(cands), np.nan)
+    over = _screening_over(budget)
     weight, obj.weight = obj.weight, 0.0
     seconds = []
     try:
         for a, (_, u) in enumerate(cands):
-            if a and budget.limit is not None and budget.elapsed > 0.25 * budget.limit:
+            if a and over():
                 break
             start = time.perf_counter()
             out[a] = obj.value_and_grad(obj.from_u(u))[0]
@@ -955,6 +967,7 @@ def solve_gradient(
         )
         descents.append((int(i), d))
         _record_descent(records[i], d, dc)
+    cut = len(picked) - len(descents)  # starts the time limit left undescended
     i, best = min(descents, key=lambda item: item[1].J)
     if not best.converged and not (deadline is not None and time.perf_counter() > deadline):
         say(f"gradient: start {best.name!r} on to convergence (J_Δ = {best.J:.10g})")
@@ -1000,7 +1013,10 @@ def solve_gradient(
         if change <= tol:
             refined = True
             break
-    return _solution(problem, levels, records, best.name, refined, tol, clock, deadline)
+    return _solution(
+        problem, levels, records, best.name, refined, tol, clock, deadline,
+        search=(len(picked) - cut, len(picked), int(np.sum(~np.isnan(screened))), len(cands)),
+    )  # fmt: skip
 
 
 def _record_descent(record: dict[str, Any], d: _Descent, dc) -> None:
@@ -1069,7 +1085,9 @@ def _unrecosted(problem: Problem, dc, d: _Descent, records, why: str, clock) -> 
     )
 
 
-def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -> Solution:
+def _solution(
+    problem, levels, records, chosen, refined, tol, clock, deadline, search=None
+) -> Solution:
     last = levels[-1]
     d = last.descent
     ev = last.evaluation
@@ -1124,6 +1142,11 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
             failures.append(
                 f"the path's control points lie up to {d.hull_excess:.3g} outside the domain"
             )
+    cut = False  # the time limit cut the search over starts
+    if search is not None:
+        descended, picked, costed, total = search
+        verification.update(starts=total, starts_costed=costed, starts_descended=descended)
+        cut = descended < picked or costed < total
     out_of_time = deadline is not None and time.perf_counter() > deadline
     if not failures:
         status = Status.VERIFIED
@@ -1131,6 +1154,11 @@ def _solution(problem, levels, records, chosen, refined, tol, clock, deadline) -
             f"first-order verified: ‖∇J_Δ‖ = {verification['gradient_relative']:.1e} of |J| "
             f"on {last.N} steps; J moved {change:.1e} on the last halving of Δt"
         )
+        if cut:
+            message += (
+                f"; the time limit cut the search over starts: {costed} of {total} costed, "
+                f"{descended} descended (another start may lead lower)"
+            )
     else:
         status = Status.TIME_LIMIT if out_of_time else Status.NOT_VERIFIED
         lead = "stopped by the time limit; " if out_of_time else ""
