@@ -833,12 +833,11 @@ def greedy(problem: Problem, *, taus: int = 8, rtol: float | None = None) -> Sol
     log-spaced values from ``(tf − t0)/1000`` to ``tf − t0``. A team: every robot by the
     same rule on the team's rate (:func:`team_greedy_rollout`).
     """
-    if problem.m > 1:
-        return _team_greedy(problem, taus, rtol)
     clock = Stopwatch()
+    team = problem.m > 1
     tau = problem.duration * np.geomspace(1e-3, 1.0, taus)
     N = screen_steps(problem)
-    p, screened = greedy_rollout(problem, tau, N)
+    p, screened = (team_greedy_rollout if team else greedy_rollout)(problem, tau, N)
     k = int(np.argmin(screened))
     stride = int(np.ceil(N / 4000))
     t = problem.t0 + (problem.duration / N) * np.arange(N + 1)
@@ -850,8 +849,18 @@ def greedy(problem: Problem, *, taus: int = 8, rtol: float | None = None) -> Sol
         "screened_costs": screened.tolist(),
         "steps": N,
     }
-    end = p[k, -1]
-    msg = f"greedy feedback, look-ahead tau = {tau[k]:.4g}; ends at ({end[0]:.4g}, {end[1]:.4g})"
+    if team:
+        ends = ", ".join(f"({q[0]:.4g}, {q[1]:.4g})" for q in p[k, -1])
+        msg = (
+            f"greedy feedback of every robot, look-ahead tau = {tau[k]:.4g}; "
+            f"the robots end at {ends}"
+        )
+    else:
+        end = p[k, -1]
+        msg = (
+            f"greedy feedback, look-ahead tau = {tau[k]:.4g}; "
+            f"ends at ({end[0]:.4g}, {end[1]:.4g})"
+        )
     return _finish(problem, "greedy", path, clock, msg, diag, rtol)
 
 
@@ -1219,23 +1228,6 @@ def team_greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.n
         Sigma = step.half(Sigma)
         p[:, k + 1] = pk + h * u
     return p, _total(problem, traces, h, energy)
-
-
-def _team_greedy(problem: Problem, taus: int, rtol: float | None) -> Solution:
-    clock = Stopwatch()
-    tau = problem.duration * np.geomspace(1e-3, 1.0, taus)
-    N = screen_steps(problem)
-    p, screened = team_greedy_rollout(problem, tau, N)
-    k = int(np.argmin(screened))
-    stride = int(np.ceil(N / 4000))
-    t = problem.t0 + (problem.duration / N) * np.arange(N + 1)
-    keep = np.unique(np.append(np.arange(0, N + 1, stride), N))
-    path = path_from_samples(t[keep], p[k, keep])
-    diag = {"tau": float(tau[k]), "tau_grid": tau.tolist(), "screened_costs": screened.tolist(),
-            "steps": N}  # fmt: skip
-    ends = ", ".join(f"({q[0]:.4g}, {q[1]:.4g})" for q in p[k, -1])
-    msg = f"greedy feedback of every robot, look-ahead tau = {tau[k]:.4g}; the robots end at {ends}"
-    return _finish(problem, "greedy", path, clock, msg, diag, rtol)
 
 
 #: the baselines by name, in the order reports list them
