@@ -192,8 +192,6 @@ def compare_loops(
     patrol (polygon and speed, or spot), which is then flown forever; a baseline
     without a closed loop (greedy) is a row with that message.
     """
-    from ..methods.periodic import closed_loop_rate
-    from ..methods.periodic_gradient import steady_covariance
     from .solve import solve_scenario
 
     progress = progress or (lambda message: None)
@@ -225,7 +223,7 @@ def compare_loops(
                 message = sol.message
             else:
                 sol = run_baseline(pr, m)
-                rate, message = _patrol_rate(pr, sol, closed_loop_rate, steady_covariance)
+                rate, message = _patrol_rate(pr, sol)
         except Exception as exc:  # a failure is a row, never the end of the comparison
             message = f"{type(exc).__name__}: {exc}"
         seconds = time.perf_counter() - start
@@ -243,11 +241,13 @@ def compare_loops(
     return with_relative(rows)
 
 
-def _patrol_rate(problem, sol: Solution, closed_loop_rate, steady_covariance):
+def _patrol_rate(problem, sol: Solution):
     """(rate dict or None, message) of a baseline's patrol flown forever."""
     import numpy as np
 
     from ..methods.baselines import Loop, loop_path
+    from ..methods.periodic import closed_loop_rate
+    from ..methods.periodic_gradient import parking_rate
 
     d = sol.diagnostics or {}
     speed = float(d.get("speed", 0.0) or 0.0)
@@ -265,11 +265,7 @@ def _patrol_rate(problem, sol: Solution, closed_loop_rate, steady_covariance):
         )
     if d.get("vertices") is not None or sol.method in ("stay", "best-spot"):
         where = np.asarray(sol.p[-1], dtype=float)
-        C = problem.C(where)
-        Sigma = steady_covariance(
-            np.asarray(problem.A), np.asarray(problem.Q), np.outer(C, C) / problem.R
-        )
-        rho = float(np.trace(np.asarray(problem.M) @ Sigma))
+        rho = parking_rate(problem, where)
         rate = {"average_cost": rho, "control_rate": 0.0, "estimation_rate": rho}
         return rate, f"parked at ({where[0]:.6g}, {where[1]:.6g}) forever"
     return None, f"{sol.method} is not a closed loop (no rate per unit time)"

@@ -603,6 +603,14 @@ def steady_covariance(A: np.ndarray, Q: np.ndarray, S: np.ndarray) -> np.ndarray
     return 0.5 * (Sigma + Sigma.T)
 
 
+def parking_rate(problem: Problem, p: np.ndarray) -> float:
+    """``tr(M Σ∞(p))``: the cost per unit time of a robot held at ``p`` forever
+    (:func:`steady_covariance` with ``S = C(p)ᵀR⁻¹C(p)``; no control cost)."""
+    C = problem.C(np.asarray(p, dtype=float))
+    A, Q, M = (np.asarray(x, dtype=float) for x in (problem.A, problem.Q, problem.M))
+    return float(np.trace(M @ steady_covariance(A, Q, np.outer(C, C) / problem.R)))
+
+
 def parked_average_cost(problem: Problem) -> tuple[float, np.ndarray]:
     """The least average cost of parking, and where: ``min_p tr(M Σ∞(p))``.
 
@@ -615,12 +623,10 @@ def parked_average_cost(problem: Problem) -> tuple[float, np.ndarray]:
     """
     from scipy.optimize import minimize
 
-    A, Q, M = (np.asarray(x, dtype=float) for x in (problem.A, problem.Q, problem.M))
     lo, hi = problem.domain.bounds[:, 0], problem.domain.bounds[:, 1]
 
     def rate(p):
-        C = problem.C(np.clip(p, lo, hi))
-        return float(np.trace(M @ steady_covariance(A, Q, np.outer(C, C) / problem.R)))
+        return parking_rate(problem, np.clip(p, lo, hi))
 
     # screen the centres, their centroid and a 6 x 6 grid; refine the best
     centres = problem.basis.centres
