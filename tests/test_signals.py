@@ -300,7 +300,7 @@ MOMENTS = [
     (signal.SIGINT, "direct", "direct line-0: iter", 0.0),
     (signal.SIGTERM, "direct", "verifying", 0.0),  # the evaluator
     (signal.SIGTERM, "direct", "direct: start line-0", 0.0),  # its NLP (done ~0.1 s later)
-    (signal.SIGINT, "auto", "polishing", 0.1),  # solve_bvp
+    (signal.SIGINT, "auto", "polishing", 0.0),  # solve_bvp (done ~0.1 s later on paper-a)
     (signal.SIGTERM, "direct", "line-0: verifying", 0.15),  # verifying, choosing, saving
     (signal.SIGINT, "direct", "line-0: verifying", 0.25),
 ]
