@@ -199,4 +199,4 @@ def test_a_long_horizon_gets_a_turnpike_start_and_no_polish(monkeypatch, paper_b
     from fieldwatch.budget import Budget
     from fieldwatch.methods.auto import _turnpike
 
-    assert _turnpike(paper_b.problem, Budget.of(None), lambda line: None) == ([], None)
+    assert _turnpike(paper_b.problem, Budget.of(None), lambda line: None) == ([], None, None)

@@ -9,8 +9,13 @@
    loop of least average cost (:mod:`fieldwatch.methods.periodic_gradient`,
    at least ``TURNPIKE_MIN_LAPS`` laps in the horizon), flown from p0: a
    *turnpike* start. A long horizon's optimum is a short transient into that
-   loop, the loop repeated, and a final leg; the gradient method finds the two
-   legs from it;
+   loop, the loop repeated, and a final leg. That structure is used first
+   (:mod:`fieldwatch.methods.turnpike`): the problem on a horizon k laps shorter
+   (the gradient method from the loop, then multiple shooting of (16)), the laps
+   inserted back, and one shooting Newton over the whole horizon: a PMP-verified
+   answer whose work grows linearly with the horizon (paper-c: 25 s, 0.4 GB). Where
+   that fails, the loop flown from p0 becomes one more start of stage 1, whose
+   descent finds the two legs;
 1. :func:`~fieldwatch.methods.gradient.solve_gradient`: L-BFGS on the
    controls with the exact adjoint gradient, from the plain starts, on grids
    refined until the evaluator's J settles. Its cost per step grows like n²
@@ -110,7 +115,11 @@ def solve_auto(
     if problem.m > 1:
         return _team(problem, budget, progress, gradient_options, clock, tol, max_nodes)
     baselines = _baselines(problem, budget, progress)
-    turnpike, turnpike_record = _turnpike(problem, budget, progress)
+    turnpike, turnpike_record, loop = _turnpike(problem, budget, progress)
+    if loop is not None:
+        shot = _turnpike_polish(problem, loop, budget, progress, turnpike_record, clock)
+        if shot is not None:
+            return shot
     progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
     options = dict(gradient_options or {})
     options.setdefault("time_limit", budget)
@@ -279,29 +288,31 @@ def _polish_stage(
     return finish(first, f"gradient ({tag}polish rejected)", f"{first.message}; {why}")
 
 
-def _turnpike(problem: Problem, budget: Budget, progress: Progress) -> tuple[list, dict | None]:
+def _turnpike(
+    problem: Problem, budget: Budget, progress: Progress
+) -> tuple[list, dict | None, Solution | None]:
     """A long horizon's turnpike start: the loop of least average cost, flown from p0.
 
-    Returns the start (``[(name, Trajectory)]``, empty when there is none) and a
+    Returns the start (``[(name, Trajectory)]``, empty when there is none), a
     record of the periodic stage (None where the horizon is short): its status,
-    period T, average cost ρ, seconds and message.
+    period T, average cost ρ, seconds and message, and the verified loop (or None).
     """
     from ..errors import InputError
     from .periodic import tiled_loop
     from .periodic_gradient import check_periodic_problem, solve_periodic_gradient
 
     if problem.duration < LONG_HORIZON:
-        return [], None
+        return [], None, None
     if problem.n > POLISH_MAX_N:  # its loop is polished by Newton on (16): full-space
         return [], {
             "success": False,
             "message": f"no loop sought: n = {problem.n} bases is beyond the periodic "
             f"method's Newton polish (n ≤ {POLISH_MAX_N})",
-        }
+        }, None
     try:
         check_periodic_problem(problem)
     except InputError as exc:
-        return [], {"success": False, "message": f"no loop sought: {exc}"}
+        return [], {"success": False, "message": f"no loop sought: {exc}"}, None
     share = None if budget.limit is None else TURNPIKE_TIME_SHARE * budget.left()
     progress("auto: a long horizon: the periodic loop of least average cost (turnpike start)")
     clock = Stopwatch()
@@ -321,10 +332,53 @@ def _turnpike(problem: Problem, budget: Budget, progress: Progress) -> tuple[lis
     }
     if not loop.success:
         progress(f"auto: no verified loop ({loop.message}); no turnpike start")
-        return [], record
+        return [], record, None
     T = float(record["period"])
     path = tiled_loop(loop.t, loop.p, loop.u, problem.t0, problem.tf, start=problem.p0)
-    return [(f"turnpike (loop T = {T:.4g} s, ρ = {record['average_cost']:.8g})", path)], record
+    name = f"turnpike (loop T = {T:.4g} s, ρ = {record['average_cost']:.8g})"
+    return [(name, path)], record, loop
+
+
+def _turnpike_polish(
+    problem: Problem, loop: Solution, budget: Budget, progress: Progress, record: dict, clock
+) -> Solution | None:
+    """Stage 0'': the long horizon solved through its turnpike
+    (:func:`~fieldwatch.methods.turnpike.solve_turnpike`: a short problem, the loop's laps
+    inserted, multiple shooting of (16)), PMP-verified; None (and the reason in
+    ``record["shooting"]``) when it fails, and the gradient method runs instead."""
+    from .turnpike import solve_turnpike
+
+    progress("auto: the turnpike: a short problem, the loop's laps inserted, multiple shooting")
+    sol = solve_turnpike(problem, loop, budget=budget, progress=progress)
+    record["shooting"] = {
+        "success": bool(sol.success),
+        "message": sol.message,
+        "cost": sol.cost,
+        "wall_time": sol.wall_time,
+        **sol.diagnostics.get("turnpike", {}),
+    }
+    if not sol.success:
+        progress(f"auto: {sol.message}; the gradient method over the whole horizon instead")
+        return None
+    diagnostics = {
+        "path": "periodic loop -> turnpike -> multiple shooting",
+        "turnpike": record,
+        "gradient": None,
+        "polish": _stage_record(sol),
+        "baselines": {},
+        "candidates": [],
+    }
+    return dataclasses.replace(
+        sol,
+        method="auto",
+        message=(
+            f"{sol.message}; through the turnpike of the loop T = {record['period']:.6g} s, "
+            f"ρ = {record['average_cost']:.10g} (the least average cost found); other "
+            "structures were not searched (method='gradient' searches from many starts)"
+        ),
+        diagnostics=diagnostics,
+        wall_time=clock.elapsed,
+    )
 
 
 def _baselines(problem: Problem, budget: Budget, progress: Progress) -> list[Solution]:
