@@ -348,6 +348,14 @@ def _turnpike_polish(
     ``record["shooting"]``) when it fails, and the gradient method runs instead."""
     from .turnpike import solve_turnpike
 
+    parked = (loop.verification or {}).get("parked_average_cost")
+    if parked is not None and parked < record["average_cost"] * (1 - COST_RTOL):
+        record["shooting"] = {
+            "success": False,
+            "message": "not tried: parking costs less per unit time than the loop, so the "
+            "long horizon's turnpike is a parked robot, not the loop",
+        }
+        return None
     progress("auto: the turnpike: a short problem, the loop's laps inserted, multiple shooting")
     sol = solve_turnpike(problem, loop, budget=budget, progress=progress)
     record["shooting"] = {

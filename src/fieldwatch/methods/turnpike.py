@@ -62,6 +62,9 @@ SHORT_LAPS = 9
 FIT_STEP = 0.006
 #: the fit stops when ``|tf_s + k·T_s − tf|`` is below this fraction of T
 FIT_TOL = 1e-7
+#: the short optimum's own lap must return this close to its start (largest scaled
+#: component): the laps inserted are that lap, so this is their defect
+LAP_RETURN_TOL = 1e-4
 #: secant steps at most
 FIT_ITERATIONS = 25
 #: the short problem's gradient solve ends on one grid of this step (s), descended to its
@@ -222,6 +225,11 @@ def _fit(problem, shot, sh, k, T, budget, say, record):
     """Step 2: the secant method on ``g(tf_s) = tf_s + k·T_s(tf_s) − tf``."""
     t0 = problem.t0
     Ts, gap, ic = _period(sh, shot.Y, T)
+    if not gap <= LAP_RETURN_TOL:
+        raise TurnpikeError(
+            f"the short problem's optimum does not settle on a loop: a lap after mid-horizon "
+            f"it comes back no closer than {gap:.1e} (scaled) to where it was"
+        )
     h = sh.problem.tf
     hist = [(h, h + k * Ts - problem.tf)]
     slope = 1.0 + k * T / (h - t0)  # T_s grows by about 1/(laps of the short horizon)
