@@ -117,7 +117,8 @@ def solve_auto(
     baselines = _baselines(problem, budget, progress)
     turnpike, turnpike_record, loop = _turnpike(problem, budget, progress)
     if loop is not None:
-        shot = _turnpike_polish(problem, loop, budget, progress, turnpike_record, clock)
+        seed = int((gradient_options or {}).get("seed") or 0)
+        shot = _turnpike_polish(problem, loop, budget, progress, turnpike_record, clock, seed)
         if shot is not None:
             return shot
     progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
@@ -340,7 +341,13 @@ def _turnpike(
 
 
 def _turnpike_polish(
-    problem: Problem, loop: Solution, budget: Budget, progress: Progress, record: dict, clock
+    problem: Problem,
+    loop: Solution,
+    budget: Budget,
+    progress: Progress,
+    record: dict,
+    clock,
+    seed: int = 0,
 ) -> Solution | None:
     """Stage 0'': the long horizon solved through its turnpike
     (:func:`~fieldwatch.methods.turnpike.solve_turnpike`: a short problem, the loop's laps
@@ -357,7 +364,7 @@ def _turnpike_polish(
         }
         return None
     progress("auto: the turnpike: a short problem, the loop's laps inserted, multiple shooting")
-    sol = solve_turnpike(problem, loop, budget=budget, progress=progress)
+    sol = solve_turnpike(problem, loop, budget=budget, progress=progress, seed=seed)
     record["shooting"] = {
         "success": bool(sol.success),
         "message": sol.message,

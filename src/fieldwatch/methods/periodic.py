@@ -104,22 +104,27 @@ def tiled_loop(
     t0: float,
     tf: float,
     start: np.ndarray | None = None,
+    phase: float | None = None,
 ) -> Trajectory:
     """One lap (samples ``t`` from 0 to T, ``p``, ``u``) repeated over [t0, tf].
 
     With ``start``, the path begins there with a smooth approach (a smootherstep
     of one unit of time, or a quarter of the horizon if shorter) to the lap's
-    point nearest to it: the transient leg of a turnpike start. The last leg is
+    point nearest to it (or, with ``phase``, to its point at that fraction of the
+    lap): the transient leg of a turnpike start. The last leg is
     the loop's own (it does not come to rest at tf; a solver started from it
     finds the final leg).
     """
     t = np.asarray(t, dtype=float)
     curve = CubicHermiteSpline(t, p, u, axis=0)
     T = float(t[-1] - t[0])
-    k = 0 if start is None else int(np.argmin(np.linalg.norm(p - start, axis=1)))
-    phase0 = t[k] - t[0]
+    if phase is not None:
+        phase0 = (float(phase) % 1.0) * T
+    else:
+        k = 0 if start is None else int(np.argmin(np.linalg.norm(p - start, axis=1)))
+        phase0 = t[k] - t[0]
     lead = 0.0 if start is None else min(1.0, 0.25 * (tf - t0))
-    target = p[k]
+    target = curve(t[0] + phase0)
 
     def position(s):
         s = np.asarray(s, dtype=float)

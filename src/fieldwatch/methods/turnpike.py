@@ -73,6 +73,13 @@ FIT_ITERATIONS = 25
 #: it, where Newton crawls; on paper-c Newton converges in 5 iterations from Δt = 0.005
 #: and did not from the refined answer (J within 1e-9) in 30
 SHORT_DT = 0.005
+#: a seed's join phase on the loop: seed · GOLDEN mod 1
+GOLDEN = 0.6180339887498949
+#: where Newton does not converge from the gradient answer on Δt = SHORT_DT, the gradient
+#: method goes on from it on a grid this many times finer (paper-c, seed 1's join phase:
+#: Newton crawls at 3.5e-3 from 5 ms and converges in 15 iterations from 2.5 ms; a grid
+#: 4 times finer helped in none of the cases tried, at 10 s more)
+SHORT_REFINEMENTS = (1, 2)
 #: the short problem's costate sweep: samples per second
 SWEEP_RATE = 200
 
@@ -87,6 +94,7 @@ def solve_turnpike(
     *,
     budget: Budget | None = None,
     progress: Progress | None = None,
+    seed: int = 0,
 ) -> Solution:
     """The long horizon's optimum through its turnpike (module docstring), PMP-verified.
 
@@ -99,6 +107,11 @@ def solve_turnpike(
         (:func:`~fieldwatch.methods.periodic_gradient.solve_periodic_gradient`).
     budget : Budget, optional
     progress : callable, optional
+    seed : int
+        Where the short problem's start joins the loop: 0, at the loop's point nearest
+        p0; any other seed, at the fraction ``seed·φ mod 1`` of the lap (φ the golden
+        ratio's fractional part: seeds spread over the lap). Different joins can lead
+        to different transients, i.e. different local optima (a global search's starts).
 
     Returns
     -------
@@ -113,7 +126,7 @@ def solve_turnpike(
     clock = Stopwatch()
     record: dict[str, Any] = {}
     try:
-        shot, sh = _solve(problem, loop, budget, say, record)
+        shot, sh = _solve(problem, loop, budget, say, record, seed)
     except (TurnpikeError, OutOfTimeError, ValueError, np.linalg.LinAlgError) as exc:
         timed_out = isinstance(exc, OutOfTimeError)
         status = Status.TIME_LIMIT if timed_out else Status.NOT_CONVERGED
@@ -124,7 +137,7 @@ def solve_turnpike(
     return verify_shot(problem, sh, shot.Y, budget=budget, record=record, clock=clock)
 
 
-def _solve(problem: Problem, loop: Solution, budget: Budget, say: Progress, record: dict):
+def _solve(problem: Problem, loop: Solution, budget: Budget, say: Progress, record: dict, seed=0):
     T = float(loop.t[-1] - loop.t[0])
     k = int(np.floor((problem.duration - SHORT_LAPS * T) / T))
     if k < 1:
@@ -137,7 +150,9 @@ def _solve(problem: Problem, loop: Solution, budget: Budget, say: Progress, reco
     clock = Stopwatch()
     from .gradient import solve_gradient
 
-    start = tiled_loop(loop.t, loop.p, loop.u, short.t0, short.tf, start=short.p0)
+    phase = None if not seed else (seed * GOLDEN) % 1.0
+    record.update(seed=seed, join_phase=phase)
+    start = tiled_loop(loop.t, loop.p, loop.u, short.t0, short.tf, start=short.p0, phase=phase)
     steps = int(np.ceil(short.duration / SHORT_DT))  # one fine grid: see SHORT_DT
     coarse = solve_gradient(
         short, starts=[("turnpike", start)], steps=max(steps // 8, 50), max_levels=1,
@@ -146,20 +161,34 @@ def _solve(problem: Problem, loop: Solution, budget: Budget, say: Progress, reco
     if not coarse.cost == coarse.cost:
         raise TurnpikeError(f"the short problem's gradient solve gave no answer ({coarse.message})")
     budget.check("the turnpike's short problem")
-    g = solve_gradient(
-        short, starts=[("coarse grid", path_from_samples(coarse.t, coarse.p, coarse.u))],
-        steps=steps, max_levels=1, time_limit=budget,
-    )  # fmt: skip
-    if not g.cost == g.cost:
-        raise TurnpikeError(f"the short problem's gradient solve gave no answer ({g.message})")
-    record.update(short_gradient_cost=g.cost, short_gradient_seconds=clock.elapsed)
-    budget.check("the turnpike's short problem")
-    shot, sh = _shoot_from_path(short, path_from_samples(g.t, g.p, g.u), budget, say)
-    record.update(short_newton_iterations=shot.iterations, short_seconds=clock.elapsed)
+    g = coarse
+    tries = []
+    for factor in SHORT_REFINEMENTS:  # Newton from finer and finer gradient answers
+        budget.check("the turnpike's short problem")
+        g = solve_gradient(
+            short, starts=[("the coarser grid's answer", path_from_samples(g.t, g.p, g.u))],
+            steps=steps * factor, max_levels=1, time_limit=budget,
+        )  # fmt: skip
+        if not g.cost == g.cost:
+            raise TurnpikeError(f"the short problem's gradient solve gave no answer ({g.message})")
+        budget.check("the turnpike's short problem")
+        shot, sh = _shoot_from_path(short, path_from_samples(g.t, g.p, g.u), budget, say)
+        tries.append(
+            {"steps": steps * factor, "gradient_cost": g.cost, "newton_iterations": shot.iterations,
+             "residual": shot.residual, "converged": shot.converged}
+        )  # fmt: skip
+        if shot.converged:
+            break
+        say(
+            f"turnpike: shooting did not converge from the gradient answer on {steps * factor} "
+            f"steps (residual {shot.residual:.1e}); refining"
+        )
+    record.update(short_tries=tries, short_gradient_cost=g.cost, short_seconds=clock.elapsed)
     if not shot.converged:
         raise TurnpikeError(
-            f"shooting did not converge on the short problem from the gradient answer "
-            f"(residual {shot.residual:.2e} after {shot.iterations} iterations)"
+            "shooting did not converge on the short problem from the gradient answers on "
+            + ", ".join(f"{t['steps']}" for t in tries)
+            + f" steps (last residual {shot.residual:.2e})"
         )
     # 2. the fit tf_s + k·T_s = tf
     clock = Stopwatch()
@@ -198,7 +227,7 @@ def _shoot_from_path(problem: Problem, path, budget: Budget, say: Progress):
     tau = place_nodes(fine, spectral_radius(nc, y))
     Y = CubicSpline(fine, y, axis=0)(tau)
     sh = Shooting(problem, tau, state_scale(y))
-    shot = sh.newton(Y, max_iterations=30, deadline=budget.deadline)
+    shot = sh.newton(Y, max_iterations=20, deadline=budget.deadline)
     return shot, sh
 
 
