@@ -64,6 +64,29 @@ def test_shooting_lands_on_the_indirect_optimum(paper_b, indirect_b):
     assert sol.cost == pytest.approx(indirect_b.cost, rel=1e-6)  # solve_bvp's tolerance
 
 
+def test_the_free_horizon_newton_lands_on_a_solution_of_its_horizon(paper_b, indirect_b):
+    """With the horizon free, Newton from a perturbed start ends on the curve of solutions:
+    at the horizon it reports, the fixed-horizon equations hold (no iteration needed) and
+    the answer verifies as a PMP one of that problem; the horizon moved little."""
+    from scipy.interpolate import CubicSpline
+
+    pr = paper_b.problem
+    nc = NecessaryConditions(pr)
+    y = _states(pr, indirect_b)
+    tau = place_nodes(indirect_b.t, shooting.spectral_radius(nc, y))
+    Y = CubicSpline(indirect_b.t, y, axis=0)(tau)
+    Y[:, nc.layout.lam] *= 1.05  # costates 5 % off
+    sh = Shooting(pr, tau, shooting.state_scale(y))
+    shot, moved = sh.newton_free_horizon(Y)
+    assert shot.converged, shot.history
+    assert moved.problem.duration == pytest.approx(pr.duration, rel=0.05)
+    again = moved.newton(shot.Y)
+    assert again.converged and again.iterations == 0
+    budget = Budget.of(None)
+    sol = verify_shot(moved.problem, moved, shot.Y, budget=budget, record={}, clock=Stopwatch())
+    assert sol.success, sol.message
+
+
 def test_swept_states_are_the_indirect_sweep(paper_b, indirect_b):
     """The vectorised affine sweep (exponentials per step) against LSODA's sweep along the
     same path: the same Σ, p, Λ, λ to the sweep's second order on a 5 ms grid."""

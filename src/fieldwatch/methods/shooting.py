@@ -262,6 +262,83 @@ class Shooting:
             Y = Y + step * dY
         raise AssertionError("unreachable")
 
+    def stretched(self, duration: float) -> Shooting:
+        """The same equations on the horizon ``[t0, t0 + duration]``, nodes stretched in
+        proportion (node values keep their meaning as states at the stretched times)."""
+        t0 = self.problem.t0
+        tau = t0 + (self.tau - t0) * duration / (self.tau[-1] - t0)
+        return Shooting(self.problem.replace(tf=t0 + duration), tau, self.scale)
+
+    def newton_free_horizon(
+        self,
+        Y: np.ndarray,
+        *,
+        max_iterations: int = 25,
+        tol: float = NEWTON_TOL,
+        deadline: float | None = None,
+        progress=None,
+    ) -> tuple[Shot, Shooting]:
+        """Newton with the horizon as one more unknown: the step of least (scaled) norm.
+
+        With the horizon free the equations have a curve of solutions (one per horizon),
+        and each step goes to the nearest point of the linearised curve (the Moore–Penrose
+        step of ``[J, ∂r/∂H]``: two solves with one LU, ``∂r/∂H`` by a difference). Where the
+        fixed-horizon Jacobian is nearly singular along a long curved valley — a turnpike's
+        loop phase: the cost is flat along it, and so nearly are the equations — the
+        fixed-horizon Newton crawls; this one slides to the curve (paper-c over 100 s:
+        residual 4e-3 → 1e-12 in 12 iterations where the fixed one stayed at 4e-3 for 20).
+        Returns the last iterate and the equations at its horizon.
+        """
+        import time
+
+        Y = np.array(Y, dtype=float)
+        t0 = self.problem.t0
+        H = float(self.tau[-1] - t0)
+        sh = self
+        history = []
+        weight = np.tile(1.0 / self.scale, Y.shape[0])  # the metric: scaled states, H in s
+        for it in range(max_iterations + 1):
+            with np.errstate(all="ignore"):
+                r, Jm = sh.residual(Y, jacobian=it < max_iterations)
+            norm = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else np.inf
+            history.append(norm)
+            if norm <= tol or it == max_iterations or not np.isfinite(norm):
+                return Shot(sh.tau, Y, norm <= tol, it, norm, history), sh
+            if deadline is not None and time.perf_counter() > deadline:
+                raise OutOfTimeError("multiple shooting stopped by the time limit")
+            eps = 1e-6 * H
+            with np.errstate(all="ignore"):
+                r_eps, _ = sh.stretched(H + eps).residual(Y, jacobian=False)
+            try:
+                lu = spla.splu(Jm.tocsc())
+            except RuntimeError:  # singular: no step
+                return Shot(sh.tau, Y, False, it, norm, history), sh
+            fixed = -lu.solve(r)  # the step with H held
+            per_H = -lu.solve((r_eps - r) / eps)  # dY per unit of dH on the linearised curve
+            a, b = weight * per_H, weight * fixed
+            dH = -float(a @ b) / (float(a @ a) + 1.0)
+            dY = (fixed + per_H * dH).reshape(Y.shape)
+            if not (np.all(np.isfinite(dY)) and np.isfinite(dH)):
+                return Shot(sh.tau, Y, False, it, norm, history), sh
+            step = 1.0
+            while step >= 1e-4:  # backtracking on the largest scaled residual
+                trial = sh.stretched(H + step * dH)
+                with np.errstate(all="ignore"):
+                    rn, _ = trial.residual(Y + step * dY, jacobian=False)
+                new = float(np.max(np.abs(rn))) if np.all(np.isfinite(rn)) else np.inf
+                if new < (1.0 - 0.1 * step) * norm:
+                    break
+                step /= 2
+            else:
+                return Shot(sh.tau, Y, False, it, norm, history), sh
+            if progress is not None:
+                progress(
+                    f"    shooting (horizon free): residual {norm:.2e} -> {new:.2e} "
+                    f"(step {step:g}, horizon {H + step * dH:.6g} s)"
+                )
+            Y, H, sh = Y + step * dY, H + step * dH, trial
+        raise AssertionError("unreachable")
+
     def samples(self, Y: np.ndarray, *, steps: int = STEPS):
         """Every step's state along the converged path: ``t`` (M,), ``y`` (M, d), and each
         segment's running cost (S,)."""

@@ -227,7 +227,13 @@ def _shoot_from_path(problem: Problem, path, budget: Budget, say: Progress):
     tau = place_nodes(fine, spectral_radius(nc, y))
     Y = CubicSpline(fine, y, axis=0)(tau)
     sh = Shooting(problem, tau, state_scale(y))
-    shot = sh.newton(Y, max_iterations=20, deadline=budget.deadline)
+    shot = sh.newton(Y, max_iterations=12, deadline=budget.deadline)
+    if not shot.converged:  # a crawl along the loop's phase: let the horizon slide
+        say(
+            f"turnpike: shooting on the short problem stalls at {shot.residual:.1e}; "
+            "again with its horizon free"
+        )
+        shot, sh = sh.newton_free_horizon(Y, deadline=budget.deadline)
     return shot, sh
 
 
@@ -277,7 +283,11 @@ def _fit(problem, shot, sh, k, T, budget, say, record):
             trial = Shooting(problem.replace(tf=x), tau, sh.scale)
             new = trial.newton(shot.Y, max_iterations=8, deadline=budget.deadline)
             if new.converged:
-                break
+                Ts_new, gap_new, ic_new = _period(trial, new.Y, T)
+                g_new = x + k * Ts_new - problem.tf
+                # a step that jumped to another branch (its own lap another) is refused
+                if gap_new <= LAP_RETURN_TOL and abs(g_new) <= 1.5 * abs(g1):
+                    break
             dx /= 2
             if abs(dx) < 1e-6 * T:
                 raise TurnpikeError(
@@ -285,11 +295,17 @@ def _fit(problem, shot, sh, k, T, budget, say, record):
                     f"(|tf_s + k·T_s − tf| = {abs(g1):.2e} s)"
                 )
         shot, sh = new, trial
-        Ts, gap, ic = _period(sh, shot.Y, T)
-        hist.append((x, x + k * Ts - problem.tf))
+        Ts, gap, ic = Ts_new, gap_new, ic_new
+        hist.append((x, g_new))
     else:
-        raise TurnpikeError(f"the fit did not converge in {FIT_ITERATIONS} steps")
-    record.update(fit_steps=len(hist) - 1, fit_residual=abs(hist[-1][1]), lap_return_gap=gap)
+        record.update(fit_history=hist)
+        raise TurnpikeError(
+            f"the fit did not converge in {FIT_ITERATIONS} steps (short horizon "
+            f"{hist[-1][0] - t0:.6g} s, |tf_s + k·T_s − tf| = {abs(hist[-1][1]):.2e} s)"
+        )
+    record.update(
+        fit_steps=len(hist) - 1, fit_residual=abs(hist[-1][1]), lap_return_gap=gap, fit_history=hist
+    )
     say(
         f"turnpike: short horizon fitted to {sh.problem.duration:.8g} s "
         f"(T_s = {Ts:.8g} s, {len(hist) - 1} steps)"
