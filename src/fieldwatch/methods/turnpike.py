@@ -37,7 +37,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize_scalar
 
-from ..budget import Budget, OutOfTimeError
+from ..budget import Budget, OutOfTimeError, TooLargeError, check_memory
 from ..model.pmp import NecessaryConditions
 from ..model.problem import Problem
 from ..model.trajectory import path_from_samples
@@ -127,7 +127,7 @@ def solve_turnpike(
     record: dict[str, Any] = {}
     try:
         shot, sh = _solve(problem, loop, budget, say, record, seed)
-    except (TurnpikeError, OutOfTimeError, ValueError, np.linalg.LinAlgError) as exc:
+    except (TurnpikeError, OutOfTimeError, TooLargeError, ValueError, np.linalg.LinAlgError) as exc:
         timed_out = isinstance(exc, OutOfTimeError)
         status = Status.TIME_LIMIT if timed_out else Status.NOT_CONVERGED
         return Solution.nothing(
@@ -198,6 +198,12 @@ def _solve(problem: Problem, loop: Solution, budget: Budget, say: Progress, reco
     clock = Stopwatch()
     tau, Y = _insert(problem, sh, shot.Y, tc, Ts, k)
     scale = np.maximum(sh.scale, state_scale(Y))
+    d = scale.size
+    check_memory(  # the stages' derivatives dominate: (12 + 4)·S·d² doubles
+        16.0 * (tau.size - 1) * d * d * 8.0,
+        f"multiple shooting on {tau.size - 1:,} segments of {d} unknowns",
+        "use a shorter horizon",
+    )
     long = Shooting(problem, tau, scale)
     say(
         f"turnpike: {k} laps of T_s = {Ts:.6g} s inserted; shooting on the whole horizon "
