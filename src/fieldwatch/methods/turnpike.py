@@ -65,6 +65,9 @@ FIT_TOL = 1e-7
 #: the short optimum's own lap must return this close to its start (largest scaled
 #: component): the laps inserted are that lap, so this is their defect
 LAP_RETURN_TOL = 1e-4
+#: a fit step whose |g| grows by more than this (fraction of T) past 1.5 times the last
+#: jumped to another branch and is refused; a fit stalled within it is close enough
+FIT_JUMP = 1e-4
 #: secant steps at most
 FIT_ITERATIONS = 25
 #: the short problem's gradient solve ends on one grid of this step (s), descended to its
@@ -282,6 +285,7 @@ def _fit(problem, shot, sh, k, T, budget, say, record):
             slope = (g1 - hist[-2][1]) / (x1 - hist[-2][0])
         cap = FIT_STEP * (x1 - t0)
         dx = float(np.clip(-g1 / slope, -cap, cap))
+        accepted = False
         while True:
             budget.check("the turnpike's fit")
             x = x1 + dx
@@ -292,14 +296,19 @@ def _fit(problem, shot, sh, k, T, budget, say, record):
                 Ts_new, gap_new, ic_new = _period(trial, new.Y, T)
                 g_new = x + k * Ts_new - problem.tf
                 # a step that jumped to another branch (its own lap another) is refused
-                if gap_new <= LAP_RETURN_TOL and abs(g_new) <= 1.5 * abs(g1):
+                if gap_new <= LAP_RETURN_TOL and abs(g_new) <= 1.5 * abs(g1) + FIT_JUMP * T:
+                    accepted = True
                     break
             dx /= 2
+            if abs(dx) < 1e-6 * T and abs(g1) <= FIT_JUMP * T:  # close enough: the long
+                break  # Newton takes up the rest (a stretch of FIT_JUMP·T over k laps)
             if abs(dx) < 1e-6 * T:
                 raise TurnpikeError(
                     f"the fit of the short horizon stalled at {x1 - t0:.6g} s "
                     f"(|tf_s + k·T_s − tf| = {abs(g1):.2e} s)"
                 )
+        if not accepted:  # stalled close to the root: keep the last accepted solution
+            break
         shot, sh = new, trial
         Ts, gap, ic = Ts_new, gap_new, ic_new
         hist.append((x, g_new))
