@@ -58,6 +58,8 @@ POLISH_MAX_DURATION = 60.0
 LONG_HORIZON = 60.0
 #: ... when the loop fits this many times in the horizon at least
 TURNPIKE_MIN_LAPS = 8
+#: the turnpike polish may use at most this fraction of the time left when it starts
+TURNPIKE_POLISH_SHARE = 0.5
 #: the periodic stage may use at most this fraction of the time limit
 TURNPIKE_TIME_SHARE = 0.25
 #: the baseline patrols whose paths also start the gradient method, when the problem
@@ -364,7 +366,10 @@ def _turnpike_polish(
         }
         return None
     progress("auto: the turnpike: a short problem, the loop's laps inserted, multiple shooting")
-    sol = solve_turnpike(problem, loop, budget=budget, progress=progress, seed=seed)
+    # under a time limit the turnpike gets half of what is left, so that a failure leaves
+    # the fallback time to run
+    share = budget if budget.limit is None else Budget.of(TURNPIKE_POLISH_SHARE * budget.left())
+    sol = solve_turnpike(problem, loop, budget=share, progress=progress, seed=seed)
     record["shooting"] = {
         "success": bool(sol.success),
         "message": sol.message,

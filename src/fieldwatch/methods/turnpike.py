@@ -58,6 +58,8 @@ from .verify import Progress, Stopwatch, no_progress, verify_trajectory
 
 #: laps left in the short problem (its horizon is ``tf − k·T`` with this many laps or more)
 SHORT_LAPS = 9
+#: what half the short problem's laps must shrink a deviation from the loop to
+LAP_DECAY = 1e-8
 #: the fit's largest step in the short horizon, as a fraction of it
 FIT_STEP = 0.006
 #: the fit stops when ``|tf_s + k·T_s − tf|`` is below this fraction of T
@@ -142,9 +144,10 @@ def solve_turnpike(
 
 def _solve(problem: Problem, loop: Solution, budget: Budget, say: Progress, record: dict, seed=0):
     T = float(loop.t[-1] - loop.t[0])
-    k = int(np.floor((problem.duration - SHORT_LAPS * T) / T))
+    laps = short_laps((loop.diagnostics.get("periodic") or {}).get("floquet_spectral_radius"))
+    k = int(np.floor((problem.duration - laps * T) / T))
     if k < 1:
-        raise TurnpikeError(f"the horizon holds fewer than {SHORT_LAPS + 1} laps of T = {T:.4g} s")
+        raise TurnpikeError(f"the horizon holds fewer than {laps + 1} laps of T = {T:.4g} s")
     tf_s = problem.tf - k * T
     record.update(period=T, laps_inserted=k, short_horizon_start=tf_s - problem.t0)
     # 1. the short problem: the gradient method from the loop, then shooting
@@ -225,6 +228,17 @@ def _solve(problem: Problem, loop: Solution, budget: Budget, say: Progress, reco
             f"(residual {shot.residual:.2e} after {shot.iterations} iterations)"
         )
     return shot, long
+
+
+def short_laps(floquet_radius: float | None) -> int:
+    """Laps the short problem keeps: ``SHORT_LAPS``, or more where the loop contracts slowly,
+    so that half of them shrink a deviation by ``LAP_DECAY`` (Floquet radius μ:
+    ``μ^(laps/2) ≤ LAP_DECAY``; paper-c's μ = 3.1e-3 needs 7, paper-c with R = 1,
+    μ = 4.7e-2, needs 13, where 9 left its mid-horizon lap 1.2e-4 from closing)."""
+    if floquet_radius is None or not 0.0 < floquet_radius < 1.0:
+        return SHORT_LAPS
+    need = int(np.ceil(2.0 * np.log(LAP_DECAY) / np.log(floquet_radius)))
+    return max(SHORT_LAPS, need)
 
 
 def _shoot_from_path(problem: Problem, path, budget: Budget, say: Progress):
