@@ -148,3 +148,31 @@ def test_a_long_horizon_through_its_turnpike(paper_c):
         curvature = up + down - 2 * sol.cost
         assert curvature > 0
         assert abs(up - down) < 1e-2 * curvature  # measured: 4e-4 (the cubic term)
+
+
+def test_the_short_problem_keeps_laps_for_the_loops_contraction():
+    """Half the short problem's laps must shrink a deviation to LAP_DECAY: more laps for a
+    loop that contracts slowly, never fewer than SHORT_LAPS."""
+    from fieldwatch.methods.turnpike import LAP_DECAY, SHORT_LAPS, short_laps
+
+    assert short_laps(3.1e-3) == SHORT_LAPS  # paper-c's loop
+    assert short_laps(None) == SHORT_LAPS
+    laps = short_laps(4.7e-2)  # paper-c with R = 1
+    assert laps > SHORT_LAPS and 4.7e-2 ** (laps / 2) <= LAP_DECAY < 4.7e-2 ** ((laps - 1) / 2)
+
+
+def test_a_turnpike_that_cannot_be_built_says_why(paper_c):
+    """A horizon too short for the laps the short problem keeps: an unsuccessful Solution
+    naming the reason, no trajectory, no exception (auto then takes its fallback)."""
+    from types import SimpleNamespace
+
+    from fieldwatch.methods.contract import Status
+    from fieldwatch.methods.turnpike import solve_turnpike
+
+    T = 1.87
+    t = np.linspace(0.0, T, 65)
+    p = np.column_stack([30 + 3 * np.cos(2 * np.pi * t / T), 15 + np.sin(2 * np.pi * t / T)])
+    loop = SimpleNamespace(t=t, p=p, u=np.gradient(p, t, axis=0), diagnostics={})
+    sol = solve_turnpike(paper_c.problem.replace(tf=15.0), loop)
+    assert not sol.success and sol.status is Status.NOT_CONVERGED
+    assert "fewer than 10 laps" in sol.message and sol.t.size == 0
