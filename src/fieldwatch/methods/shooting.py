@@ -235,7 +235,7 @@ class Shooting:
         for it in range(max_iterations + 1):
             with np.errstate(all="ignore"):
                 r, Jm = self.residual(Y, jacobian=it < max_iterations)
-            norm = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else np.inf
+            norm = _largest(r)
             history.append(norm)
             if norm <= tol or it == max_iterations or not np.isfinite(norm):
                 return Shot(self.tau, Y, norm <= tol, it, norm, history)
@@ -247,15 +247,10 @@ class Shooting:
                 return Shot(self.tau, Y, False, it, norm, history)
             if not np.all(np.isfinite(dY)):
                 return Shot(self.tau, Y, False, it, norm, history)
-            step = 1.0
-            while step >= 1e-4:  # backtracking on the largest scaled residual
-                with np.errstate(all="ignore"):
-                    rn, _ = self.residual(Y + step * dY, jacobian=False)
-                new = float(np.max(np.abs(rn))) if np.all(np.isfinite(rn)) else np.inf
-                if new < (1.0 - 0.1 * step) * norm:
-                    break
-                step /= 2
-            else:
+            step, new = _backtrack(
+                lambda a, Y=Y, dY=dY: self.residual(Y + a * dY, jacobian=False)[0], norm
+            )  # fmt: skip
+            if step is None:
                 return Shot(self.tau, Y, False, it, norm, history)
             if progress is not None:
                 progress(f"    shooting: residual {norm:.2e} -> {new:.2e} (step {step:g})")
@@ -300,7 +295,7 @@ class Shooting:
         for it in range(max_iterations + 1):
             with np.errstate(all="ignore"):
                 r, Jm = sh.residual(Y, jacobian=it < max_iterations)
-            norm = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else np.inf
+            norm = _largest(r)
             history.append(norm)
             if norm <= tol or it == max_iterations or not np.isfinite(norm):
                 return Shot(sh.tau, Y, norm <= tol, it, norm, history), sh
@@ -320,17 +315,15 @@ class Shooting:
             dY = (fixed + per_H * dH).reshape(Y.shape)
             if not (np.all(np.isfinite(dY)) and np.isfinite(dH)):
                 return Shot(sh.tau, Y, False, it, norm, history), sh
-            step = 1.0
-            while step >= 1e-4:  # backtracking on the largest scaled residual
-                trial = sh.stretched(H + step * dH)
-                with np.errstate(all="ignore"):
-                    rn, _ = trial.residual(Y + step * dY, jacobian=False)
-                new = float(np.max(np.abs(rn))) if np.all(np.isfinite(rn)) else np.inf
-                if new < (1.0 - 0.1 * step) * norm:
-                    break
-                step /= 2
-            else:
+            step, new = _backtrack(
+                lambda a, sh=sh, H=H, dH=dH, Y=Y, dY=dY: sh.stretched(H + a * dH).residual(
+                    Y + a * dY, jacobian=False
+                )[0],
+                norm,
+            )
+            if step is None:
                 return Shot(sh.tau, Y, False, it, norm, history), sh
+            trial = sh.stretched(H + step * dH)
             if progress is not None:
                 progress(
                     f"    shooting (horizon free): residual {norm:.2e} -> {new:.2e} "
@@ -407,6 +400,25 @@ def swept_states(problem: Problem, path, t: np.ndarray, *, deadline: float | Non
     y = np.zeros((t.size, L.size))
     y[:, L.Sigma], y[:, L.p], y[:, z_cols] = Sig, p, z[:, :nz]
     return y
+
+
+def _largest(r: np.ndarray) -> float:
+    """The largest scaled residual, inf where any is not finite."""
+    return float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else np.inf
+
+
+def _backtrack(residual_at, norm: float):
+    """Steps 1, 1/2, … down to 1e-4 along a Newton direction (``residual_at(step)`` the
+    residuals there): the first whose largest scaled residual is below ``(1 − 0.1·step)``
+    times ``norm``, with that residual; ``(None, inf)`` when none is."""
+    step = 1.0
+    while step >= 1e-4:
+        with np.errstate(all="ignore"):
+            new = _largest(residual_at(step))
+        if new < (1.0 - 0.1 * step) * norm:
+            return step, new
+        step /= 2
+    return None, np.inf
 
 
 def state_scale(y: np.ndarray) -> np.ndarray:
