@@ -37,6 +37,7 @@ with twice the steps (a difference of two solutions of orders 8); the Hamiltonia
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,7 +65,6 @@ INTEGRATION_TOL = 1e-7
 _NS = _dop853.N_STAGES
 _A = _dop853.A[:_NS, :_NS]
 _B = _dop853.B
-_C = _dop853.C[:_NS]
 
 
 def rk_flow(
@@ -145,9 +145,8 @@ def place_nodes(
     """Nodes from ``t[0]`` to ``t[-1]`` with ``∫ρ dt ≤ steps·θ`` and length ≤ ``max_segment``
     on every segment (``ρ`` sampled at ``t``, integrated by the trapezoidal rule)."""
     t = np.asarray(t, dtype=float)
-    rate = np.maximum(np.asarray(rho, dtype=float), 1e-12)
     # the work ∫ max(ρ/(steps·θ), 1/max_segment) dt: one unit per segment
-    w = np.maximum(rate / (steps * theta), 1.0 / max_segment)
+    w = np.maximum(np.asarray(rho, dtype=float) / (steps * theta), 1.0 / max_segment)
     W = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
     S = max(1, int(np.ceil(W[-1] * 1.05)))
     nodes = np.interp(np.linspace(0.0, W[-1], S + 1), W, t)
@@ -228,8 +227,6 @@ class Shooting:
         progress=None,
     ) -> Shot:
         """Damped Newton from node values ``Y``; stops at ``tol`` (largest scaled residual)."""
-        import time
-
         Y = np.array(Y, dtype=float)
         history = []
         for it in range(max_iterations + 1):
@@ -284,8 +281,6 @@ class Shooting:
         residual 4e-3 → 1e-12 in 12 iterations where the fixed one stayed at 4e-3 for 20).
         Returns the last iterate and the equations at its horizon.
         """
-        import time
-
         Y = np.array(Y, dtype=float)
         t0 = self.problem.t0
         H = float(self.tau[-1] - t0)

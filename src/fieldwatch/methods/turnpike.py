@@ -198,11 +198,11 @@ def _solve(problem: Problem, loop: Solution, budget: Budget, say: Progress, reco
         )
     # 2. the fit tf_s + k·T_s = tf
     clock = Stopwatch()
-    shot, sh, Ts, tc = _fit(problem, shot, sh, k, T, budget, say, record)
+    shot, sh, Ts, ic, dense = _fit(problem, shot, sh, k, T, budget, say, record)
     record.update(short_horizon=sh.problem.duration, short_period=Ts, fit_seconds=clock.elapsed)
     # 3. the insertion, 4. the long Newton
     clock = Stopwatch()
-    tau, Y = _insert(problem, sh, shot.Y, tc, Ts, k)
+    tau, Y = _insert(problem, sh, shot.Y, ic, Ts, k, dense)
     scale = np.maximum(sh.scale, state_scale(Y))
     d = scale.size
     check_memory(  # the stages' derivatives dominate: (12 + 4)·S·d² doubles
@@ -261,8 +261,9 @@ def _shoot_from_path(problem: Problem, path, budget: Budget, say: Progress):
 
 
 def _period(sh: Shooting, Y: np.ndarray, T: float):
-    """The short solution's own lap: a node ``t_c`` mid-horizon and the time ``T_s`` after
-    which it returns closest to ``y(t_c)`` (scaled), with that distance."""
+    """The short solution's own lap: the time ``T_s`` after which it returns closest to
+    ``y(t_c)`` (scaled), that distance, the index of the node ``t_c`` mid-horizon, and the
+    solution's dense interpolant (:meth:`~fieldwatch.methods.shooting.Shooting.dense`)."""
     dense = sh.dense(Y)
     tau = sh.tau
     mid = tau[0] + 0.5 * (tau[-1] - tau[0] - T)
@@ -276,13 +277,13 @@ def _period(sh: Shooting, Y: np.ndarray, T: float):
     res = minimize_scalar(
         dist, bounds=(tc + 0.8 * T, tc + 1.2 * T), method="bounded", options={"xatol": 1e-12}
     )
-    return float(res.x - tc), float(res.fun), ic
+    return float(res.x - tc), float(res.fun), ic, dense
 
 
 def _fit(problem, shot, sh, k, T, budget, say, record):
     """Step 2: the secant method on ``g(tf_s) = tf_s + k·T_s(tf_s) − tf``."""
     t0 = problem.t0
-    Ts, gap, ic = _period(sh, shot.Y, T)
+    Ts, gap, ic, dense = _period(sh, shot.Y, T)
     if not gap <= LAP_RETURN_TOL:
         raise TurnpikeError(
             f"the short problem's optimum does not settle on a loop: a lap after mid-horizon "
@@ -303,11 +304,10 @@ def _fit(problem, shot, sh, k, T, budget, say, record):
         while True:
             budget.check("the turnpike's fit")
             x = x1 + dx
-            tau = t0 + (sh.tau - t0) * (x - t0) / (x1 - t0)  # stretched nodes, same values
-            trial = Shooting(problem.replace(tf=x), tau, sh.scale)
+            trial = sh.stretched(x - t0)  # stretched nodes, the same node values
             new = trial.newton(shot.Y, max_iterations=8, deadline=budget.deadline)
             if new.converged:
-                Ts_new, gap_new, ic_new = _period(trial, new.Y, T)
+                Ts_new, gap_new, ic_new, dense_new = _period(trial, new.Y, T)
                 g_new = x + k * Ts_new - problem.tf
                 # a step that jumped to another branch (its own lap another) is refused
                 if gap_new <= LAP_RETURN_TOL and abs(g_new) <= 1.5 * abs(g1) + FIT_JUMP * T:
@@ -324,7 +324,7 @@ def _fit(problem, shot, sh, k, T, budget, say, record):
         if not accepted:  # stalled close to the root: keep the last accepted solution
             break
         shot, sh = new, trial
-        Ts, gap, ic = Ts_new, gap_new, ic_new
+        Ts, gap, ic, dense = Ts_new, gap_new, ic_new, dense_new
         hist.append((x, g_new))
     else:
         record.update(fit_history=hist)
@@ -339,14 +339,14 @@ def _fit(problem, shot, sh, k, T, budget, say, record):
         f"turnpike: short horizon fitted to {sh.problem.duration:.8g} s "
         f"(T_s = {Ts:.8g} s, {len(hist) - 1} steps)"
     )
-    return shot, sh, Ts, sh.tau[ic]
+    return shot, sh, Ts, ic, dense
 
 
-def _insert(problem, sh, Y, tc, Ts, k):
-    """Step 3: nodes and node values over the whole horizon (k laps inserted at ``t_c``)."""
-    dense = sh.dense(Y)
+def _insert(problem, sh, Y, ic, Ts, k, dense):
+    """Step 3: nodes and node values over the whole horizon (k laps inserted at the node
+    ``t_c = sh.tau[ic]``, their values from the short solution's ``dense`` interpolant)."""
     tau_s = sh.tau
-    ic = int(np.argmin(np.abs(tau_s - tc)))
+    tc = tau_s[ic]
     lap = tau_s[(tau_s >= tc) & (tau_s < tc + Ts - 1e-9)] - tc  # one lap's node offsets
     mid = (tc + (np.arange(k)[:, None] * Ts + lap[None, :])).ravel()
     tau = np.concatenate([tau_s[:ic], mid, tau_s[ic:] + k * Ts])
