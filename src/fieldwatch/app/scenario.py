@@ -18,6 +18,8 @@ A scenario file has these tables (``*`` = required)::
     [guess]        p = [x, y] or { centre, radii, omega, phase }, lam, Sigma, Lam
     [plot]         times = [t, ...]
     [solver]       max_nodes, initial_nodes, tol
+    [site]         origin = [lat, lon] (WGS84 degrees), altitude = metres (optional), crs =
+                   a projected CRS (optional; default the tangent plane at the origin)
 
 A periodic horizon (``kind = "periodic"``, default ``"finite"``) asks for the
 loop of least average cost (4) with its period in ``[period_min, period_max]``
@@ -47,6 +49,7 @@ from ..model.field import Domain, RBFBasis
 from ..model.problem import LIMIT, Problem, as_array, as_float, as_matrix, as_vector
 from ..rundir import check_run_name
 from . import toml_io
+from .geo import SITE_KEYS, Site, parse_site
 
 BUILTIN_PACKAGE = "fieldwatch.scenarios"
 
@@ -86,6 +89,8 @@ class Scenario:
     periodic : dict, optional
         For a periodic horizon: ``{"period_min": T_min, "period_max": T_max}``;
         None for a finite one.
+    site : Site, optional
+        Where the plane lies on Earth (:mod:`fieldwatch.app.geo`); None if not placed.
     """
 
     problem: Problem
@@ -94,6 +99,7 @@ class Scenario:
     plot_times: tuple[float, ...] = ()
     solver: Mapping[str, Any] = field(default_factory=dict)
     periodic: Mapping[str, float] | None = None
+    site: Site | None = None
 
     @property
     def name(self) -> str:
@@ -176,6 +182,7 @@ _SECTIONS: dict[str, tuple[bool, set[str], set[str]]] = {
     "guess": (False, {"p"}, {"lam", "Sigma", "Lam"}),
     "plot": (False, set(), {"times"}),
     "solver": (False, set(), {"max_nodes", "initial_nodes", "tol"}),
+    "site": (False, *SITE_KEYS),
 }
 _TOP_KEYS = {"name", "description"}
 
@@ -317,6 +324,7 @@ def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
         plot_times=plot_times,
         solver=solver,
         periodic=periodic,
+        site=parse_site(doc["site"]) if "site" in doc else None,
     )
 
 
@@ -437,6 +445,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
         doc["plot"] = {"times": list(scenario.plot_times)}
     if scenario.solver:
         doc["solver"] = dict(scenario.solver)
+    if scenario.site is not None:
+        doc["site"] = scenario.site.to_dict()
     return doc
 
 
@@ -452,6 +462,7 @@ _COMMENTS = {
     "guess": "optional initial guess for the indirect solver (constant, or p as an ellipse)",
     "plot": "times of the panel figures",
     "solver": "solver settings",
+    "site": "where (x, y) = (0, 0) lies: WGS84 [lat, lon]; x east, y north (metres)",
 }
 
 
