@@ -82,8 +82,8 @@ def test_every_ring_imports_only_inward():
 
 def test_the_walker_sees_relative_and_lazy_imports(tmp_path):
     # the test above would pass vacuously if it found nothing: it finds the known edges
-    edges = _imports(SRC / "app" / "cli.py")
-    assert "fieldwatch.app.scenario" in edges and "fieldwatch.methods" in edges
+    edges = _imports(SRC / "app" / "cli" / "commands.py")
+    assert "fieldwatch.app.scenario" in edges and "fieldwatch.model.trajectory" in edges
     lazy = _imports(SRC / "app" / "plot" / "field.py")
     assert "fieldwatch.model.simulation" in lazy  # imported inside a function
 

@@ -1,0 +1,252 @@
+"""The ``fieldwatch`` command line's parser: argparse and the standard library only.
+
+``fieldwatch --help`` and ``fieldwatch solve --help`` import this module and
+nothing numerical (a test checks that NumPy, SciPy, JAX and the methods stay
+unloaded); each command's handler (:mod:`.commands`) imports what it needs when
+it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+from ... import __version__
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+#: the library's parameter names as this command line spells them
+FLAGS = {
+    "time_limit": "--time-limit",
+    "max_nodes": "--max-nodes",
+    "tol": "--tol",
+    "out": "--out",
+    "times": "--times",
+    "what": "--what",
+    "animate": "--animate",
+}
+#: names that are not English words, so safe to re-word anywhere in a message
+_CODE_NAMES = ("time_limit", "max_nodes", "tol")
+
+
+def cli_words(text: str) -> str:
+    """A library message in the command line's words: ``time_limit`` -> ``--time-limit``,
+    ``method='direct'`` -> ``--method direct``."""
+    text = re.sub(r"\bmethod='([\w-]+)'", r"--method \1", text)
+    names = "|".join(_CODE_NAMES)
+    return re.sub(rf"(?<![\w.-])({names})\b(?![.\w])", lambda m: FLAGS[m[1]], text)
+
+
+def error_words(exc: Exception) -> str:
+    """An input error's message with its parameter named as the flag that sets it."""
+    text = str(exc)
+    param = getattr(exc, "param", None)
+    if param in FLAGS and text.startswith(param):
+        text = FLAGS[param] + text[len(param) :]
+    return cli_words(text)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _solve_method(name: str) -> str:
+    """``solve --method``'s check: a registered method that is not a baseline.
+
+    A ``type`` rather than ``choices``: argparse lists choices when it formats
+    ``--help``, and the registry (NumPy with it) is imported only here, when a
+    name is checked. A method registered at run time or by an entry point is a
+    choice too.
+    """
+    from ...methods import REGISTRY
+
+    names = [n for n in REGISTRY if REGISTRY.kind(n) != "baseline"]
+    if name not in names:
+        choices = ", ".join(map(repr, names))
+        raise argparse.ArgumentTypeError(f"invalid choice: {name!r} (choose from {choices})")
+    return name
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="fieldwatch",
+        description="Plan and check trajectories of a sensing robot that monitors a "
+        "time-changing field (Lan & Schwager, ACC 2014).",
+    )
+    parser.add_argument("--version", action="version", version=f"fieldwatch {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    p = sub.add_parser("show", help="print a scenario as TOML (copy it to edit)")
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+
+    p = sub.add_parser("evaluate", help="cost of a given trajectory (CSV t,x,y)")
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument("--trajectory", required=True, metavar="PATH", help="CSV with header t,x,y")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = sub.add_parser("solve", help="find a verified, locally optimal trajectory")
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument("--out", metavar="DIR", help="run directory (default runs/NAME)")
+    p.add_argument(
+        "--method",
+        type=_solve_method,
+        default="auto",
+        metavar="NAME",
+        help="auto (default): the gradient method for the basin, then (n <= 10, no "
+        "constraints) the indirect method to polish it; gradient: L-BFGS with the adjoint "
+        "gradient only (any n); direct: CasADi + IPOPT only; indirect: solve_bvp only; "
+        "periodic: the loop of least average cost (what auto picks for a periodic scenario)",
+    )
+    p.add_argument(
+        "--tol",
+        type=float,
+        default=None,
+        metavar="T",
+        help="solve_bvp's tolerance (indirect method, auto's polish; default 1e-6)",
+    )
+    p.add_argument(
+        "--max-nodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="cap on solve_bvp's mesh (indirect method, auto's polish)",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=900.0,
+        metavar="S",
+        help="stop after S seconds (default 900): no new attempt starts and a running "
+        "IPOPT or solve_bvp is stopped; an answer found by then is still verified, and if "
+        "it does not verify the best found is written (exit 1)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument(
+        "--verbose",
+        action="store_true",
+        help="also print IPOPT's own log (direct and auto methods)",
+    )
+    p.add_argument(
+        "--plot", action="store_true", help="also write maps.png, field.png, diagnostics.png"
+    )
+
+    p = sub.add_parser(
+        "simulate",
+        help="Monte Carlo of field, sensor and filter: Theorem 1's predicted vs measured error",
+    )
+    p.add_argument(
+        "target",
+        metavar="NAME|FILE|RUN_DIR",
+        help="built-in name or scenario file (robot held at p0, or --trajectory), "
+        "or a run directory from a solve",
+    )
+    p.add_argument("--runs", type=int, default=1000, metavar="N", help="runs (default 1000)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--dt", type=float, default=None, metavar="D", help="largest time step")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    p.add_argument("--trajectory", default=None, metavar="CSV", help="CSV with header t,x,y")
+    p.add_argument(
+        "--times", type=float, nargs="+", default=None, metavar="T", help="times of the field plot"
+    )
+
+    p = sub.add_parser(
+        "estimate", help="run the filter on sensor readings (CSV t,x,y,reading; teams: t,robot,…)"
+    )
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument(
+        "--readings",
+        required=True,
+        metavar="CSV",
+        help="CSV with header t,x,y,reading, or t,robot,x,y,reading for a team (robots 1..m)",
+    )
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    p.add_argument(
+        "--times", type=float, nargs="+", default=None, metavar="T", help="times of the field plot"
+    )
+
+    p = sub.add_parser(
+        "plot", help="figures of a run directory: uncertainty maps, field, diagnostics, animation"
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by fieldwatch solve")
+    p.add_argument(
+        "--times", type=float, nargs="+", metavar="T", help="panel times (default the scenario's)"
+    )
+    p.add_argument(
+        "--what",
+        choices=["maps", "field", "diagnostics", "all"],
+        help="figures to write (default all; none when only --animate is given)",
+    )
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default RUN_DIR)")
+    p.add_argument("--animate", default=None, metavar="FILE", help="write a .gif (or .mp4: ffmpeg)")
+    p.add_argument("--frames", type=int, default=100, metavar="N", help="animation frames (100)")
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="playing time (10 s)")
+    p.add_argument(
+        "--span", type=float, nargs=2, metavar=("T0", "T1"), help="animate only [T0, T1]"
+    )
+    p.add_argument(
+        "--trail", type=float, metavar="S", help="seconds of path behind the animated robot (all)"
+    )
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the field sample (0)")
+
+    p = sub.add_parser("compare", help="baselines and solvers side by side: J, parts, wall time")
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        metavar="M",
+        help="baselines (stay best-spot loop lawnmower greedy random-loops) and solver "
+        "methods to run (default all)",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=900.0,
+        metavar="S",
+        help="seconds for each solver method: it starts no new attempt after S (default 900)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE", help="write a bar chart (PNG)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    p = sub.add_parser(
+        "sweep", help="many solves on Dask: axes over scenario keys x seeded starts (a TOML file)"
+    )
+    p.add_argument("file", metavar="FILE", help="sweep file (see examples/sweep-paper-b.toml)")
+    p.add_argument("--out", metavar="DIR", help="sweep directory (default sweeps/NAME)")
+    p.add_argument(
+        "--workers", type=int, default=None, metavar="N",
+        help="process workers of the local Dask cluster (default: the machine's cores)",
+    )
+    p.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS",
+        help="a running Dask cluster's scheduler (tcp://host:8786) instead of a local one",
+    )
+    p.add_argument(
+        "--retry-failed", action="store_true", help="run failed runs again (default: kept)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+
+    p = sub.add_parser(
+        "team-size", help="how many robots? J against m = 1..M, its parts, each robot's benefit"
+    )
+    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    p.add_argument("--max-robots", type=int, default=6, metavar="M", help="up to M robots (6)")
+    p.add_argument(
+        "--starts", choices=("spread", "depot"), default="spread",
+        help="robots start spread over the site (default) or abreast at the scenario's p0",
+    )
+    p.add_argument("--method", choices=("gradient", "auto"), default="gradient")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="seconds for each team size")
+    p.add_argument("--out", metavar="DIR", help="where team_size.csv and .png go "
+                   "(default runs/NAME-team-size)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    # a new subcommand goes here (sub.add_parser), its handler in commands.HANDLERS
+    return parser
+
