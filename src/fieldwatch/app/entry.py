@@ -1,10 +1,11 @@
 """The ``fieldwatch`` console script: signals handled before the command line is imported.
 
-Importing the command line (NumPy, SciPy, the methods) takes most of a second;
-a Ctrl-C or SIGTERM in that time ends the program with exit 130 or 143 and
-one line, as it does once the command runs (:mod:`fieldwatch.interrupts`),
-never with a traceback. Nothing has been written by then, so there is nothing
-to clean up.
+The command line's own modules are light (:mod:`fieldwatch.app.cli`: each
+command imports its numerics when it runs, inside the command's signal
+handling); a Ctrl-C or SIGTERM while they load ends the program with exit 130
+or 143 and one line, as it does once the command runs
+(:mod:`fieldwatch.interrupts`), never with a traceback. Nothing has been
+written by then, so there is nothing to clean up.
 """
 
 from __future__ import annotations
