@@ -69,7 +69,7 @@ def test_scenarios(capsys):
     code, out, err = _run(capsys, "scenarios")
     assert code == 0 and err == ""
     lines = out.splitlines()
-    names = ["paper-a", "paper-b", "paper-c", "paper-c-periodic", "team-3"]
+    names = ["paper-a", "paper-b", "paper-c", "paper-c-periodic", "site", "team-3"]
     assert [line.split()[0] for line in lines] == names
     assert "case C" in lines[2]
 

@@ -27,7 +27,7 @@ BUILTINS = ["paper-a", "paper-b", "paper-c"]
 
 def test_builtin_names():
     # the periodic one: test_periodic; the team: test_team
-    assert builtin_names() == [*BUILTINS, "paper-c-periodic", "team-3"]
+    assert builtin_names() == [*BUILTINS, "paper-c-periodic", "site", "team-3"]
 
 
 def test_builtins_are_the_papers_cases():
@@ -120,7 +120,7 @@ def test_load_scenario_files(tmp_path):
     with pytest.raises(
         ScenarioError,
         match=r"^scenario 'nope': no built-in scenario or file of that name "
-        r"\(built-ins: paper-a, paper-b, paper-c, paper-c-periodic, team-3\)",
+        r"\(built-ins: paper-a, paper-b, paper-c, paper-c-periodic, site, team-3\)",
     ):
         load_scenario("nope")
     with pytest.raises(ScenarioError, match=r"no built-in scenario or file"):
@@ -210,7 +210,7 @@ BAD = [
         r"domain\.x must be finite with lower < upper; got \[50\.0, 10\.0\]",
     ),
     ("domain.y", [0.0, 1.0, 2.0], r"domain\.y must have shape \(2,\); got shape \(3,\)"),
-    ("domain.z", 1.0, r"domain\.z is not a known key of \[domain\] \(x, y\)"),
+    ("domain.z", 1.0, r"domain\.z is not a known key of \[domain\] \(polygon, x, y\)"),
     ("sensor.noise", 1.0, r"sensor\.noise is not a known key of \[sensor\] \(R\)"),
     ("extra", {"a": 1}, r"extra is not a known key \(known: basis, constraints, cost, "),
     ("color", "red", r"color is not a known key"),

@@ -4,7 +4,7 @@ A scenario file has these tables (``*`` = required)::
 
     name = "paper-a"                 # optional, default: the file's stem
     description = "..."              # optional
-    [domain]*      x = [x0, x1], y = [y0, y1]
+    [domain]*      x = [x0, x1], y = [y0, y1], polygon = [[x, y], ...] (optional geofence)
     [basis]*       centres = [[x, y], ...], sigma = σ_c, K = 1.0 (optional)
     [dynamics]*    A = scalar or matrix, Q = scalar or matrix (SPD)
     [sensor]*      R = noise intensity (> 0); a team: one per robot [R1, ...] or an m×m matrix
@@ -14,7 +14,10 @@ A scenario file has these tables (``*`` = required)::
     [cost]         kind = "running" | "terminal", control_weight (a team: or one per
                    robot), estimation_weight
     [constraints]  u_max = speed limit (a team: or one per robot), stay_in_domain = true |
-                   false, min_separation = least distance between two robots of a team
+                   false, min_separation = least distance between two robots of a team,
+                   clearance = least distance between a path and an obstacle
+    [[obstacles]]  polygon = [[x, y], ...] or circle = [x, y, r]; monitored = true | false
+                   (one table per obstacle; docs/guide/sites.md)
     [guess]        p = [x, y] or { centre, radii, omega, phase }, lam, Sigma, Lam
     [plot]         times = [t, ...]
     [solver]       max_nodes, initial_nodes, tol
@@ -35,6 +38,7 @@ and ``paper-c`` are the paper's three cases (``docs/model.md``).
 from __future__ import annotations
 
 import tomllib
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -47,6 +51,7 @@ from ..errors import InputError, ScenarioError, invalid
 from ..methods.guess import Ellipse, Guess
 from ..model.field import Domain, RBFBasis
 from ..model.problem import LIMIT, Problem, as_array, as_float, as_matrix, as_vector
+from ..model.site import Obstacle, SiteLayout
 from ..rundir import check_run_name
 from . import toml_io
 from .geo import SITE_KEYS, Site, parse_site
@@ -69,6 +74,7 @@ _PROBLEM_KEYS = {
     "stay_in_domain": "constraints.stay_in_domain",
     "min_separation": "constraints.min_separation",
     "name": "name",
+    "clearance": "constraints.clearance",
 }
 
 
@@ -171,14 +177,14 @@ def parse_scenario(
 
 _SECTIONS: dict[str, tuple[bool, set[str], set[str]]] = {
     # name: (required, required keys, optional keys)
-    "domain": (True, {"x", "y"}, set()),
+    "domain": (True, {"x", "y"}, {"polygon"}),
     "basis": (True, {"centres", "sigma"}, {"K"}),
     "dynamics": (True, {"A", "Q"}, set()),
     "sensor": (True, {"R"}, set()),
     "initial": (True, {"p0", "Sigma0"}, set()),
     "horizon": (True, set(), {"t0", "tf", "kind", "period_min", "period_max"}),
     "cost": (False, set(), {"kind", "control_weight", "estimation_weight"}),
-    "constraints": (False, set(), {"u_max", "stay_in_domain", "min_separation"}),
+    "constraints": (False, set(), {"u_max", "stay_in_domain", "min_separation", "clearance"}),
     "guess": (False, {"p"}, {"lam", "Sigma", "Lam"}),
     "plot": (False, set(), {"times"}),
     "solver": (False, set(), {"max_nodes", "initial_nodes", "tol"}),
@@ -198,8 +204,10 @@ def _check_keys(doc: Mapping[str, Any]) -> None:
             if not isinstance(value, str):
                 raise invalid(key, f"must be a string; got {value!r}")
             continue
+        if key == "obstacles":  # an array of tables, read by _layout
+            continue
         if key not in _SECTIONS:
-            known = sorted(_TOP_KEYS | set(_SECTIONS))
+            known = sorted(_TOP_KEYS | set(_SECTIONS) | {"obstacles"})
             raise invalid(_key(key), f"is not a known key (known: {', '.join(known)})")
         if not isinstance(value, Mapping):
             raise invalid(key, f"must be a table [{key}]; got {value!r}")
@@ -302,7 +310,13 @@ def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
         stay_in_domain=constraints.get("stay_in_domain", False),
         name=check_run_name(doc.get("name", default_name)),  # it names runs/<name>
         min_separation=constraints.get("min_separation"),
+        layout=_layout(doc),
     )
+    if problem.layout is not None:
+        for note in problem.layout.warnings(
+            problem.domain, problem.P0, problem.basis.centres, problem.stay_in_domain
+        ):
+            warnings.warn(note, LayoutWarning, stacklevel=3)
     guess = _build_guess(doc["guess"], problem.n) if "guess" in doc else None
     plot_times: tuple[float, ...] = ()
     if "times" in doc.get("plot", {}):
@@ -326,6 +340,39 @@ def _build(doc: Mapping[str, Any], default_name: str) -> Scenario:
         periodic=periodic,
         site=parse_site(doc["site"]) if "site" in doc else None,
     )
+
+
+class LayoutWarning(UserWarning):
+    """A site layout that is allowed but worth saying (a centre inside an obstacle)."""
+
+
+_OBSTACLE_KEYS = {"polygon", "circle", "monitored"}
+
+
+def _layout(doc: Mapping[str, Any]) -> SiteLayout | None:
+    """The site layout of ``[domain] polygon``, ``[[obstacles]]`` and ``[constraints]
+    clearance`` (:mod:`fieldwatch.model.site`); None when the file has none of them."""
+    polygon = doc["domain"].get("polygon")
+    clearance = doc.get("constraints", {}).get("clearance")
+    tables = doc.get("obstacles", [])
+    if not isinstance(tables, list) or not all(isinstance(t, Mapping) for t in tables):
+        raise invalid("obstacles", "must be tables [[obstacles]], one per obstacle")
+    obstacles = []
+    for k, table in enumerate(tables, start=1):
+        param = f"obstacles[{k}]"
+        for key in table:
+            if key not in _OBSTACLE_KEYS:
+                raise invalid(f"{param}.{_key(key)}", f"is not a known key of [[obstacles]] "
+                              f"({', '.join(sorted(_OBSTACLE_KEYS))})")
+        if ("polygon" in table) == ("circle" in table):
+            raise invalid(param, "needs exactly one of polygon = [[x, y], ...] or "
+                          "circle = [x, y, radius]")
+        obstacles.append(Obstacle(vertices=table.get("polygon"), circle=table.get("circle"),
+                                  monitored=table.get("monitored", True), param=param))
+    if polygon is None and not obstacles and clearance is None:
+        return None
+    return SiteLayout(polygon=polygon, obstacles=tuple(obstacles),
+                      clearance=0.0 if clearance is None else clearance)
 
 
 def _pair(value: Any, param: str) -> tuple[float, float]:
@@ -402,6 +449,9 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     if scenario.description:
         doc["description"] = scenario.description
     doc["domain"] = {"x": list(pr.domain.x), "y": list(pr.domain.y)}
+    layout = pr.layout
+    if layout is not None and layout.polygon is not None:
+        doc["domain"]["polygon"] = layout.polygon.tolist()
     doc["basis"] = {"centres": pr.basis.centres.tolist(), "sigma": pr.basis.sigma, "K": pr.basis.K}
     doc["dynamics"] = {"A": _matrix_value(pr.A), "Q": _matrix_value(pr.Q)}
     doc["sensor"] = {"R": _noise_value(pr.R)}
@@ -421,7 +471,19 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
             cons["u_max"] = pr.u_max
         if pr.min_separation is not None:
             cons["min_separation"] = pr.min_separation
+        if layout is not None:
+            cons["clearance"] = layout.clearance
         doc["constraints"] = cons
+    elif layout is not None:
+        doc["constraints"] = {"clearance": layout.clearance}
+    if layout is not None and layout.obstacles:
+        doc["obstacles"] = [
+            {"polygon": ob.vertices.tolist()} if ob.circle is None
+            else {"circle": ob.circle.tolist()} for ob in layout.obstacles
+        ]
+        for table, ob in zip(doc["obstacles"], layout.obstacles, strict=True):
+            if not ob.monitored:
+                table["monitored"] = False
     g = scenario.guess
     if g is not None:
         if isinstance(g.p, Ellipse):
@@ -451,14 +513,18 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
 
 
 _COMMENTS = {
-    "domain": "rectangle Q = [x0, x1] x [y0, y1]",
+    "domain": "rectangle [x0, x1] x [y0, y1]; polygon: an optional geofence inside it "
+    "(Q, and where stay_in_domain keeps the robots)",
     "basis": "Gaussian RBFs c_i(q) = K exp(-|q - q_i|^2 / (2 sigma^2)), eq. (1)",
     "dynamics": "weights: dx/dt = A x + w, w ~ N(0, Q); a scalar s means s*I",
     "sensor": "y = C(p) x + v, v ~ N(0, R)",
     "initial": "robot start p0 (a team: one [x, y] per robot) and covariance Sigma(t0)",
     "horizon": 't0 < tf; kind = "periodic": the loop of least average cost, period bounds',
     "cost": 'kind = "running" (eq. 4) or "terminal" (eq. 5); M = estimation_weight * int C^T C',
-    "constraints": "not in the paper: speed limit |u| <= u_max, keep the robot in the domain",
+    "constraints": "not in the paper: speed limit |u| <= u_max, keep the robot in the domain "
+    "(the polygon), clearance: least distance from every obstacle",
+    "obstacles": "kept out of by every path: polygon = [[x, y], ...] (a building) or "
+    "circle = [x, y, r] (a mast); monitored = false cuts it out of Q",
     "guess": "optional initial guess for the indirect solver (constant, or p as an ellipse)",
     "plot": "times of the panel figures",
     "solver": "solver settings",

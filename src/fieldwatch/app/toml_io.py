@@ -56,12 +56,28 @@ def dumps(doc: Mapping[str, Any], comments: Mapping[str, str] | None = None) -> 
     comments = comments or {}
     lines: list[str] = []
     tables = [(k, v) for k, v in doc.items() if isinstance(v, Mapping)]
+    arrays = [(k, v) for k, v in doc.items() if _table_array(v)]  # [[k]] tables
     for k, v in doc.items():
-        if not isinstance(v, Mapping):
+        if not isinstance(v, Mapping) and not _table_array(v):
             lines.append(f"{_bare_key(k)} = {format_value(v)}")
     for k, table in tables:
         _write_table(lines, [k], table, comments)
+    for k, items in arrays:
+        lines.append("")
+        if k in comments:
+            lines.append(f"# {comments[k]}")
+        for item in items:
+            lines.append(f"[[{_bare_key(k)}]]")
+            lines.extend(f"{_bare_key(str(a))} = {format_value(b)}" for a, b in item.items())
     return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _table_array(value: Any) -> bool:
+    """A non-empty list of flat tables, written as ``[[name]]`` tables."""
+    return (
+        isinstance(value, list) and bool(value) and all(isinstance(x, Mapping) for x in value)
+        and not any(isinstance(y, Mapping) for x in value for y in x.values())
+    )
 
 
 def _write_table(lines: list[str], path: list[str], table: Mapping, comments) -> None:

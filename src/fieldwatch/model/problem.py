@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import InputError, invalid
 from .field import Domain, RBFBasis
+from .site import TRIANGLE_MIN_SIDE, TRIANGLE_SIDE, SiteLayout, gram_on_region
 
 COST_KINDS = ("running", "terminal")
 
@@ -193,6 +194,11 @@ class Problem:
         Keep the robot inside the domain (not in the paper).
     name : str
         Label used in reports and run directories.
+    layout : SiteLayout, optional
+        A site's geofence polygon, obstacles and clearance (:mod:`fieldwatch.model.site`;
+        not in the paper): ``stay_in_domain`` then keeps the robots in the polygon,
+        every path keeps ``clearance`` from every obstacle, and ``M`` is integrated over
+        the monitored region. None: the empty rectangle, exactly as before.
 
     Notes
     -----
@@ -233,6 +239,7 @@ class Problem:
     stay_in_domain: bool = False
     name: str = "unnamed"
     min_separation: float | None = None
+    layout: SiteLayout | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.domain, Domain):
@@ -281,6 +288,12 @@ class Problem:
             raise invalid("stay_in_domain", f"must be true or false; got {self.stay_in_domain!r}")
         if not isinstance(self.name, str) or not self.name:
             raise invalid("name", f"must be a non-empty string; got {self.name!r}")
+        if self.layout is not None:
+            if not isinstance(self.layout, SiteLayout):
+                raise invalid(
+                    "layout", f"must be a SiteLayout; got {type(self.layout).__name__}"
+                )
+            self.layout.check(self.domain, fields["p0"].reshape(m, 2), bool(self.stay_in_domain))
         for key, value in fields.items():
             object.__setattr__(self, key, value)
         _check_representable(self)
@@ -338,7 +351,14 @@ class Problem:
 
     @cached_property
     def gram(self) -> np.ndarray:
-        """``∫_Q CᵀC dq`` (closed form), without the estimation weight, shape (n, n)."""
+        """``∫_Q CᵀC dq`` without the estimation weight, shape (n, n): the rectangle's
+        closed form, or over a site's monitored region (a geofence polygon less the
+        unmonitored obstacles) by quadrature on its triangulation
+        (:func:`fieldwatch.model.site.gram_on_region`)."""
+        if self.layout is not None and self.layout.changes_region:
+            region = self.layout.monitored_region(self.domain)
+            side = max(TRIANGLE_SIDE * self.basis.sigma, TRIANGLE_MIN_SIDE * self.domain.size)
+            return _readonly(gram_on_region(self.basis.C, region, side))
         return _readonly(self.basis.gram(self.domain))
 
     @cached_property
@@ -353,9 +373,11 @@ class Problem:
 
     @property
     def has_constraints(self) -> bool:
-        """Whether the problem adds a speed limit, the domain constraint or a separation."""
+        """Whether the problem adds a speed limit, the domain constraint, a separation or
+        obstacles."""
         separated = self.min_separation is not None and self.m > 1
-        return self.u_max is not None or bool(self.stay_in_domain) or separated
+        blocked = self.layout is not None and bool(self.layout.obstacles)
+        return self.u_max is not None or bool(self.stay_in_domain) or separated or blocked
 
     def C(self, p: np.ndarray) -> np.ndarray:
         """Basis row at ``p``, shape (..., 2) -> (..., n)."""
