@@ -34,6 +34,7 @@ starts for :func:`polish_loop` from plain loops.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -209,41 +210,65 @@ def _loop_guess(problem, pos, vel, period, t, Sigma_start, *, laps_sigma: int, l
     return L.stack(unpack(Sig, n), pos(t), unpack(Lam, n), lam)
 
 
-class _PeriodicBVP:
-    """The time-scaled periodic BVP (see the module docstring)."""
+class _PolishTimeoutError(Exception):
+    """The polish's deadline, met inside solve_bvp's residual."""
 
-    def __init__(self, problem: Problem, phase_y: float):
+
+class _PeriodicBVP:
+    """The time-scaled periodic BVP (see the module docstring).
+
+    With ``period`` given, T is fixed there (a period at its bound): T is no
+    unknown and the free-period condition ``H = ρ`` is dropped with it.
+    """
+
+    def __init__(
+        self,
+        problem: Problem,
+        phase_y: float,
+        period: float | None = None,
+        deadline: float | None = None,
+    ):
+        self.deadline = deadline
         self.nc = NecessaryConditions(problem)
         self.L: Layout = self.nc.layout
         self.ny = self.L.size
         self.phase_y = phase_y
+        self.period = None if period is None else float(period)
         self.drop = self.L.lam.start + 1  # λ_y
         self.w_trace = trace_weights(problem.M)
 
-    def fun(self, s, Y, P):
-        T, y = P[0], Y[: self.ny]
+    def _T(self, P) -> float:
+        return self.period if self.period is not None else P[0]
+
+    def fun(self, s, Y, P=None):
+        if self.deadline is not None and time.perf_counter() > self.deadline:
+            raise _PolishTimeoutError
+        T, y = self._T(P), Y[: self.ny]
         return np.vstack([T * self.nc.rhs(None, y), T * self.nc.running_cost(y)[None, :]])
 
-    def jac(self, s, Y, P):
-        T, y = P[0], Y[: self.ny]
+    def jac(self, s, Y, P=None):
+        T, y = self._T(P), Y[: self.ny]
         k = Y.shape[1]
         J = np.zeros((self.ny + 1, self.ny + 1, k))
         J[: self.ny, : self.ny] = T * self.nc.rhs_jacobian(None, y)
         # L = ‖λ‖² / (2 w_u) + tr(MΣ)
         J[self.ny, self.L.Sigma] = T * self.w_trace[:, None]
         J[self.ny, self.L.lam] = T * y[self.L.lam] / self.nc.problem.control_weight
+        if self.period is not None:
+            return J
         dP = np.zeros((self.ny + 1, 1, k))
         dP[: self.ny, 0] = self.nc.rhs(None, y)
         dP[self.ny, 0] = self.nc.running_cost(y)
         return J, dP
 
-    def bc(self, Ya, Yb, P):
-        T = P[0]
+    def bc(self, Ya, Yb, P=None):
         periodic = np.delete(Ya[: self.ny] - Yb[: self.ny], self.drop)
+        fixed = [Ya[self.ny], Ya[self.L.p.start + 1] - self.phase_y]
+        if self.period is not None:
+            return np.concatenate([periodic, fixed])
+        T = P[0]
         H0 = self.nc.hamiltonian(Ya[: self.ny, None])[0]
-        return np.concatenate(
-            [periodic, [Ya[self.ny], Ya[self.L.p.start + 1] - self.phase_y, H0 - Yb[self.ny] / T]]
-        )
+        return np.concatenate([periodic, fixed, [H0 - Yb[self.ny] / T]])
 
 
 def _verify_orbit(problem: Problem, t, p, u, Sigma, rho):
@@ -350,6 +375,8 @@ def polish_loop(
     *,
     tol: float = 1e-6,
     max_nodes: int = 5_000,
+    period: float | None = None,
+    deadline: float | None = None,
 ) -> tuple[PeriodicOrbit | None, str]:
     """Newton on the periodic necessary conditions (16) from a loop (the module docstring's BVP).
 
@@ -365,6 +392,12 @@ def polish_loop(
         The loop and its velocity (λ starts at ``−w_u u``).
     tol, max_nodes
         solve_bvp's tolerance and mesh cap.
+    period : float, optional
+        T fixed there (a period bound): the loop is stretched to it, T is no
+        unknown, and ``H = ρ`` is not imposed; the orbit's ``drho_dT``
+        (:func:`_orbit_from`) is then the bound's multiplier.
+    deadline : float, optional
+        ``time.perf_counter()`` past which solve_bvp is stopped (no orbit).
 
     Returns
     -------
@@ -376,6 +409,8 @@ def polish_loop(
     """
     t = np.asarray(t, dtype=float)
     T = float(t[-1] - t[0])
+    if period is not None:  # the same path flown in the time ``period``: t·(period/T), u·(T/period)
+        t, u, T = t[0] + (t - t[0]) * (period / T), np.asarray(u) * (T / period), float(period)
     # the seam where |u_y| is largest: the dropped λ_y(T) = λ_y(0) then follows from H's
     # conservation (which leaves λ_y(T) = ±λ_y(0)); at a seam with u_y ≈ 0 both signs are
     # near and Newton can settle on the spurious one, a loop with a kink in its velocity
@@ -385,16 +420,34 @@ def polish_loop(
     Sigma, p, Lam, u = (np.asarray(a)[order] for a in (Sigma, p, Lam, u))
     L = Layout(problem.n)
     y = L.stack(Sigma, p, Lam, -problem.control_weight * u)
-    return _newton(problem, t, y, T, tol=tol, max_nodes=max_nodes)
+    return _newton(
+        problem, t, y, T, tol=tol, max_nodes=max_nodes, fixed=period is not None, deadline=deadline
+    )
 
 
-def _newton(problem: Problem, t, y, T0: float, *, tol: float, max_nodes: int):
+def _newton(
+    problem: Problem,
+    t,
+    y,
+    T0: float,
+    *,
+    tol: float,
+    max_nodes: int,
+    fixed: bool = False,
+    deadline: float | None = None,
+):
     """solve_bvp on the periodic BVP from ``y`` on the times ``t`` of one lap of period T0.
 
+    ``fixed``: T stays T0 (the BVP without the free-period condition).
     Returns ``(orbit, note)``: the orbit (verified or not) when solve_bvp
     converged, else None, and a one-line note of the outcome.
     """
-    bvp = _PeriodicBVP(problem, phase_y=float(y[Layout(problem.n).p.start + 1, 0]))
+    bvp = _PeriodicBVP(
+        problem,
+        phase_y=float(y[Layout(problem.n).p.start + 1, 0]),
+        period=T0 if fixed else None,
+        deadline=deadline,
+    )
     z = np.concatenate([[0.0], np.cumsum(np.diff(t) * bvp.nc.running_cost(y)[1:])])
     try:
         sol = solve_bvp(
@@ -402,14 +455,16 @@ def _newton(problem: Problem, t, y, T0: float, *, tol: float, max_nodes: int):
             bvp.bc,
             t / T0,
             np.vstack([y, z]),
-            p=[T0],
+            p=None if fixed else [T0],
             fun_jac=bvp.jac,
             tol=tol,
             max_nodes=max_nodes,
         )
     except (MemoryError, np.linalg.LinAlgError) as exc:
         return None, type(exc).__name__
-    if sol.status != 0 or not np.all(np.isfinite(sol.y)) or not sol.p[0] > 0:
+    except _PolishTimeoutError:
+        return None, "stopped at its time cap"
+    if sol.status != 0 or not np.all(np.isfinite(sol.y)) or not (fixed or sol.p[0] > 0):
         return None, sol.message
     orbit = _orbit_from(problem, bvp, sol)
     note = (
@@ -421,7 +476,7 @@ def _newton(problem: Problem, t, y, T0: float, *, tol: float, max_nodes: int):
 
 def _orbit_from(problem: Problem, bvp: _PeriodicBVP, sol) -> PeriodicOrbit:
     L, nc = bvp.L, bvp.nc
-    T = float(sol.p[0])
+    T = bvp.period if bvp.period is not None else float(sol.p[0])
     t = sol.x * T
     y = sol.y[: bvp.ny]
     Sigma, p, Lam, lam = L.split(y)
@@ -435,6 +490,10 @@ def _orbit_from(problem: Problem, bvp: _PeriodicBVP, sol) -> PeriodicOrbit:
         seam_velocity_jump=jump,
         hamiltonian_relative_drift=drift,
         hamiltonian_minus_rho=float(abs(H[0] - rho) / rho),
+        # dJ/dT = H for the lap's cost J = ρT (the module docstring), so dρ/dT = (H − ρ)/T:
+        # 0 at a free period, the multiplier of the bound where T is fixed there
+        drho_dT=float((np.mean(H) - rho) / T),
+        period_fixed=bvp.period is not None,
         bvp_max_rms_residual=float(np.max(sol.rms_residuals)),
         nodes=int(t.size),
     )
@@ -589,13 +648,19 @@ def lap_contraction(
 
 
 def closed_loop_rate(
-    problem: Problem, lap: Trajectory, *, max_laps: int = 400, tol: float = 1e-11
+    problem: Problem,
+    lap: Trajectory,
+    *,
+    max_laps: int = 400,
+    tol: float = 1e-11,
+    Sigma0: np.ndarray | None = None,
+    deadline: float | None = None,
 ) -> dict:
     """Average cost per unit time of one closed lap flown forever, by the evaluator.
 
     The lap (a Trajectory from 0 to T that ends where it starts) is flown again and
-    again from the problem's Σ0; each lap's Σ(T) starts the next (eq. (6) by
-    :func:`~fieldwatch.model.riccati.evaluate`), until Σ at the lap's end moves
+    again from the problem's Σ0 (or ``Sigma0``); each lap's Σ(T) starts the next (eq. (6) by
+    :func:`~fieldwatch.model.judge.evaluate`), until Σ at the lap's end moves
     less than ``tol`` relative. The last lap's cost over T is the rate ρ of (4)'s
     integrand in the steady patrol, the quantity the periodic method minimises;
     a baseline's loop is compared with its loop by this rate.
@@ -604,14 +669,15 @@ def closed_loop_rate(
     -------
     dict
         ``average_cost`` ρ, ``control_rate`` and ``estimation_rate`` (its parts),
-        ``period`` T, ``laps`` flown, ``converged`` (Σ settled within ``max_laps``).
+        ``period`` T, ``laps`` flown, ``converged`` (Σ settled within ``max_laps``),
+        ``evaluation``: the evaluator's last lap.
     """
     T = float(lap.tf - lap.t0)
-    Sigma = np.asarray(problem.Sigma0, dtype=float)
+    Sigma = np.asarray(problem.Sigma0 if Sigma0 is None else Sigma0, dtype=float)
     laps, moved = 0, np.inf
     while laps < max_laps and not moved <= tol:
         one = problem.replace(t0=lap.t0, tf=lap.tf, p0=lap.p(lap.t0), Sigma0=Sigma, name="lap")
-        ev = evaluate(one, lap, rtol=VERIFY_RTOL)
+        ev = evaluate(one, lap, rtol=VERIFY_RTOL, deadline=deadline)
         moved = float(np.linalg.norm(ev.Sigma[-1] - Sigma) / np.linalg.norm(ev.Sigma[-1]))
         Sigma = 0.5 * (ev.Sigma[-1] + ev.Sigma[-1].T)
         laps += 1
@@ -622,4 +688,5 @@ def closed_loop_rate(
         "period": T,
         "laps": laps,
         "converged": moved <= tol,
+        "evaluation": ev,
     }

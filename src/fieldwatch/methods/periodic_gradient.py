@@ -55,12 +55,18 @@ from threadpoolctl import threadpool_limits
 
 from ..budget import Budget
 from ..errors import InputError
-from ..model.problem import Problem
 from ..model.riccati import evaluate
+from ..model.problem import Problem
 from ..model.trajectory import path_from_samples
 from .contract import CandidateRecord, Method, Options, Status
 from .gradient_cost import make_grid  # its import sets x64 and XLA's disk cache
-from .periodic import check_periodic, floquet_multipliers, lap_contraction, polish_loop
+from .periodic import (
+    check_periodic,
+    closed_loop_rate,
+    floquet_multipliers,
+    lap_contraction,
+    polish_loop,
+)
 from .result import Solution
 from .verify import COST_RTOL, VERIFY_RTOL, Progress, Stopwatch, no_progress
 
@@ -80,6 +86,11 @@ FTOL = 1e-11
 GTOL = 1e-8
 #: a loop is k loops flown once each when p(s + 1/k) = p(s) to this fraction of its size
 WINDING_TOL = 1e-3
+#: a Newton polish of (16) stops after this many seconds, and all of them after the total
+POLISH_SECONDS = 30.0
+POLISH_TOTAL_SECONDS = 90.0
+#: a period within this fraction of a bound is at it
+BOUND_RTOL = 1e-9
 #: default period bounds when the problem says none: this fraction of the horizon, and the horizon
 DEFAULT_PERIOD_MIN_FRACTION = 1e-3
 
@@ -782,19 +793,16 @@ def solve_periodic_gradient(
         )
     descents.sort(key=lambda d: d.rho)
     orbit, chosen, tried = None, None, []
+    polish_end = time.perf_counter() + POLISH_TOTAL_SECONDS
     for d in descents:
         if budget.expired():
             tried.append(budget.stopped("the polish"))
             break
-        t, Sig, Lam = discrete_lap(cost, d.theta, d.Sigma)
-        p, u = cost.positions(d.theta)
-        p, u = np.vstack([p, p[:1]]), np.vstack([u, u[:1]])
-        polish_clock = Stopwatch()
-        try:
-            o, note = polish_loop(problem, t, Sig, p, Lam, u, tol=tol, max_nodes=max_nodes)
-        except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
-            o, note = None, f"{type(exc).__name__}: {exc}"
-        tried.append(f"{d.name}: {note} ({polish_clock.elapsed:.1f} s)")
+        if time.perf_counter() > polish_end:
+            tried.append(f"the polish stopped at its cap of {POLISH_TOTAL_SECONDS:g} s")
+            break
+        o, note = _polish(problem, cost, d, (lo, hi), tol, max_nodes, budget, polish_end)
+        tried.append(f"{d.name}: {note}")
         progress(f"  Newton on (16) from {tried[-1]}")
         by_name[d.name].setdefault("extra", {})["newton"] = note
         if o is not None and (orbit is None or (o.success and not orbit.success)):
@@ -802,14 +810,20 @@ def solve_periodic_gradient(
         if orbit is not None and orbit.success:
             break
     if orbit is None:
-        why = "; ".join(tried) if tried else "no start descended"
-        return Solution.nothing(
+        return best_found(
             problem,
-            "periodic",
-            Status.TIME_LIMIT if budget.expired() else Status.NOT_CONVERGED,
-            f"no periodic loop converged: {why}",
-            diagnostics={"candidates": records, "optima": _optima(descents)},
-            wall_time=clock.elapsed,
+            cost,
+            descents,
+            tried,
+            budget=budget,
+            diagnostics={
+                "candidates": records,
+                "optima": _optima(descents),
+                "newton": tried,
+                "steps_per_lap": cost.N,
+                "period_bounds": [lo, hi],
+            },
+            clock=clock,
         )
     return periodic_solution(
         problem,
@@ -828,6 +842,177 @@ def solve_periodic_gradient(
         clock=clock,
         progress=progress,
         verified_records=[by_name[chosen.name]],
+        period_bounds=(lo, hi),
+    )
+
+
+def period_bound(T: float, bounds: tuple[float, float], rtol: float = BOUND_RTOL) -> str | None:
+    """Which bound T is at (``"period_min"``, ``"period_max"``), or None inside them."""
+    lo, hi = bounds
+    if T <= lo * (1 + rtol):
+        return "period_min"
+    if T >= hi * (1 - rtol):
+        return "period_max"
+    return None
+
+
+def _polish(problem, cost, d, bounds, tol, max_nodes, budget, polish_end):
+    """Newton on (16) from one descent, its period kept within ``bounds``.
+
+    A descent that ended at a period bound is polished with T fixed there; a free
+    Newton that leaves the bounds is polished again with T fixed at the bound it
+    crossed (from the same loop, stretched to it). Each polish stops at
+    ``POLISH_SECONDS`` (or the budget's deadline, or ``polish_end``).
+    Returns ``(orbit or None, note)``.
+    """
+    lo, hi = bounds
+    t, Sig, Lam = discrete_lap(cost, d.theta, d.Sigma)
+    p, u = cost.positions(d.theta)
+    p, u = np.vstack([p, p[:1]]), np.vstack([u, u[:1]])
+    T = math.exp(float(d.theta[-1]))
+
+    def newton(period):
+        clock = Stopwatch()
+        ends = [time.perf_counter() + POLISH_SECONDS, polish_end]
+        if budget.deadline is not None:
+            ends.append(budget.deadline)
+        try:
+            o, note = polish_loop(
+                problem, t, Sig, p, Lam, u, tol=tol, max_nodes=max_nodes, period=period,
+                deadline=min(ends),
+            )  # fmt: skip
+        except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+            o, note = None, f"{type(exc).__name__}: {exc}"
+        side = None if period is None else period_bound(period, bounds)
+        fixed = "" if period is None else f"T fixed at {side} = {period:g}: "
+        return o, f"{fixed}{note} ({clock.elapsed:.1f} s)"
+
+    side = period_bound(T, bounds)
+    if side is not None:
+        return newton(lo if side == "period_min" else hi)
+    o, note = newton(None)
+    if o is not None and not lo * (1 - BOUND_RTOL) <= o.period <= hi * (1 + BOUND_RTOL):
+        edge = lo if o.period < lo else hi
+        o2, note2 = newton(edge)
+        return o2, f"{note}, outside [{lo:g}, {hi:g}]; {note2}"
+    return o, note
+
+
+def period_failures(T: float, bounds: tuple[float, float], rtol: float = BOUND_RTOL) -> list[str]:
+    """A failure naming the bound when the period T lies outside ``bounds`` (else none)."""
+    lo, hi = bounds
+    if not T >= lo * (1 - rtol):
+        return [f"period {T:.6g} is below period_min = {lo:g}"]
+    if not T <= hi * (1 + rtol):
+        return [f"period {T:.6g} is above period_max = {hi:g}"]
+    return []
+
+
+def _at_bound(
+    T: float, slope: float, bounds: tuple[float, float], tiny: float = 0.0
+) -> tuple[str, str]:
+    """The bound a fixed T is at, and why it is no constrained optimum there ("" if it is).
+
+    KKT for ``min ρ(T)`` on ``[T_min, T_max]``: at ``T_min``, ``dρ/dT ≥ 0``; at
+    ``T_max``, ``dρ/dT ≤ 0``; at ``T_min = T_max`` any sign. ``|dρ/dT| <= tiny`` is 0.
+    """
+    lo, hi = bounds
+    if lo == hi:
+        return "period_min = period_max", ""
+    side = period_bound(T, bounds) or "neither bound"
+    inward = (side == "period_min" and slope < -tiny) or (side == "period_max" and slope > tiny)
+    if side == "neither bound" or inward:
+        return side, (
+            f"T fixed at {T:g} is no constrained optimum: dρ/dT = {slope:+.4g} points into "
+            f"[{lo:g}, {hi:g}]"
+        )
+    return side, ""
+
+
+def best_found(
+    problem: Problem,
+    cost: PeriodicCost,
+    descents: list[Descent],
+    tried: list[str],
+    *,
+    budget: Budget,
+    diagnostics: dict[str, Any],
+    clock: Stopwatch,
+) -> Solution:
+    """Where no Newton polish converged: the cheapest descent's loop, or parking if cheaper.
+
+    The loop is the discrete problem's (:class:`PeriodicCost`, first-order: its
+    projected gradient is recorded), re-costed over one lap by the evaluator from its
+    periodic Σ; parking (:func:`parked_average_cost`, exact: the algebraic Riccati
+    equation) is the degenerate loop ``p = p*``, ``u = 0``, costed the same way.
+    Either is labelled *best found* (``NOT_VERIFIED``, or ``TIME_LIMIT``), never
+    PMP-verified; with no descent at all there is nothing to return.
+    """
+    stopped = Status.TIME_LIMIT if budget.expired() else Status.NOT_VERIFIED
+    why = "; ".join(tried) if tried else "no start descended"
+    live = [d for d in descents if math.isfinite(d.rho)]
+    if not live:
+        return Solution.nothing(
+            problem, "periodic", stopped if tried else Status.NOT_CONVERGED,
+            f"no periodic loop converged: {why}", diagnostics=diagnostics,
+            wall_time=clock.elapsed,
+        )  # fmt: skip
+    d = live[0]
+    T = math.exp(float(d.theta[-1]))
+    t, Sig, _ = discrete_lap(cost, d.theta, d.Sigma)
+    p, u = cost.positions(d.theta)
+    p, u = np.vstack([p, p[:1]]), np.vstack([u, u[:1]])
+    rho_park, p_park = parked_average_cost(problem)
+    figures: dict[str, Any] = {
+        "rho_discrete": d.rho,
+        "gradient_norm": d.gnorm,
+        "steps_per_lap": cost.N,
+        "parked_average_cost": rho_park,
+        "parked_at": [float(x) for x in p_park],
+    }
+    parked = rho_park < d.rho
+    if parked:
+        C = problem.C(p_park)
+        S = steady_covariance(
+            np.asarray(problem.A, float), np.asarray(problem.Q, float), np.outer(C, C) / problem.R
+        )
+        p, u, Sig0 = np.tile(p_park, (t.size, 1)), np.zeros((t.size, 2)), S
+    else:
+        Sig0 = Sig[0]
+    # the lap flown from its discrete Σ* until the evaluator's Σ settles: its periodic Σ
+    rate = closed_loop_rate(
+        problem.replace(name=problem.name), path_from_samples(t, p, u), Sigma0=Sig0,
+        max_laps=100, deadline=budget.final,
+    )  # fmt: skip
+    ev = rate["evaluation"]
+    rho = rate["average_cost"]
+    figures.update(average_cost=rho, period=T, laps_to_settle=rate["laps"],
+                   settled=rate["converged"])  # fmt: skip
+    lead = "stopped by the time limit; " if budget.expired() else ""
+    if parked:
+        what = (
+            f"parking at ({p_park[0]:.6g}, {p_park[1]:.6g}), average cost {rho:.10g} (the "
+            f"algebraic Riccati equation), below every loop descended (ρ_Δ {d.rho:.10g})"
+        )
+    else:
+        what = (
+            f"the loop of the discrete problem from {d.name!r} (first-order: projected "
+            f"‖∇ρ_Δ‖ = {d.gnorm:.1e}, {cost.N} steps per lap), period {T:.6g}, average cost "
+            f"{rho:.10g} by the evaluator (parking: {rho_park:.10g})"
+        )
+    diagnostics = dict(diagnostics)
+    diagnostics["chosen"] = "parking" if parked else d.name
+    diagnostics["periodic"] = {"period": T, "average_cost": rho, "best_found": True,
+                               "parked": parked}  # fmt: skip
+    return Solution.from_evaluation(
+        problem,
+        "periodic",
+        stopped,
+        f"{lead}best found, not PMP-verified (no Newton polish of (16) converged: {why}): {what}",
+        ev,
+        verification=figures,
+        diagnostics=diagnostics,
+        wall_time=clock.elapsed,
     )
 
 
@@ -908,6 +1093,7 @@ def periodic_solution(
     clock: Stopwatch,
     progress: Progress = no_progress,
     verified_records: list[dict[str, Any]] = (),
+    period_bounds: tuple[float, float] | None = None,
 ) -> Solution:
     """A :class:`Solution` of one lap of ``orbit`` (a :class:`~.periodic.PeriodicOrbit`), verified.
 
@@ -921,7 +1107,12 @@ def periodic_solution(
     - **Floquet multipliers** (:func:`~.periodic.floquet_multipliers`): all
       inside the unit circle (Σ is the stabilising periodic solution);
     - **contraction per lap** from several Σ0 (:func:`contraction_starts`):
-      the largest ratio of distances to the periodic Σ met, < 1.
+      the largest ratio of distances to the periodic Σ met, < 1;
+    - **the period bounds** (``period_bounds``, :func:`period_failures`): T within
+      them. A loop whose T was fixed at a bound is a constrained optimum when the
+      bound's multiplier ``dρ/dT = (H − ρ)/T`` points out of the interval (≥ 0 at
+      ``period_min``, ≤ 0 at ``period_max``, either sign when they are equal):
+      labelled as at its bound, the multiplier's sign stated.
     """
     progress("  verifying: Floquet multipliers, contraction from six Σ0, ρ re-evaluated")
     T, rho = orbit.period, orbit.average_cost
@@ -961,6 +1152,14 @@ def periodic_solution(
         )
     if not ev.min_eig_Sigma > 0:
         failures.append("Sigma is not positive definite")
+    side = None
+    if period_bounds is not None:
+        failures += period_failures(T, period_bounds)
+        if figures.get("period_fixed"):
+            side, why = _at_bound(T, figures["drho_dT"], period_bounds, COST_RTOL * rho / T)
+            figures["period_at_bound"] = side
+            if why:
+                failures.append(why)
     per_start = {
         k: {"ratios": v["ratios"], "laps_to_1e-9": v["laps_to_1e-9"]}
         for k, v in contraction["per_start"].items()
@@ -976,6 +1175,8 @@ def periodic_solution(
         "contraction_splitting_error": contraction["splitting_error"],
         "contraction_laps": contraction["laps"],
         "rho_reevaluated": rho_re,
+        "period_at_bound": side,
+        "drho_dT": figures.get("drho_dT"),
     }
     rho_park, p_park = parked_average_cost(problem)
     figures.update(parked_average_cost=rho_park, parked_at=[float(x) for x in p_park])
@@ -985,8 +1186,15 @@ def periodic_solution(
         rec["outcome"] = "verified" if ok else "converged"
     if ok:
         status = Status.VERIFIED
+        where = ""
+        if side is not None:
+            slope = figures["drho_dT"]
+            where = (
+                f" at its bound (T fixed at {side} = {T:g}; dρ/dT = {slope:+.4g} "
+                f"{'> 0' if slope > 0 else '< 0' if slope < 0 else '= 0'}: a constrained optimum)"
+            )
         message = (
-            f"PMP-verified periodic loop: period {T:.6g}, average cost {rho:.10g} "
+            f"PMP-verified periodic loop{where}: period {T:.6g}, average cost {rho:.10g} "
             f"(Floquet |μ| <= {radius:.2e}, Σ contracts {contraction['worst']:.2e} per lap)"
         )
         if rho_park < rho * (1 - COST_RTOL):
