@@ -48,7 +48,7 @@ import numpy as np  # noqa: E402
 from scipy.interpolate import CubicHermiteSpline  # noqa: E402
 
 from fieldwatch.app.scenario import load_scenario  # noqa: E402
-from fieldwatch.model.riccati import evaluate  # noqa: E402
+from fieldwatch.model.judge import evaluate  # noqa: E402
 from fieldwatch.model.trajectory import path_from_samples  # noqa: E402
 
 HERE = Path(__file__).resolve().parent

@@ -25,8 +25,8 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fieldwatch.model.field import Domain, RBFBasis  # noqa: E402
+from fieldwatch.model.judge import evaluate  # noqa: E402
 from fieldwatch.model.problem import Problem  # noqa: E402
-from fieldwatch.model.riccati import evaluate  # noqa: E402
 from fieldwatch.model.riccati_scalable import evaluate_scalable  # noqa: E402
 from fieldwatch.model.trajectory import path_from_callables  # noqa: E402
 

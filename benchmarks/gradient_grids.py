@@ -18,8 +18,8 @@ instrumented, not changed:
 - **screening**: ``gradient._screen`` (the starts costed: batched, or one by one with the
   descent's ``value_and_grad`` where the work is small);
 - **descent**: ``_descend`` (L-BFGS-B), and within it ``_Objective.value_and_grad``;
-- **evaluator**: ``judge`` (Radau for n ≤ 12, :func:`fieldwatch.model.riccati_scalable.
-  evaluate_scalable` above), which re-costs each level's answer.
+- **evaluator**: the judge (:func:`fieldwatch.model.judge.evaluate`: piecewise for n ≤ 12,
+  the scalable evaluator above), which re-costs each level's answer.
 
 J of every baseline patrol (:mod:`fieldwatch.methods.baselines`, as ``fieldwatch compare``
 runs them) is measured in its own process with a time budget; for n > 12 its final cost is
@@ -266,8 +266,7 @@ def child_gradient(case: str) -> dict[str, Any]:
         grad._descend,
         lambda args, out: {"N": args[0].N, "iterations": out.iterations, "name": out.name},
     )
-    original_judge = grad.judge
-    grad.judge = lambda problem: timed("judge", original_judge(problem))
+    grad.evaluate = timed("judge", grad.evaluate)
 
     problem = load_scenario(str(scenario_path(case))).problem
     code = code_version()  # the shared tree may change between runs: each records its own
@@ -348,13 +347,10 @@ def child_baseline(case: str, name: str) -> dict[str, Any]:
     """One baseline's J; for n > 12 its final cost by the scalable evaluator."""
     import fieldwatch.methods.baselines as bl
     from fieldwatch.app.scenario import load_scenario
-    from fieldwatch.methods.gradient import RADAU_MAX_N
-    from fieldwatch.model.riccati_scalable import evaluate_scalable
+    from fieldwatch.model.judge import choose_integrator
 
     problem = load_scenario(str(scenario_path(case))).problem
-    scalable = problem.n > RADAU_MAX_N
-    if scalable:
-        bl.evaluate = evaluate_scalable  # the judge (Radau) cannot run at this n
+    scalable = choose_integrator(problem) == "scalable"
     start = time.perf_counter()
     sol = bl.run_baseline(problem, name)
     return {

@@ -530,7 +530,7 @@ def report(
     lines += [
         "## Time to a verified solution, and its J",
         "",
-        "J is always the evaluator's (`fieldwatch.model.riccati.evaluate` on the returned "
+        "J is always the evaluator's (`fieldwatch.model.judge.evaluate` on the returned "
         "trajectory). "
         "ΔJ is J minus the best verified fieldwatch J on the scenario. The speed ratio is the "
         "reference's time over the fieldwatch method's (above 1: fieldwatch is faster).",

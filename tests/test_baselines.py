@@ -18,7 +18,7 @@ from fieldwatch.app.solve import solve_scenario as solve
 from fieldwatch.errors import InputError
 from fieldwatch.methods import Solution, Status
 from fieldwatch.methods import baselines as bl
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.trajectory import path_from_samples
 
 #: tolerance of the re-costs in these tests (the baselines report the default, 1e-11)

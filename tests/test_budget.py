@@ -22,7 +22,7 @@ from fieldwatch.methods import Status
 from fieldwatch.methods import collocation as Co  # noqa: N812
 from fieldwatch.methods import direct as D  # noqa: N812
 from fieldwatch.methods.indirect import solve_indirect
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 
 PAPER_A = load_scenario("paper-a")
 STILL_GUESS = """

@@ -18,7 +18,7 @@ from fieldwatch import __version__
 from fieldwatch.app import toml_io
 from fieldwatch.app.cli import main
 from fieldwatch.app.scenario import load_scenario, parse_scenario, scenario_to_dict
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.trajectory import path_from_samples
 
 

@@ -9,7 +9,7 @@ import pytest
 from fieldwatch.app.cli import main
 from fieldwatch.app.scenario import load_scenario, scenario_to_toml
 from fieldwatch.methods.result import load_solution
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 
 
 def test_solve_paper_a_writes_a_verified_run(tmp_path, capsys):

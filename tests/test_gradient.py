@@ -8,8 +8,8 @@ import pytest
 from fieldwatch.methods.gradient import solve_gradient
 from fieldwatch.methods.gradient_cost import DiscreteCost, make_grid
 from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.problem import Problem
-from fieldwatch.model.riccati import evaluate
 from fieldwatch.model.trajectory import path_from_samples
 
 

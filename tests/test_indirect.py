@@ -10,8 +10,8 @@ from fieldwatch.errors import InputError, SolverError
 from fieldwatch.methods import Status
 from fieldwatch.methods.indirect import Candidate, solve_indirect, transfer_path
 from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.problem import Problem
-from fieldwatch.model.riccati import evaluate
 
 
 def check_verified(sol, problem=None):

@@ -25,7 +25,7 @@ from fieldwatch.app.scenario import load_scenario, scenario_to_toml
 from fieldwatch.errors import InputError
 from fieldwatch.methods import Status
 from fieldwatch.methods.result import Solution, load_solution
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.trajectory import path_from_samples
 
 RUN_NAMES = [".fieldwatch-run", "scenario.toml", "solution.json", "solution.npz", "trajectory.csv"]

@@ -15,7 +15,7 @@ import pytest
 
 from fieldwatch.methods.baselines import BASELINES, run_baseline
 from fieldwatch.methods.direct import solve_direct
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.trajectory import path_from_callables
 
 pytestmark = pytest.mark.slow  # minutes: the 200 s solve and its baselines

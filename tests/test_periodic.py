@@ -7,7 +7,7 @@ from scipy.linalg import solve_continuous_are
 from fieldwatch.app.scenario import load_scenario
 from fieldwatch.errors import InputError
 from fieldwatch.methods.periodic import solve_periodic
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.trajectory import path_from_callables
 
 

@@ -515,7 +515,7 @@ def test_a_run_shorter_than_its_horizon_is_drawn_only_where_it_has_samples(paper
     never extrapolating the path or Σ past its last sample."""
     from fieldwatch.app.runs import Run, check_times
     from fieldwatch.methods import Solution, Status
-    from fieldwatch.model.riccati import evaluate
+    from fieldwatch.model.judge import evaluate
 
     pr = paper_b.problem
     lap = pr.replace(tf=pr.t0 + 0.3 * pr.duration)

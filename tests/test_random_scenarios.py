@@ -115,7 +115,7 @@ def test_a_time_limit_that_cuts_the_default_solve_writes_a_trajectory_at_the_bas
     from fieldwatch.methods.baselines import BASELINES, run_baseline
     from fieldwatch.methods.result import load_solution
     from fieldwatch.methods.verify import VERIFY_RTOL
-    from fieldwatch.model.riccati import evaluate
+    from fieldwatch.model.judge import evaluate
 
     scen = tmp_path / "random-10.toml"
     scen.write_text(scenario_to_toml(random_scenario(10)))

@@ -9,8 +9,9 @@ from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov
 
 from fieldwatch.errors import InputError, NonFiniteError
 from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.problem import Problem
-from fieldwatch.model.riccati import evaluate, riccati_jacobian, riccati_rhs
+from fieldwatch.model.riccati import riccati_jacobian, riccati_rhs
 from fieldwatch.model.symmetric import pack, packed_size, unpack
 from fieldwatch.model.trajectory import path_from_callables, path_from_samples
 

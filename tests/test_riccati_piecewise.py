@@ -22,7 +22,7 @@ from fieldwatch.budget import OutOfTimeError
 from fieldwatch.errors import InputError
 from fieldwatch.model import riccati_piecewise as rp
 from fieldwatch.model.field import RBFBasis
-from fieldwatch.model.riccati import choose_integrator, evaluate
+from fieldwatch.model.judge import choose_integrator, evaluate
 from fieldwatch.model.trajectory import path_from_callables, path_from_samples
 
 AGREE = 1e-10  # the brief: agree with Radau to 1e-10 relative in J
@@ -106,7 +106,7 @@ def test_radau_stays_reachable_and_auto_picks_by_size(paper_b):
         Q=5.0,
         Sigma0=3.0,
     )
-    assert choose_integrator(big) == "radau" and choose_integrator(problem) == "piecewise"
+    assert choose_integrator(big) == "scalable" and choose_integrator(problem) == "piecewise"
 
 
 def test_a_bad_integrator_is_an_input_error(paper_a):

@@ -10,7 +10,7 @@ import pytest
 
 from fieldwatch.app.scenario import load_scenario
 from fieldwatch.errors import InputError
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.riccati_scalable import DeadlineError, evaluate_scalable
 from fieldwatch.model.trajectory import path_from_callables, path_from_samples
 

@@ -118,7 +118,7 @@ def test_a_long_horizon_through_its_turnpike(paper_c):
     bump added to the path J rises on both sides, its slope (J(ε) − J(−ε)) a small
     fraction of its curvature (J(ε) + J(−ε) − 2J), the cubic term's."""
     from fieldwatch.methods.auto import solve_auto
-    from fieldwatch.model.riccati import evaluate
+    from fieldwatch.model.judge import evaluate
 
     pr = paper_c.problem.replace(tf=60.0)
     sol = solve_auto(pr)

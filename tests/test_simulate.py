@@ -15,8 +15,8 @@ from fieldwatch.app.scenario import scenario_to_toml
 from fieldwatch.app.simulate import write_outputs
 from fieldwatch.errors import InputError, NonFiniteError
 from fieldwatch.methods import Solution, Status
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.kalman import estimate
-from fieldwatch.model.riccati import evaluate
 from fieldwatch.model.simulation import (
     _Progress,
     default_dt,

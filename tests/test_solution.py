@@ -12,7 +12,7 @@ from fieldwatch.app.scenario import parse_scenario, scenario_to_dict, scenario_t
 from fieldwatch.errors import InputError
 from fieldwatch.methods import Status
 from fieldwatch.methods.result import ARRAY_NAMES, COST_KEYS, Solution, load_solution
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.trajectory import path_from_samples
 
 

@@ -24,7 +24,7 @@ from fieldwatch.methods.gradient import (
 from fieldwatch.methods.gradient_cost import DiscreteCost, make_grid
 from fieldwatch.methods.result import load_solution
 from fieldwatch.methods.starts import team_library, team_parts
-from fieldwatch.model.riccati import evaluate
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.riccati_scalable import evaluate_scalable
 from fieldwatch.model.trajectory import path_from_samples
 

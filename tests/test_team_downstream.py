@@ -14,8 +14,8 @@ from scipy.special import ndtri
 from fieldwatch.app.cli import main
 from fieldwatch.app.csv_io import read_readings_csv, write_readings_csv
 from fieldwatch.errors import InputError
+from fieldwatch.model.judge import evaluate
 from fieldwatch.model.kalman import Readings, estimate, team_update
-from fieldwatch.model.riccati import evaluate
 from fieldwatch.model.simulation import simulate, summary
 from fieldwatch.model.trajectory import path_from_samples
 

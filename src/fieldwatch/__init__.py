@@ -32,7 +32,7 @@ _PUBLIC = {
     "pointwise_variance": "model.field",
     "Problem": "model.problem",
     "Evaluation": "model.riccati",
-    "evaluate": "model.riccati",
+    "evaluate": "model.judge",
     "Trajectory": "model.trajectory",
     "path_from_callables": "model.trajectory",
     "path_from_samples": "model.trajectory",
@@ -53,9 +53,9 @@ if TYPE_CHECKING:  # for type checkers and editors: the same names, imported eag
     from .model.field import RBFBasis as RBFBasis
     from .model.field import gram_quadrature as gram_quadrature
     from .model.field import pointwise_variance as pointwise_variance
+    from .model.judge import evaluate as evaluate
     from .model.problem import Problem as Problem
     from .model.riccati import Evaluation as Evaluation
-    from .model.riccati import evaluate as evaluate
     from .model.trajectory import Trajectory as Trajectory
     from .model.trajectory import path_from_callables as path_from_callables
     from .model.trajectory import path_from_samples as path_from_samples

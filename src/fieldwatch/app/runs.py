@@ -4,7 +4,7 @@
 its ``Sigma`` with the slopes ``Σ̇`` of the Riccati equation (6) at the samples
 (the interpolant ``solve_bvp`` itself returns, fourth order in the mesh step);
 :meth:`Run.covariance` with ``exact=True`` integrates (6) instead
-(:func:`fieldwatch.model.riccati.evaluate`), which is much slower on long horizons
+(:func:`fieldwatch.model.judge.evaluate`), which is much slower on long horizons
 (minutes on paper-c).
 """
 
@@ -21,8 +21,9 @@ from scipy.interpolate import CubicHermiteSpline
 
 from ..errors import InputError, invalid
 from ..methods.result import Solution, load_solution
+from ..model.judge import evaluate
 from ..model.problem import Problem, as_array
-from ..model.riccati import evaluate, riccati_rhs, riccati_rhs_team
+from ..model.riccati import riccati_rhs, riccati_rhs_team
 from ..model.trajectory import Trajectory, path_from_samples
 from .scenario import Scenario, load_scenario
 
@@ -121,7 +122,7 @@ class Run:
         exact : bool
             False: the Hermite interpolant of the solution's ``Sigma`` (exact at
             its samples). True: the Riccati equation (6) integrated along the
-            path by :func:`fieldwatch.model.riccati.evaluate` (``rtol = 1e-9``).
+            path by :func:`fieldwatch.model.judge.evaluate` (``rtol = 1e-9``).
         """
         tau = np.asarray(times, dtype=float).reshape(-1)
         n = self.problem.n

@@ -2,7 +2,7 @@
 
 Each baseline builds one trajectory for a problem and returns it as a
 :class:`~fieldwatch.methods.result.Solution` whose cost is the evaluator's
-(:func:`fieldwatch.model.riccati.evaluate`, at its default accuracy):
+(:func:`fieldwatch.model.judge.evaluate`, at its default accuracy):
 
 ========================  ==================================================================
 ``stay``                  the robot never moves from ``p0``
@@ -55,8 +55,8 @@ import numpy as np
 from ..errors import InputError
 from ..model.kalman import discretize
 from ..model.problem import Problem
-from ..model.riccati import Evaluation, evaluate
-from ..model.riccati_scalable import evaluate_scalable
+from ..model.judge import evaluate
+from ..model.riccati import Evaluation
 from ..model.trajectory import Trajectory, path_from_samples
 from .contract import Method, Options, Status, require_one_robot
 from .paths import smoothstep
@@ -543,11 +543,6 @@ def best_speed(
 # --------------------------------------------------------------------------- baselines
 
 
-#: Radau (its (k+1)² Jacobian, k = n(n+1)/2) re-costs the chosen path up to this n, the
-#: scalable evaluator above (as the gradient method's judge)
-RADAU_MAX_N = 12
-
-
 def _stay_path(problem: Problem) -> Trajectory:
     t = _samples(problem)
     return path_from_samples(t, np.tile(problem.p0, (t.size, 1)), np.zeros((t.size, 2)))
@@ -563,8 +558,7 @@ def _finish(
     rtol: float | None,
 ) -> Solution:
     """Cost the chosen path with the evaluator (at its default accuracy unless ``rtol``)."""
-    judge = evaluate if problem.n <= RADAU_MAX_N else evaluate_scalable
-    ev: Evaluation = judge(problem, path) if rtol is None else judge(problem, path, rtol=rtol)
+    ev: Evaluation = evaluate(problem, path) if rtol is None else evaluate(problem, path, rtol=rtol)
     if rtol is not None:
         diag = {**diag, "evaluator_rtol": rtol}
     speed = np.linalg.norm(ev.u, axis=-1)  # (N,), a team's (N, m)

@@ -72,9 +72,10 @@ from ..budget import (
     out_of_memory,
 )
 from ..interrupts import guard
+from ..model.judge import evaluate
 from ..model.pmp import NecessaryConditions
 from ..model.problem import Problem
-from ..model.riccati import evaluate, riccati_rhs
+from ..model.riccati import riccati_rhs
 from ..model.symmetric import pack, packed_size, triu, unpack
 from ..model.trajectory import Trajectory
 from .verify import Progress, Stopwatch

@@ -42,8 +42,8 @@ import numpy as np
 
 from ..budget import Budget, OutOfTimeError, TooLargeError
 from ..errors import SolverError, invalid
+from ..model.judge import evaluate
 from ..model.problem import Problem
-from ..model.riccati import evaluate
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
 from .collocation import (
     CONVERGED,

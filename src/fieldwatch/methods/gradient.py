@@ -24,7 +24,7 @@ A), against the n⁴ Jacobians of the full-space methods.
    than ``tol`` (relative). The discretisation error ``J_Δ − J`` of the final
    grid is reported.
 
-The answer is re-costed by the evaluator (:func:`fieldwatch.model.riccati.evaluate`),
+The answer is re-costed by the evaluator (:func:`fieldwatch.model.judge.evaluate`),
 independent of the discrete filter. Its verification is *first order*: the
 gradient of ``J_Δ`` (projected for the constraints) is small and the
 refinement has converged; ``--method auto`` polishes it into a PMP-verified
@@ -52,8 +52,7 @@ from threadpoolctl import threadpool_limits
 from ..budget import Budget, OutOfTimeError, check_memory
 from ..errors import invalid
 from ..model.problem import Problem
-from ..model.riccati import evaluate
-from ..model.riccati_scalable import evaluate_scalable
+from ..model.judge import evaluate
 from .contract import Method, Options, Status, candidate_record
 from .result import Solution
 from .starts import start_library, team_library
@@ -75,9 +74,6 @@ MIN_STEPS = 200
 MAX_STEPS = 200_000
 #: first-order optimality: ‖∇J_Δ‖ (scaled variables) relative to |J| at most this
 FIRST_ORDER_RTOL = 1e-5
-#: the judge: Radau with its (k+1)² Jacobian (k = n(n+1)/2) up to this n, the scalable
-#: explicit evaluator (:mod:`fieldwatch.model.riccati_scalable`) above it
-RADAU_MAX_N = 12
 #: starts descended on the coarsest grid
 DEFAULT_KEEP = 6
 #: a screening batch holds about this many entries of Σ over its steps (time per pass)
@@ -1045,14 +1041,9 @@ def _candidates(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [candidate_record(r, start_key="candidate", outcome=outcome(r)) for r in records]
 
 
-def judge(problem: Problem):
-    """The evaluator that re-costs answers: Radau for small n, the scalable one above."""
-    return evaluate if problem.n <= RADAU_MAX_N else evaluate_scalable
-
-
 def _level(problem: Problem, dc, d: _Descent, budget: Budget) -> _Level:
     p = dc.positions(d.u)
-    ev = judge(problem)(problem, dc.t, p, d.u, rtol=VERIFY_RTOL, deadline=budget.final)
+    ev = evaluate(problem, dc.t, p, d.u, rtol=VERIFY_RTOL, deadline=budget.final)
     rel = (d.J - ev.cost) / max(abs(ev.cost), 1e-300)
     record = {
         "steps": dc.grid.N,

@@ -38,9 +38,9 @@ from scipy.interpolate import CubicSpline
 
 from ..budget import Budget, OutOfTimeError, check_memory, gib, memory_limit, until
 from ..errors import InputError, SolverError
+from ..model.judge import evaluate
 from ..model.pmp import Layout, NecessaryConditions
 from ..model.problem import Problem
-from ..model.riccati import evaluate
 from ..model.symmetric import pack, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
 from .contract import Method, Options, Status, candidate_record, require_one_robot

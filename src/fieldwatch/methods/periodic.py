@@ -42,9 +42,10 @@ from scipy.integrate import solve_bvp, solve_ivp
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from ..errors import InputError
+from ..model.judge import evaluate
 from ..model.pmp import Layout, NecessaryConditions
 from ..model.problem import Problem
-from ..model.riccati import Evaluation, evaluate, riccati_jacobian, riccati_rhs
+from ..model.riccati import Evaluation, riccati_jacobian, riccati_rhs
 from ..model.symmetric import pack, trace_weights, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
 from .contract import require_one_robot

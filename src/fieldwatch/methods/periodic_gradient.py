@@ -55,7 +55,7 @@ from threadpoolctl import threadpool_limits
 
 from ..budget import Budget
 from ..errors import InputError
-from ..model.riccati import evaluate
+from ..model.judge import evaluate
 from ..model.problem import Problem
 from ..model.trajectory import path_from_samples
 from .contract import CandidateRecord, Method, Options, Status

@@ -66,7 +66,7 @@ class Solution:
     H : ndarray, shape (N,), optional
         Hamiltonian (8) along the solution.
     cost, control_cost, estimation_cost, terminal_cost : float
-        As re-computed by the evaluator (:func:`fieldwatch.model.riccati.evaluate`).
+        As re-computed by the evaluator (:func:`fieldwatch.model.judge.evaluate`).
     verification : dict
         Figures checked on the answer (residuals, cost agreement, Hamiltonian
         drift, ``‖u(tf)‖``, smallest eigenvalue of Σ...).

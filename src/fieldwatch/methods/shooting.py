@@ -368,7 +368,7 @@ def swept_states(problem: Problem, path, t: np.ndarray, *, deadline: float | Non
     """
     from scipy.linalg import expm
 
-    from ..model.riccati import evaluate
+    from ..model.judge import evaluate
 
     nc = NecessaryConditions(problem)
     L = nc.layout

@@ -1,7 +1,7 @@
 """What every solver does with its answer: re-cost it with the evaluator and verify it.
 
 A solver's own cost is never trusted: :func:`verify_trajectory` re-computes
-``J`` from the returned trajectory alone with :func:`fieldwatch.model.riccati.evaluate`
+``J`` from the returned trajectory alone with :func:`fieldwatch.model.judge.evaluate`
 and records how well the two agree, together with checks every optimum must
 pass (``u(tf) ≈ 0`` for the unconstrained problem, Σ positive definite,
 constraints respected).
@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 
 from ..budget import Budget, OutOfTimeError, TooLargeError
+from ..model.judge import evaluate
 from ..model.problem import Problem
-from ..model.riccati import Evaluation, evaluate
+from ..model.riccati import Evaluation
 from ..model.trajectory import path_from_samples
 
 Progress = Callable[[str], None]

@@ -1,37 +1,30 @@
-"""Kalman–Bucy covariance along a trajectory, and the cost of any trajectory.
+"""Kalman–Bucy covariance along a trajectory: Radau IIA on the packed Riccati equation (6).
 
-This is the judge every solver's answer is checked against: it takes a
-trajectory alone (a :class:`~fieldwatch.model.trajectory.Trajectory`, or samples), integrates
-the Riccati equation (6) with ``G = Σ Cᵀ R⁻¹`` (Remark 1),
+The pieces every integrator of the judge shares (:func:`prepare`, :func:`cost_parts`,
+:class:`Evaluation`), the right-hand sides of (6) and their Jacobians, and the Radau
+integrator (:func:`evaluate_radau`). The judge itself, which chooses the integrator, is
+:func:`fieldwatch.model.judge.evaluate`.
+
+The Riccati equation (6) with ``G = Σ Cᵀ R⁻¹`` (Remark 1),
 
 .. math:: \\dot Σ = A Σ + Σ A^T − Σ C(p)^T R^{-1} C(p) Σ + Q,\\quad Σ(t_0) = Σ_0,
 
-together with the running integral of ``tr(MΣ)``, and returns the cost (4) or
-(5) with its parts.
+is integrated together with the running integral of ``tr(MΣ)``, and the cost (4) or
+(5) returned with its parts.
 
 A team of m robots (``docs/model.md``, "A team of m robots") has the rank-m
 sensor term ``Σ Hᵀ R⁻¹ H Σ`` in place of ``ΣCᵀR⁻¹CΣ``, with ``H`` the rows
 ``C(p_j)`` (:func:`riccati_rhs_team`), and the control cost summed over the
 robots with their weights; the same integrator runs.
 
-Numerics, two integrators (``integrator=``; :attr:`Evaluation.integrator` says which ran):
-
-- ``"radau"``: the state is the upper triangle of Σ plus the cost integral; the
-  integrator is Radau IIA (order 5, L-stable: the equation is stiff when the
-  sensor is strong, case C has K = 30) with the analytic Jacobian, at
-  ``rtol = 1e-11`` by default, which gives relative cost errors below 1e-8 on
-  smooth paths. Σ is symmetric by construction; its positive definiteness is
-  checked at every output time. Its error control steps across the path's knots, where
-  a path from samples is only C¹ (``p''`` jumps, so the third derivative of Σ does), and
-  takes tiny steps at every knot: 27 s at rtol 1e-9 on a 200 s path of 20,000 knots.
-- ``"piecewise"`` (:mod:`fieldwatch.model.riccati_piecewise`): never steps across a
-  knot; the Riccati equation (6) as the Möbius image of its linear Hamiltonian system,
-  whose transition matrices over all knot intervals are computed at once (sixth-order
-  Magnus), panels halved where two error estimates (each comparing two orders) ask,
-  Σ carried interval by interval by the Möbius map, the cost by Hermite–Lobatto
-  quadrature; it reports an error estimate (:attr:`Evaluation.error_estimate`).
-- ``"auto"`` (default): piecewise where it pays (:func:`choose_integrator`: up to 25
-  basis functions), else Radau.
+Radau: the state is the upper triangle of Σ plus the cost integral; the integrator is
+Radau IIA (order 5, L-stable: the equation is stiff when the sensor is strong, case C has
+K = 30) with the analytic Jacobian, at ``rtol = 1e-11`` by default, which gives relative
+cost errors below 1e-8 on smooth paths. Σ is symmetric by construction; its positive
+definiteness is checked at every output time. Its error control steps across the path's
+knots, where a path from samples is only C¹ (``p''`` jumps, so the third derivative of Σ
+does), and takes tiny steps at every knot: 27 s at rtol 1e-9 on a 200 s path of 20,000
+knots, and its dense Jacobian of the n(n+1)/2 packed entries grows as n⁶.
 """
 
 from __future__ import annotations
@@ -143,7 +136,7 @@ class Evaluation:
         Right-hand-side evaluations of the integrator (the piecewise integrator: its
         evaluations of the sensor term ``S(t)``).
     integrator : str
-        ``"radau"`` or ``"piecewise"``: which integrator ran.
+        ``"radau"``, ``"piecewise"`` or ``"scalable"``: which integrator ran.
     error_estimate : float
         The piecewise integrator's estimate of the relative error of the cost (an upper
         estimate: its lower-order error estimates, the Σ defects carried on by the Möbius
@@ -176,7 +169,7 @@ class Evaluation:
 
 
 @one_line_out_of_memory("the evaluator's Riccati integration")
-def evaluate(
+def evaluate_radau(
     problem: Problem,
     path: Trajectory | Any,
     p: Any = None,
@@ -187,9 +180,11 @@ def evaluate(
     atol: float | None = None,
     start_tol: float = 1e-6,
     deadline: float | None = None,
-    integrator: str = "auto",
 ) -> Evaluation:
-    """Cost (4) or (5) of a trajectory, with Σ(t) from the Riccati equation (6).
+    """Cost (4) or (5) of a trajectory, with Σ(t) from the Riccati equation (6), by Radau IIA.
+
+    The judge's Radau integrator (:func:`fieldwatch.model.judge.evaluate` chooses among
+    the integrators; call that one).
 
     Parameters
     ----------
@@ -213,12 +208,7 @@ def evaluate(
         A ``time.perf_counter()`` value (e.g. a
         :class:`~fieldwatch.budget.Budget`'s ``final``) past which the
         integration is stopped, within one evaluation of its right-hand side
-        or Jacobian (the piecewise integrator: between its chunks of 512 knot intervals).
-    integrator : {"auto", "piecewise", "radau"}
-        ``"radau"``: Radau IIA on the packed (6), today's judge; ``"piecewise"``: knot
-        interval by knot interval through the linear Hamiltonian form of (6)
-        (:mod:`fieldwatch.model.riccati_piecewise`, ``docs/model.md``); ``"auto"``:
-        :func:`choose_integrator`.
+        or Jacobian.
 
     Returns
     -------
@@ -230,8 +220,7 @@ def evaluate(
         The trajectory does not span ``[t0, tf]`` or does not start at ``p0``;
         ``rtol``, ``atol`` or ``start_tol`` is not a finite number > 0 (>= 0);
         ``t_eval`` is not strictly increasing within ``[t0, tf]`` (give or
-        take ``start_tol``: times just outside are clipped to the ends); ``integrator``
-        is not one of the three.
+        take ``start_tol``: times just outside are clipped to the ends).
     RuntimeError
         The integrator failed, or Σ lost positive definiteness.
     NonFiniteError
@@ -242,16 +231,8 @@ def evaluate(
         The integration would need more memory than the machine has
         (:func:`memory_estimate`); raised before allocating (a ``RuntimeError``).
     """
-    if integrator not in INTEGRATORS:
-        raise invalid(
-            "integrator", f"must be one of {', '.join(INTEGRATORS)}; got {integrator!r}"
-        )
     run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
     path = run.path
-    if integrator == "auto":
-        integrator = choose_integrator(problem)
-    if integrator == "piecewise":
-        return _evaluate_piecewise(problem, run, deadline)
 
     n = problem.n
     packed = packed_size(n)
@@ -347,79 +328,6 @@ def evaluate(
     )
 
 
-#: the values of ``evaluate(..., integrator=)``
-INTEGRATORS = ("auto", "piecewise", "radau")
-#: ``"auto"`` takes the piecewise integrator up to this many basis functions
-PIECEWISE_MAX_N = 25
-
-
-def choose_integrator(problem: Problem) -> str:
-    """``"piecewise"`` up to :data:`PIECEWISE_MAX_N` basis functions, else ``"radau"``.
-
-    Measured at rtol 1e-9 (``benchmarks/EVALUATOR.md``): the piecewise integrator was the
-    faster on every path tried, from 2 knots to 20,000 and n = 1 to 25 (a 2-knot line at
-    n = 25: 0.27 s against 0.91 s; paper-c's answers over 200 s: 50 to 190 times), since
-    Radau steps across every knot and factors a dense Jacobian of the n(n+1)/2 packed
-    entries.
-    Past n = 25 it was not measured; its 2n×2n products and arrays grow as n³ and n²
-    (the scalable evaluator, :mod:`fieldwatch.model.riccati_scalable`, is the one for
-    large n).
-    """
-    return "piecewise" if problem.n <= PIECEWISE_MAX_N else "radau"
-
-
-def _evaluate_piecewise(problem: Problem, run: Setup, deadline: float | None) -> Evaluation:
-    """:func:`evaluate` by :func:`fieldwatch.model.riccati_piecewise.integrate`."""
-    from . import riccati_piecewise
-
-    path = run.path
-    inside = path.knots[(path.knots > problem.t0) & (path.knots < problem.tf)]
-    breakpoints = np.unique(np.concatenate([[problem.t0, problem.tf], inside, run.t_int]))
-    n = problem.n
-    check_memory(
-        riccati_piecewise.memory_estimate(n, breakpoints.size),
-        f"the evaluator's piecewise Riccati integration (n = {n}: {breakpoints.size:,} "
-        f"breakpoints)",
-        "the evaluator integrates the full covariance; use fewer basis functions",
-    )
-    out = riccati_piecewise.integrate(
-        problem, path, breakpoints, rtol=run.rtol, atol=run.atol, deadline=deadline
-    )
-    w = trace_weights(problem.M)
-    at = np.searchsorted(breakpoints, run.t_int)
-    Sigma_int = out.Sigma[at]
-    if not np.all(np.isfinite(Sigma_int)) or not np.isfinite(out.integral):
-        raise NonFiniteError(
-            "Riccati integration overflowed: Sigma or ∫ tr(M Sigma) dt is not finite"
-        )
-    packed_int = pack(Sigma_int)
-    trace_tf = float(w @ packed_int[-1])
-    k = run.t_out.size
-    eig_min = float(np.min(np.linalg.eigvalsh(Sigma_int)[:, 0]))
-    if not eig_min > 0:
-        raise RuntimeError(
-            f"Riccati integration lost positive definiteness of Sigma "
-            f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
-        )
-    control, estimation, terminal = cost_parts(problem, path, out.integral, trace_tf)
-    t = run.t_int[:k]
-    return Evaluation(
-        cost=control + estimation + terminal,
-        control_cost=control,
-        estimation_cost=estimation,
-        terminal_cost=terminal,
-        t=t,
-        p=path.p(t),
-        u=path.u(t),
-        Sigma=Sigma_int[:k],
-        trace_MSigma=packed_int[:k] @ w,
-        min_eig_Sigma=eig_min,
-        nfev=out.sensor_evals,
-        integrator="piecewise",
-        error_estimate=out.error_estimate,
-    )
-
-
 @dataclass(frozen=True, eq=False)
 class Setup:
     """What an evaluator checks and derives before integrating (:func:`prepare`).
@@ -453,8 +361,8 @@ def prepare(
 ) -> Setup:
     """Validate an evaluator's arguments and derive its output times and tolerances.
 
-    Shared by :func:`evaluate` and :func:`fieldwatch.model.riccati_scalable.evaluate_scalable`,
-    whose parameters these are.
+    Shared by every integrator of :func:`fieldwatch.model.judge.evaluate`, whose parameters
+    these are.
     """
     rtol = as_float(rtol, "rtol", positive=True)
     atol = None if atol is None else as_float(atol, "atol", positive=True)
@@ -515,7 +423,7 @@ def cost_parts(
 
 
 def memory_estimate(n: int, outputs: int) -> float:
-    """Bytes :func:`evaluate` needs for ``n`` basis functions and ``outputs`` output times.
+    """Bytes :func:`evaluate_radau` needs for ``n`` basis functions and ``outputs`` output times.
 
     The Jacobian is built from Kronecker products (``3 n⁴`` doubles) and the
     duplication and selection matrices (``2 n² k``, ``k = n(n+1)/2``); Radau keeps it and a

@@ -1,6 +1,6 @@
 """The Riccati equation (6) knot interval by knot interval, through its linear Hamiltonian form.
 
-:func:`fieldwatch.model.riccati.evaluate` uses this on long horizons (many knots) in place
+:func:`fieldwatch.model.judge.evaluate` uses this on long horizons (many knots) in place
 of Radau. The idea, for the cost (4)/(5) of ``docs/model.md``:
 
 - **Never step across a knot.** A path from samples is a cubic (Hermite or spline) on each
@@ -74,12 +74,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from ..budget import OutOfTimeError
+from ..budget import OutOfTimeError, check_memory, one_line_out_of_memory
 from ..errors import NonFiniteError
 from .problem import Problem
+from .riccati import Evaluation, cost_parts, prepare
+from .symmetric import pack, trace_weights
 from .trajectory import Trajectory
 
 #: Gauss nodes of one Magnus step, on [0, 1]
@@ -613,4 +616,71 @@ def integrate(
         panels=panels_total,
         halved=halved,
         sensor_evals=system.evals,
+    )
+
+
+@one_line_out_of_memory("the evaluator's piecewise Riccati integration")
+def evaluate_piecewise(
+    problem: Problem,
+    path: Trajectory | Any,
+    p: Any = None,
+    u: Any = None,
+    *,
+    t_eval: Any = None,
+    rtol: float = 1e-11,
+    atol: float | None = None,
+    start_tol: float = 1e-6,
+    deadline: float | None = None,
+) -> Evaluation:
+    """Cost (4) or (5) of a trajectory by :func:`integrate`, knot interval by knot interval.
+
+    Parameters and errors as :func:`fieldwatch.model.judge.evaluate`; ``deadline`` is
+    checked between chunks of :data:`CHUNK` knot intervals.
+    """
+    run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
+    path = run.path
+    inside = path.knots[(path.knots > problem.t0) & (path.knots < problem.tf)]
+    breakpoints = np.unique(np.concatenate([[problem.t0, problem.tf], inside, run.t_int]))
+    n = problem.n
+    check_memory(
+        memory_estimate(n, breakpoints.size),
+        f"the evaluator's piecewise Riccati integration (n = {n}: {breakpoints.size:,} "
+        f"breakpoints)",
+        "the evaluator integrates the full covariance; use fewer basis functions",
+    )
+    out = integrate(
+        problem, path, breakpoints, rtol=run.rtol, atol=run.atol, deadline=deadline
+    )
+    w = trace_weights(problem.M)
+    at = np.searchsorted(breakpoints, run.t_int)
+    Sigma_int = out.Sigma[at]
+    if not np.all(np.isfinite(Sigma_int)) or not np.isfinite(out.integral):
+        raise NonFiniteError(
+            "Riccati integration overflowed: Sigma or ∫ tr(M Sigma) dt is not finite"
+        )
+    packed_int = pack(Sigma_int)
+    trace_tf = float(w @ packed_int[-1])
+    k = run.t_out.size
+    eig_min = float(np.min(np.linalg.eigvalsh(Sigma_int)[:, 0]))
+    if not eig_min > 0:
+        raise RuntimeError(
+            f"Riccati integration lost positive definiteness of Sigma "
+            f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
+        )
+    control, estimation, terminal = cost_parts(problem, path, out.integral, trace_tf)
+    t = run.t_int[:k]
+    return Evaluation(
+        cost=control + estimation + terminal,
+        control_cost=control,
+        estimation_cost=estimation,
+        terminal_cost=terminal,
+        t=t,
+        p=path.p(t),
+        u=path.u(t),
+        Sigma=Sigma_int[:k],
+        trace_MSigma=packed_int[:k] @ w,
+        min_eig_Sigma=eig_min,
+        nfev=out.sensor_evals,
+        integrator="piecewise",
+        error_estimate=out.error_estimate,
     )

@@ -1,7 +1,7 @@
 """An evaluator that scales: the cost of a trajectory at O(n²) per step.
 
 Same inputs and output (:class:`~fieldwatch.model.riccati.Evaluation`) as
-:func:`fieldwatch.model.riccati.evaluate`, the judge, whose Radau integrator needs the
+:func:`fieldwatch.model.judge.evaluate`, the judge, whose Radau integrator needs the
 dense (m+1)×(m+1) Jacobian of the packed Riccati equation (``m = n(n+1)/2``,
 so O(n⁶) per factorisation) and cannot run at n = 100.
 
@@ -97,7 +97,7 @@ def evaluate_scalable(
 ) -> Evaluation:
     """Cost (4) or (5) of a trajectory, with Σ(t) from the Riccati equation (6).
 
-    Drop-in for :func:`fieldwatch.model.riccati.evaluate` at O(n²) per step
+    Drop-in for :func:`fieldwatch.model.judge.evaluate` at O(n²) per step
     (diagonal ``A``) or O(n³) (dense ``A``), memory O(n² · len(t_eval)).
 
     Parameters
@@ -132,7 +132,7 @@ def evaluate_scalable(
     InputError
         The trajectory does not span ``[t0, tf]`` or does not start at ``p0``;
         ``rtol``, ``atol``, ``start_tol``, ``t_eval`` or ``max_steps`` is invalid
-        (as for :func:`~fieldwatch.model.riccati.evaluate`).
+        (as for :func:`~fieldwatch.model.judge.evaluate`).
     DeadlineError
         ``deadline`` passed.
     RuntimeError
@@ -221,6 +221,7 @@ def evaluate_scalable(
         trace_MSigma=trace,
         min_eig_Sigma=eig_min,
         nfev=int(solver.nfev),
+        integrator="scalable",
     )
 
 
@@ -241,7 +242,7 @@ def _march(solver: DOP853, t_int: np.ndarray, max_steps: int | None, rho_max: li
             raise RuntimeError(
                 f"scalable Riccati integration failed at t = {solver.t:.6g}: {message} "
                 f"(stiffness bound rho = {rho_max[0]:.3g}; a strong sensor with a large "
-                f"Sigma0 makes the explicit steps overshoot; use riccati.evaluate)"
+                f"Sigma0 makes the explicit steps overshoot; use integrator='piecewise')"
             )
         steps += 1
         h = solver.t - t_prev

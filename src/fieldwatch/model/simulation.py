@@ -154,7 +154,7 @@ class Simulation:
     P : ndarray, shape (N + 1, n, n)
         Filter covariance on the grid (same for every run).
     Sigma : ndarray, shape (N + 1, n, n) or None
-        Riccati solution (6) on the grid, from :func:`fieldwatch.model.riccati.evaluate`.
+        Riccati solution (6) on the grid, from :func:`fieldwatch.model.judge.evaluate`.
     filter_error : ndarray, shape (N + 1,)
         ``tr(M P)``: the expected error of the discrete filter.
     predicted : ndarray, shape (N + 1,) or None
@@ -378,7 +378,7 @@ def simulate(
     gain_scale : float
         Multiplies the filter's gain (1: the Kalman filter).
     predict : bool
-        Also compute ``Σ(t)`` and ``tr(MΣ(t))`` with :func:`fieldwatch.model.riccati.evaluate`
+        Also compute ``Σ(t)`` and ``tr(MΣ(t))`` with :func:`fieldwatch.model.judge.evaluate`
         (at ``rtol = 1e-9``). The path must then start at ``p0``.
     batch : int
         Runs advanced together (memory ``~ batch × 256 × (2n + 1)`` floats).
@@ -414,7 +414,7 @@ def simulate(
 
     Sigma = predicted = None
     if predict:
-        from .riccati import evaluate
+        from .judge import evaluate
 
         # rtol 1e-9: far below both the MC noise and the O(dt²) bias of P
         Sigma = evaluate(problem, path, t_eval=t, rtol=1e-9).Sigma
