@@ -242,3 +242,23 @@ def _swap_in(tmp: FilePath, target: FilePath) -> None:
         os.rename(aside, target)
         raise
     shutil.rmtree(aside, ignore_errors=True)
+
+
+def replace_file(path: str | os.PathLike, write: Callable[[FilePath], None]) -> FilePath:
+    """Write a file whole: ``write(tmp)`` to a uniquely named temporary beside ``path``
+    (``.NAME.XXXX.tmp``, keeping NAME's suffix for writers that read it), then renamed
+    over it; the temporary is removed if anything fails. Two writers never share a name."""
+    path = FilePath(path)
+    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
+                                dir=path.parent)  # fmt: skip
+    os.close(fd)
+    tmp = FilePath(name)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with interrupts.deferred():
+            tmp.unlink(missing_ok=True)
+        raise
+    return path

@@ -22,12 +22,12 @@ import csv
 import io
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path as FilePath
 from typing import TYPE_CHECKING, Any
 
 from ..methods import Status
+from ..rundir import replace_file
 from .sweep_spec import short
 
 if TYPE_CHECKING:
@@ -180,10 +180,7 @@ def csv_text(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
 
 
 def _write(path: FilePath, text: str) -> FilePath:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    return replace_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def write_all(sweep: Sweep, out: FilePath, rows, best, optima) -> list[FilePath]:
@@ -199,10 +196,7 @@ def write_all(sweep: Sweep, out: FilePath, rows, best, optima) -> list[FilePath]
         _write(out / "optima.csv", csv_text(optima, [*axes, "optimum", "J", "count", "seeds",
                                                      "run"])),
     ]
-    png = out / "summary.png"
-    tmp = out / ".summary.tmp.png"
-    plot_summary(sweep, rows, best, tmp, out)
-    os.replace(tmp, png)
+    png = replace_file(out / "summary.png", lambda tmp: plot_summary(sweep, rows, best, tmp, out))
     files.append(png)
     return files
 

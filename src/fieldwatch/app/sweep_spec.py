@@ -43,6 +43,7 @@ from typing import Any
 
 from ..errors import InputError
 from ..methods import REGISTRY, get_method
+from ..rundir import check_run_name
 from .scenario import builtin_names, load_scenario, parse_scenario, scenario_to_dict
 from .scenario import scenario_to_toml as _scenario_toml
 from .toml_io import dumps
@@ -158,6 +159,10 @@ def parse_sweep(
     for key, value in (("name", name), ("description", description)):
         if not isinstance(value, str):
             raise bad(key, f"must be a string; got {value!r}")
+    try:  # it names the sweep directory sweeps/<name>: one safe path component
+        check_run_name(name)
+    except InputError as exc:
+        raise bad("name", exc.detail.replace("the run directory runs/<name>", "the sweep directory sweeps/<name>")) from None
     if "scenario" not in doc:
         raise bad("scenario", "is missing: a built-in name or a scenario file")
     ref = doc["scenario"]
@@ -184,6 +189,7 @@ def parse_sweep(
     base_doc = scenario_to_dict(base)
     runs: list[SweepRun] = []
     keys = list(axes)
+    seen: dict[str, dict[str, Any]] = {}  # a point's scenario, as read -> its axis values
     for point, combo in enumerate(itertools.product(*axes.values())):
         values = dict(zip(keys, combo, strict=True))
         scenario = _point_scenario(base_doc, values, bad, source)
@@ -193,6 +199,12 @@ def parse_sweep(
             "method": method,
             "options": options,
         }
+        same = seen.setdefault(run_key(settings), values)
+        if same is not values:  # two values of an axis that read as one ([1.0, 1])
+            key = next(k for k in keys if values[k] != same[k] or type(values[k]) is not
+                       type(same[k]))  # fmt: skip
+            raise bad(f"axes.{key}", f"has {short(same[key])} and {short(values[key])}, one "
+                      "value once read: the sweep would run it twice")  # fmt: skip
         for seed in seeds or (None,):
             runs.append(
                 SweepRun(
@@ -287,6 +299,8 @@ def _axes(table: Any, bad) -> dict[str, list[Any]]:
                 raise bad(f"axes.{key}", f"has a value twice; got {v!r}")
             if key in ("name", "description") or key.startswith("plot."):
                 raise bad(f"axes.{key}", "is not a setting of the problem; it cannot be an axis")
+            if key in out:  # "sensor.R" (quoted) and sensor.R (dotted) are one key
+                raise bad(f"axes.{key}", "is given twice (a quoted and a dotted key name it)")
             out[key] = v
 
     walk("", table)

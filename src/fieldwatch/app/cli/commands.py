@@ -207,6 +207,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         scheduler=args.scheduler,
         retry_failed=args.retry_failed,
         quiet=args.quiet,
+        force=args.force,
     )
     return EXIT_OK if result.complete else EXIT_FAILED
 

@@ -229,6 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--retry-failed", action="store_true", help="run failed runs again (default: kept)"
     )
+    p.add_argument(
+        "--force", action="store_true",
+        help="replace another sweep's directory at --out as a whole (default: refused)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
 
     p = sub.add_parser(
