@@ -683,3 +683,27 @@ def test_team_mission_files_per_robot(runs, tmp_path):
 
 def test_all_formats_listed():
     assert FORMATS == ("qgc", "wpl", "nav2", "rosbag", "geojson", "csv")
+
+
+@pytest.mark.slow
+def test_solved_paper_c_periodic_exports_one_lap_and_a_repeat_count(tmp_path):
+    """The real thing: paper-c-periodic solved (under a time limit), then qgc and nav2."""
+    import yaml
+
+    from fieldwatch.app.solve import solve_scenario
+
+    sc = _scenario("paper-c-periodic")
+    sol = solve_scenario(sc, time_limit=8)
+    period = sol.diagnostics["periodic"]["period"]
+    assert sol.t[-1] - sol.t[0] == pytest.approx(period)  # the run holds one lap
+    run = sol.save(tmp_path / "run", scenario_toml=scenario_to_toml(sc))
+    ex = export_run(run, "qgc", tmp_path / "lap.plan")
+    laps = math.ceil(10.0 / period)
+    assert ex.plan.laps == laps
+    items = json.loads((tmp_path / "lap.plan").read_text())["mission"]["items"]
+    assert items[-1]["command"] == 177 and items[-1]["params"][:2] == [2, laps - 1]
+    _check_walk([(it["command"], it["params"], *it["params"][4:6]) for it in items], ex.plan)
+    export_run(run, "nav2", tmp_path / "lap.yaml")
+    goal = yaml.safe_load((tmp_path / "lap.yaml").read_text())
+    assert goal["number_of_loops"] == laps - 1
+    assert len(goal["poses"]) == ex.plan.robots[0].count - 1
