@@ -1,4 +1,4 @@
-"""Draw the README's gallery: the paper's cases as uncertainty-map panels (its Figs 2–4).
+"""Draw the documentation's gallery: the paper's cases as uncertainty-map panels (Figs 2–4).
 
     python docs/make_gallery.py [CASE ...] [--runs DIR] [--out DIR]
                                 [--solve {missing,always,never}] [--timeout S]
@@ -12,8 +12,8 @@ uncertainty maps at the scenario's plot times (the paper's), one colour scale
 for all panels.
 
 A case without a verified solution is skipped and said so; its PNG is not
-written, and an older one is left as it is. Solving all three takes about
-5 minutes (paper-c's 200 s horizon takes 4 of them).
+written, and an older one is left as it is. Solving all three takes a few minutes,
+most of them paper-c's 200 s horizon.
 """
 
 from __future__ import annotations
