@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from ..errors import invalid
 from .problem import Problem
 from .riccati import Evaluation, evaluate_radau
@@ -117,7 +119,10 @@ def evaluate(
         integrator = choose_integrator(problem)
     run = {"piecewise": evaluate_piecewise, "scalable": evaluate_scalable,
            "radau": evaluate_radau}[integrator]  # fmt: skip
-    return run(
-        problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol,
-        deadline=deadline,
-    )  # fmt: skip
+    # one BLAS thread: the integrators' products are small (n² to (2n)² entries), and on a
+    # busy machine BLAS threads only contend (n = 100, 2,001 samples, load 8: 68 s -> 7 s)
+    with threadpool_limits(1):
+        return run(
+            problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol,
+            deadline=deadline,
+        )  # fmt: skip
