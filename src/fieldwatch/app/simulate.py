@@ -127,6 +127,44 @@ def write_outputs(out_dir, scenario: Scenario, sim: Simulation, times: Any, repo
     return files
 
 
+#: a reading this many of its prior standard deviations from zero is flagged
+FAR_READING_SD = 1e6
+
+
+def reading_warnings(problem, readings) -> list[str]:
+    """What in a readings file the filter will take but the scenario does not expect.
+
+    One line each, with the count: readings after the horizon's ``tf``; readings taken
+    outside the domain; readings more than ``FAR_READING_SD`` standard deviations of the
+    prior (``sqrt(C(p) Σ0 C(p)ᵀ + R)`` at the reading's position) from zero, a unit or
+    sign slip rather than a measurement.
+    """
+    t, p, y = readings.t, readings.p, readings.y
+    out = []
+    late = t > problem.tf
+    if late.any():
+        out.append(f"{int(late.sum())} of {t.size} readings lie after the horizon's tf = "
+                   f"{problem.tf:g} (the last at t = {t[-1]:.6g})")  # fmt: skip
+    outside = ~problem.domain.contains(p)
+    if outside.any():
+        k = int(np.flatnonzero(outside)[0])
+        (x0, x1), (y0, y1) = problem.domain.x, problem.domain.y
+        out.append(f"{int(outside.sum())} of {t.size} readings were taken outside the domain "
+                   f"[{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] (the first at ({p[k, 0]:.6g}, "
+                   f"{p[k, 1]:.6g}), t = {t[k]:.6g})")  # fmt: skip
+    C = problem.C(p)  # (N, n)
+    R = float(np.max(np.diag(np.atleast_2d(problem.R_matrix))))
+    with np.errstate(over="ignore", invalid="ignore"):
+        sd = np.sqrt(np.einsum("ki,ij,kj->k", C, np.asarray(problem.Sigma0), C) + R)
+        far = ~(np.abs(y) <= FAR_READING_SD * sd)
+    if far.any():
+        k = int(np.flatnonzero(far)[0])
+        out.append(f"{int(far.sum())} of {t.size} readings are more than {FAR_READING_SD:g} "
+                   f"prior standard deviations from zero (the first: {y[k]:.6g} at t = "
+                   f"{t[k]:.6g}); a unit or sign slip?")  # fmt: skip
+    return out
+
+
 def write_estimate_outputs(out_dir, scenario: Scenario, est: Estimate, times: Any) -> list:
     """Write ``estimate.csv`` (``t,x,y,xhat_1..xhat_n,expected_error``) and ``field.png``.
 

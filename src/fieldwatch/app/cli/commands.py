@@ -90,11 +90,13 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from ...model.kalman import estimate
     from ..csv_io import read_readings_csv
     from ..scenario import load_scenario
-    from ..simulate import plot_times, write_estimate_outputs
+    from ..simulate import plot_times, reading_warnings, write_estimate_outputs
 
     scenario = load_scenario(args.scenario)
     pr = scenario.problem
     readings = read_readings_csv(args.readings)
+    for line in reading_warnings(pr, readings):
+        print(f"fieldwatch: warning: {line}", file=sys.stderr)
     est = estimate(pr, readings)
     times = plot_times(scenario, args.times, end=float(est.t[-1]))
     print(
