@@ -33,7 +33,7 @@ from ..errors import InputError
 from ..model.problem import Problem
 from ..model.riccati import Evaluation
 from ..rundir import write_run_dir
-from .contract import Status
+from .contract import Status, Verification
 
 ARRAY_NAMES = ("t", "p", "u", "Sigma", "Lam", "lam", "trace_MSigma", "H")
 COST_KEYS = ("cost", "control_cost", "estimation_cost", "terminal_cost")
