@@ -155,3 +155,19 @@ def test_period_min_three_through_the_scenario():
     assert sol.success, sol.message
     assert per["period"] == 3.0 and per["period_at_bound"] == "period_min"
     assert per["drho_dT"] > 0 and "at its bound" in sol.message
+
+
+def test_a_periodic_team_is_refused_once_with_the_reason():
+    """periodic refused teams, gradient refused periodic scenarios, auto picked periodic:
+    now every method gets one refusal naming p0 and what to give instead."""
+    from fieldwatch.app.solve import solve_scenario
+    from fieldwatch.errors import InputError
+
+    doc = scenario_to_dict(load_scenario("team-3"))
+    doc["horizon"] = {"kind": "periodic", "period_min": 0.5, "period_max": 10.0}
+    doc.pop("plot", None)
+    sc = parse_scenario(dumps(doc))
+    for method in ("auto", "periodic", "gradient"):
+        with pytest.raises(InputError, match="one robot's loop; p0 holds 3 robots") as info:
+            solve_scenario(sc, method=method)
+        assert info.value.param == "p0"

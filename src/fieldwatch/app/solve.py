@@ -48,10 +48,16 @@ def solve_scenario(
     ------
     InputError
         Unknown method, or a setting out of range (before any work); a
-        finite-horizon method asked to solve a periodic scenario.
+        finite-horizon method asked to solve a periodic scenario, or a team's.
     """
     extra: dict = {}
     if scenario.periodic is not None:
+        if scenario.problem.m > 1:  # once, with the reason: no method plans a team's loop
+            raise InputError(
+                f"a periodic scenario is one robot's loop; p0 holds {scenario.problem.m} "
+                "robots. Give one robot's p0, or a finite horizon (tf) for the team",
+                param="p0",
+            )
         if method == "auto":
             method = "periodic"
         if method in REGISTRY and REGISTRY.kind(method) != "periodic":

@@ -449,5 +449,6 @@ METHODS = {
         summary="the default: the gradient method from many starts, polished by the indirect",
         needs=("tol", "max_nodes", "time_limit", "progress", "seed"),
         run=_run,
+        teams=True,
     )
 }

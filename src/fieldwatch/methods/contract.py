@@ -1,17 +1,21 @@
 """The contract every method keeps: what it is given, what it returns, how it says how it went.
 
-A method is a :class:`Method`: a name, a kind (``"solver"`` or
-``"baseline"``), a one-line summary, the :class:`Options` fields it reads
-(``needs``) and a ``run(problem, options)`` that returns a
-:class:`~fieldwatch.methods.result.Solution`. The registry
-(:data:`fieldwatch.methods.REGISTRY`) lists them by name; the command line,
-``compare`` and the benchmarks read it, so a new method is one module that
-defines ``METHODS`` and one registry line.
+A method is a :class:`Method`: a name, a kind (``"solver"``, ``"baseline"`` or
+``"periodic"``), a one-line summary, the :class:`Options` fields it reads
+(``needs``), what problems it takes (``teams``, and :meth:`Method.accepts`) and a
+``run(problem, options)`` that returns a :class:`~fieldwatch.methods.result.Solution`.
+The registry (:data:`fieldwatch.methods.REGISTRY`) lists them by name; the command line,
+``compare``, ``team-size``, sweeps and the benchmarks read it and ask a method what it
+accepts, so a new method is one :class:`Method` given to
+:func:`fieldwatch.methods.register` (or named by an entry point in the group
+``fieldwatch.methods``).
 
 Every result carries
 
 - a :class:`Status` (``Solution.status``): verified, not converged, not
   verified, or stopped by the time limit;
+- its verification's kind (``Solution.verification["kind"]``, one of
+  :data:`VERIFICATION_KINDS` or a method's own), read back as a :class:`Verification`;
 - its candidates (``diagnostics["candidates"]``) as :class:`CandidateRecord`
   dictionaries with the same fields for every method, so that pictures and
   reports read them without per-method fallbacks.
@@ -145,6 +149,11 @@ class Method:
         The :class:`Options` fields ``run`` reads; the others are ignored.
     run : callable
         ``run(problem, options) -> Solution``.
+    teams : bool
+        It plans for a team of robots (``p0`` of shape (m, 2), m > 1) as well as for one.
+    refuses : callable, optional
+        ``refuses(problem) -> str | None``: a reason it does not take this problem
+        beyond the team rule (None: it does).
     """
 
     name: str
@@ -152,13 +161,21 @@ class Method:
     summary: str
     needs: tuple[str, ...]
     run: Callable[[Problem, Options], Solution]
+    teams: bool = False
+    refuses: Callable[[Problem], str | None] | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in ("solver", "baseline", "periodic"):
-            raise ValueError(f"Method {self.name!r}: kind must be solver, baseline or periodic")
+        if self.kind not in KINDS:
+            raise ValueError(f"Method {self.name!r}: kind must be one of {', '.join(KINDS)}")
         unknown = set(self.needs) - set(Options.names())
         if unknown:
             raise ValueError(f"Method {self.name!r}: needs unknown options {sorted(unknown)}")
+
+    def accepts(self, problem: Problem) -> str | None:
+        """None if this method takes ``problem``, else the reason it does not (one line)."""
+        if problem.m > 1 and not self.teams:
+            return f"p0 holds {problem.m} robots; method {self.name!r} plans for one robot only"
+        return None if self.refuses is None else self.refuses(problem)
 
     def solve(self, problem: Problem, **options: Any) -> Solution:
         """Run the method on ``problem`` with the given :class:`Options` fields.
@@ -166,8 +183,9 @@ class Method:
         Raises
         ------
         InputError
-            An option that no method takes, or a value out of range; a team of
-            robots (``problem.m > 1``) given to a method not in ``TEAM_METHODS``.
+            An option that no method takes, or a value out of range; a problem the
+            method does not accept (:meth:`accepts`: a team given to a method for one
+            robot names ``p0``).
         """
         unknown = sorted(set(options) - set(Options.names()))
         if unknown:
@@ -175,24 +193,73 @@ class Method:
                 f"unknown option {unknown[0]!r} (options: {', '.join(Options.names())})",
                 param=unknown[0],
             )
-        require_one_robot(problem, self.name)
+        reason = self.accepts(problem)
+        if reason is not None:
+            raise InputError(reason, param="p0" if problem.m > 1 and not self.teams else "method")
         return self.run(problem, Options(**options))
 
 
-#: the baselines that plan for a team (each robot its own part of the domain)
-TEAM_BASELINES = ("stay", "best-spot", "loop", "lawnmower", "greedy")
-#: the methods that plan for a team of robots (``p0`` of shape (m, 2), m > 1)
-TEAM_METHODS = ("gradient", "auto", "indirect", "direct", *TEAM_BASELINES)
+#: the kinds of method
+KINDS = ("solver", "baseline", "periodic")
 
 
 def require_one_robot(problem: Problem, method: str) -> None:
-    """Refuse a team for a method that plans for one robot (an InputError naming ``p0``)."""
-    if problem.m > 1 and method not in TEAM_METHODS:
+    """Refuse a team in a method's own entry point, for callers that bypass :class:`Method`."""
+    if problem.m > 1:
         raise InputError(
-            f"p0 holds {problem.m} robots; method {method!r} plans for one robot only. "
-            f"Methods that take teams: {', '.join(TEAM_METHODS)}",
+            f"p0 holds {problem.m} robots; method {method!r} plans for one robot only",
             param="p0",
         )
+
+
+# --------------------------------------------------------------------------- verification
+
+#: the kinds of verification fieldwatch's methods give, and what each one establishes
+VERIFICATION_KINDS: dict[str, str] = {
+    "pmp": "PMP-verified (the necessary conditions (16) solved: BVP or shooting residual, "
+    "Hamiltonian drift)",
+    "first-order": "first-order (projected gradient of J_Δ ~ 0, Δt refined until J settles)",
+    "ipopt": "IPOPT converged (the KKT conditions of the collocation NLP); cost re-checked by "
+    "the evaluator",
+    "evaluated": "costed by the evaluator (a patrol: no optimality is claimed)",
+    "none": "no check passed",
+}
+
+
+@dataclass(frozen=True)
+class Verification:
+    """A result's verification, typed: what kind of check, its figures, what failed.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`VERIFICATION_KINDS`, or a method's own (a plugin's); ``"undeclared"``
+        for a result that does not say (a run saved before kinds were recorded).
+    figures : dict of str to float
+        The check's numbers (residuals, drift, ``‖u(tf)‖``, the evaluator's J...).
+    failures : tuple of str
+        Why it did not pass, one line each (empty when it did, or did not say).
+    """
+
+    kind: str
+    figures: dict[str, float]
+    failures: tuple[str, ...] = ()
+
+    @property
+    def description(self) -> str:
+        """What this kind of check establishes, in one line."""
+        return VERIFICATION_KINDS.get(self.kind, f"the method's own check ({self.kind})")
+
+    @classmethod
+    def of(cls, verification: Mapping[str, Any] | None) -> Verification:
+        """The typed view of a ``Solution.verification`` dictionary."""
+        v = dict(verification or {})
+        figures = {
+            k: float(x) for k, x in v.items()
+            if isinstance(x, (int, float)) and not isinstance(x, bool)
+        }  # fmt: skip
+        failures = [*(v.get("failures") or []), *(v.get("bound_failures") or [])]
+        return cls(str(v.get("kind", "undeclared")), figures, tuple(map(str, failures)))
 
 
 # --------------------------------------------------------------------------- candidate records

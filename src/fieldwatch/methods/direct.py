@@ -62,7 +62,7 @@ from .collocation import (
     solve_nlp,
     transcribe,
 )
-from .contract import Method, Options, Status, candidate_record, require_one_robot
+from .contract import Method, Options, Status, candidate_record
 from .paths import smoothstep
 from .result import Solution
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
@@ -492,7 +492,6 @@ def solve_direct(
         :func:`costate_figures`; ``diagnostics["candidates"]`` every start
         tried (cost, status, iterations, time).
     """
-    require_one_robot(problem, "direct")
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a fieldwatch.Problem; got {type(problem).__name__}")
     if isinstance(degree, bool) or not isinstance(degree, int) or degree < 2:
@@ -802,6 +801,7 @@ def _no_answer(
         t=t,
         p=p,
         u=u,
+        kind="none",
         diagnostics=_with_candidates(diag),
         wall_time=wall,
     )
@@ -944,6 +944,7 @@ def _solution(
         Lam=nodes.Lam,
         lam=nodes.lam,
         H=hamiltonian(problem, nodes),
+        kind="ipopt",
         verification=verification,
         diagnostics=_with_candidates(diag),
         wall_time=wall,
@@ -966,5 +967,6 @@ METHODS = {
         summary="Radau collocation NLP (CasADi + IPOPT) from several starts; n <= 10",
         needs=("time_limit", "verbose", "progress"),
         run=_run,
+        teams=True,
     )
 }

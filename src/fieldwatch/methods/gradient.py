@@ -1070,7 +1070,8 @@ def _unrecosted(problem: Problem, dc, d: _Descent, records, why: str, clock) -> 
         t=dc.t,
         p=dc.positions(d.u),
         u=d.u,
-        verification={"kind": "none", "cost_solver": d.J, "gradient_norm": d.gnorm},
+        kind="none",
+        verification={"cost_solver": d.J, "gradient_norm": d.gnorm},
         diagnostics={"candidates": _candidates(records), "chosen": d.name, "levels": []},
         wall_time=clock.elapsed,
     )
@@ -1190,5 +1191,6 @@ METHODS = {
         summary="L-BFGS on the controls with the exact adjoint gradient (JAX); any n",
         needs=("tol", "time_limit", "progress", "seed"),
         run=_run,
+        teams=True,
     )
 }

@@ -43,7 +43,7 @@ from ..model.pmp import Layout, NecessaryConditions
 from ..model.problem import Problem
 from ..model.symmetric import pack, unpack
 from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
-from .contract import Method, Options, Status, candidate_record, require_one_robot
+from .contract import Method, Options, Status, candidate_record
 from .guess import Guess
 from .paths import smootherstep
 from .result import Solution
@@ -551,7 +551,6 @@ def solve_indirect(
         solve_bvp's first mesh would not fit in memory (:func:`bvp_memory`);
         larger meshes are capped to what fits (``max_nodes``).
     """
-    require_one_robot(problem, "indirect")
     if problem.has_constraints:
         if problem.m > 1:
             raise InputError(
@@ -714,6 +713,7 @@ def solve_indirect(
         Lam=Lam,
         lam=lam,
         H=H,
+        kind="pmp",
         verification=figures,
         diagnostics=diagnostics,
         wall_time=clock.elapsed,
@@ -752,7 +752,6 @@ def polish(
         Seconds (or a shared Budget); a running solve_bvp is stopped when they are up.
     progress : callable, optional
     """
-    require_one_robot(problem, "indirect")
     path = path_from_samples(start.t, start.p, start.u)
     cands = []
     if start.Lam is not None and start.lam is not None:
@@ -817,5 +816,6 @@ METHODS = {
         summary="the necessary conditions (16) as a BVP (solve_bvp), PMP-verified; n <= 10",
         needs=("guess", "tol", "initial_nodes", "max_nodes", "time_limit", "progress"),
         run=_run,
+        teams=True,
     )
 }

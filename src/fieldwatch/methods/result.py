@@ -69,7 +69,8 @@ class Solution:
         As re-computed by the evaluator (:func:`fieldwatch.model.judge.evaluate`).
     verification : dict
         Figures checked on the answer (residuals, cost agreement, Hamiltonian
-        drift, ``‖u(tf)‖``, smallest eigenvalue of Σ...).
+        drift, ``‖u(tf)‖``, smallest eigenvalue of Σ...), and under ``"kind"`` the kind
+        of check they come from; :attr:`checked` is the typed view.
     diagnostics : dict
         JSON-able record of what the solver tried (candidates, continuation).
     wall_time : float
@@ -97,6 +98,11 @@ class Solution:
     diagnostics: dict[str, Any] = field(default_factory=dict)
     wall_time: float = 0.0
 
+    @property
+    def checked(self) -> Verification:
+        """The verification, typed: its kind, its figures, what failed."""
+        return Verification.of(self.verification)
+
     def __post_init__(self) -> None:
         try:
             status = Status(int(self.status))
@@ -123,6 +129,7 @@ class Solution:
         Lam: np.ndarray | None = None,
         lam: np.ndarray | None = None,
         H: np.ndarray | None = None,
+        kind: str,
         verification: dict[str, Any] | None = None,
         diagnostics: dict[str, Any] | None = None,
         wall_time: float = 0.0,
@@ -135,7 +142,9 @@ class Solution:
         ``t``, ``p``, ``u`` default to the evaluation's samples, ``Sigma``
         to its ``Σ`` (a NaN view, costing no memory, when there is none);
         ``trace_MSigma`` follows ``Sigma``. ``success`` is ``status is
-        Status.VERIFIED``.
+        Status.VERIFIED``. ``kind`` is the kind of verification the figures come from
+        (:data:`~fieldwatch.methods.contract.VERIFICATION_KINDS`, or the method's own),
+        recorded as ``verification["kind"]``.
         """
         ev = evaluation
         if ev is None and (t is None or p is None or u is None):
@@ -166,7 +175,7 @@ class Solution:
             Lam=Lam,
             lam=lam,
             H=H,
-            verification=dict(verification or {}),
+            verification={**(verification or {}), "kind": str(kind)},
             diagnostics=dict(diagnostics or {}),
             wall_time=float(wall_time),
             **parts,
@@ -195,6 +204,7 @@ class Solution:
             p=empty2,
             u=empty2,
             Sigma=np.empty((0, problem.n, problem.n)),
+            kind="none",
             diagnostics=diagnostics,
             wall_time=wall_time,
         )

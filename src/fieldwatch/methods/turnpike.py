@@ -413,7 +413,7 @@ def verify_shot(
     )
     return Solution.from_evaluation(
         problem, method, status, message, ev,
-        t=t, p=p, u=u, Sigma=Sigma, Lam=Lam, lam=lam, H=H,
+        t=t, p=p, u=u, Sigma=Sigma, Lam=Lam, lam=lam, H=H, kind="pmp",
         verification=figures, diagnostics={"turnpike": record},
         wall_time=clock.elapsed,
     )  # fmt: skip
