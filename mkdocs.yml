@@ -31,7 +31,8 @@ exclude_docs: |
   make_gallery.py
 
 validation:
-  omitted_files: warn
+  # a page not yet in the nav below is built and reported, not an error
+  omitted_files: info
   absolute_links: warn
   unrecognized_links: warn
   anchors: warn

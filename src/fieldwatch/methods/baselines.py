@@ -587,6 +587,7 @@ def _finish(
         status,
         message,
         ev,
+        kind="evaluated",
         verification=verification,
         diagnostics=diag,
         wall_time=clock.elapsed,
@@ -1224,6 +1225,9 @@ def team_greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.n
     return p, _total(problem, traces, h, energy)
 
 
+#: the baselines that plan for a team (each robot its own part of the domain)
+TEAM_BASELINES = ("stay", "best-spot", "loop", "lawnmower", "greedy")
+
 #: the baselines by name, in the order reports list them
 BASELINES: dict[str, Callable[..., Solution]] = {
     "stay": stay,
@@ -1241,15 +1245,15 @@ def run_baseline(problem: Problem, name: str, **options: Any) -> Solution:
     Raises
     ------
     InputError
-        Unknown name; a team given to a baseline not in
-        :data:`~fieldwatch.methods.contract.TEAM_BASELINES`.
+        Unknown name; a team given to a baseline not in :data:`TEAM_BASELINES`.
     """
-    if name in BASELINES:
-        require_one_robot(problem, name)  # a team, for a baseline not in TEAM_BASELINES
     if name not in BASELINES:
         raise InputError(
             f"baseline must be one of {list(BASELINES)}; got {name!r}", param="baseline"
         )
+    reason = METHODS[name].accepts(problem)
+    if reason is not None:
+        raise InputError(reason, param="p0")
     return BASELINES[name](problem, **options)
 
 
@@ -1258,7 +1262,8 @@ def _baseline_method(name: str, function: Callable[..., Solution]) -> Method:
         return function(problem)
 
     summary = (function.__doc__ or name).strip().splitlines()[0]
-    return Method(name=name, kind="baseline", summary=summary, needs=(), run=run)
+    return Method(name=name, kind="baseline", summary=summary, needs=(), run=run,
+                  teams=name in TEAM_BASELINES)  # fmt: skip
 
 
 #: the baselines as methods of the contract (:mod:`fieldwatch.methods.contract`)
