@@ -74,8 +74,15 @@ def path_message(ts, t: np.ndarray, p: np.ndarray, u: np.ndarray, t0: float):
 def write_bag(plan: Plan, path: FilePath) -> None:
     """Write the bag directory ``path`` (which must not exist: the caller renames it into
     place)."""
-    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2 import Writer, WriterError
 
+    try:
+        _write(plan, path, Writer)
+    except WriterError as exc:  # the disk, or the storage plugin: a failure, not bad input
+        raise OSError(f"cannot write the bag {str(path)!r}: {exc}") from None
+
+
+def _write(plan: Plan, path: FilePath, Writer) -> None:
     ts = typestore()
     sol = plan.run.solution
     m = plan.run.robots
