@@ -707,3 +707,21 @@ def test_solved_paper_c_periodic_exports_one_lap_and_a_repeat_count(tmp_path):
     goal = yaml.safe_load((tmp_path / "lap.yaml").read_text())
     assert goal["number_of_loops"] == laps - 1
     assert len(goal["poses"]) == ex.plan.robots[0].count - 1
+
+
+def test_a_projected_crs_site_and_an_origin_override(tmp_path):
+    sc = _scenario("paper-b", site=False)
+    utm = Site(*ORIGIN, altitude=488.0, crs="EPSG:32632")
+    sc = parse_scenario(scenario_to_toml(dataclasses.replace(sc, site=utm)))
+    t = np.linspace(0, 10, 201)
+    p, u = _figure_eight(t, (30, 20), 12, 8, 0.6)
+    run = _save(tmp_path, sc, t, p, u, name="utm")
+    ex = export_run(run, "csv", tmp_path / "utm.csv")
+    data = np.genfromtxt(tmp_path / "utm.csv", delimiter=",", names=True)
+    np.testing.assert_allclose(
+        utm.to_local(data["lat"], data["lon"]), ex.plan.robots[0].p, atol=1e-6
+    )
+    # --origin moves the site and keeps its altitude and CRS
+    ex = export_run(run, "csv", tmp_path / "moved.csv", origin="-33.9,151.2")
+    assert (ex.plan.site.lat, ex.plan.site.lon) == (-33.9, 151.2)
+    assert (ex.plan.site.altitude, ex.plan.site.crs) == (488.0, "EPSG:32632")
