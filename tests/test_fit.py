@@ -1,0 +1,298 @@
+"""The fit: the readings' exact log-likelihood and its maximum (fieldwatch.model.likelihood).
+
+Independent truth: statsmodels' Kalman filter on the discretised system and a plain NumPy
+filter written here (a team's readings as one rank-k update, not the robots in turn);
+NumPy's Van Loan (kalman.discretize) for the JAX one; finite differences for the gradient;
+and the coverage of the 95 % intervals on 200 simulated datasets.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+from scipy import stats
+
+from fieldwatch.errors import InputError
+from fieldwatch.model import likelihood as lk
+from fieldwatch.model.field import Domain, RBFBasis
+from fieldwatch.model.kalman import Readings, discretize
+from fieldwatch.model.problem import Problem
+from fieldwatch.model.simulation import simulate
+from fieldwatch.model.trajectory import path_from_samples
+
+
+def small_problem(n: int = 2, R: float = 1.0, m: int = 1, tf: float = 60.0) -> Problem:
+    """n bases on a 30 x 20 site, one robot (or m)."""
+    centres = [[8.0, 10.0], [22.0, 10.0], [15.0, 4.0]][:n]
+    p0 = [15.0, 10.0] if m == 1 else [[5.0 + 10 * j, 10.0] for j in range(m)]
+    return Problem(
+        domain=Domain(x=(0.0, 30.0), y=(0.0, 20.0)),
+        basis=RBFBasis(centres=centres, sigma=6.0, K=2.0),
+        A=-np.diag(np.linspace(0.8, 1.3, n)) if n > 1 else -1.0,
+        Q=np.diag(np.linspace(2.0, 4.0, n)) if n > 1 else 3.0,
+        R=R if m == 1 else [R * (1 + 0.5 * j) for j in range(m)],
+        Sigma0=2.0,
+        p0=p0,
+        tf=tf,
+    )
+
+
+def shuttle(problem: Problem, speed: float = 0.5):
+    """The robot shuttles along y = 10 across the site (every basis seen)."""
+    t = np.linspace(problem.t0, problem.tf, 401)
+    x = 15.0 + 12.0 * np.sin(speed * t)
+    return path_from_samples(t, np.column_stack([x, np.full_like(x, 10.0)]), None)
+
+
+def readings_of(problem: Problem, path=None, dt: float = 0.1, seed: int = 3, run: int = 0):
+    sim = simulate(problem, path, runs=max(2, run + 1), seed=seed, dt=dt, keep=run + 1,
+                   predict=False)
+    return sim.sample(run)
+
+
+def numpy_loglik(problem: Problem, rd: Readings) -> float:
+    """The innovations log-likelihood by a plain filter: one update per reading time, of rank
+    k with noise diag(R_J)/Δ (kalman.discretize for the prediction)."""
+    R = np.atleast_1d(np.asarray(problem.R, dtype=float))
+    R = np.diag(R) if R.ndim == 2 else R
+    robot = np.zeros(len(rd), dtype=int) if rd.robot is None else rd.robot - 1
+    delta = rd.intervals(problem.t0)
+    x, P, before, total = np.zeros(problem.n), problem.Sigma0.copy(), problem.t0, 0.0
+    for tk in np.unique(rd.t):
+        rows = np.flatnonzero(rd.t == tk)
+        F, Qh = discretize(problem.A, problem.Q, tk - before)
+        before = tk
+        x, P = F @ x, F @ P @ F.T + Qh
+        H = problem.C(rd.p[rows])
+        S = H @ P @ H.T + np.diag(R[robot[rows]] / delta[rows])
+        e = rd.y[rows] - H @ x
+        total += -0.5 * (len(rows) * np.log(2 * np.pi) + np.linalg.slogdet(S)[1]
+                         + e @ np.linalg.solve(S, e))
+        G = np.linalg.solve(S, H @ P).T
+        x, P = x + G @ e, P - G @ S @ G.T
+    return total
+
+
+# --------------------------------------------------------------------------- discretisation
+
+
+_discretize_jax = jax.jit(lk.discretize_jax)
+
+
+@pytest.mark.parametrize("h", [0.0, 0.05, 0.1, 1.0, 37.0, 700.0])
+def test_jax_van_loan_matches_numpy(h):
+    rng = np.random.default_rng(1)
+    n = 3
+    A = rng.standard_normal((n, n)) - 2.0 * np.eye(n)  # stable, not symmetric
+    L = rng.standard_normal((n, n))
+    Q = L @ L.T + 0.5 * np.eye(n)
+    F, Qh = discretize(A, Q, h)
+    Fj, Qj = _discretize_jax(A, Q, h)
+    scale = max(1.0, float(np.max(np.abs(Qh))))
+    np.testing.assert_allclose(np.asarray(Fj), F, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(Qj), Qh, rtol=0, atol=1e-11 * scale)
+
+
+def test_diagonal_closed_form_matches_van_loan():
+    a = np.array([-0.3, -1.0, -4.0])
+    Q = np.array([[2.0, 0.3, 0.1], [0.3, 1.0, 0.2], [0.1, 0.2, 3.0]])
+    for h in (1e-6, 0.1, 2.5, 300.0):
+        F, Qh = discretize(np.diag(a), Q, h)
+        f, Qj = lk._discretize_diagonal(a, Q, h)
+        np.testing.assert_allclose(np.diag(np.asarray(f)), F, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(Qj), Qh, rtol=1e-12, atol=1e-15)
+
+
+# --------------------------------------------------------------------------- the likelihood
+
+
+@pytest.fixture(scope="module")
+def data2():
+    pr = small_problem(2)
+    return pr, readings_of(pr, shuttle(pr))
+
+
+def test_loglik_matches_statsmodels(data2):
+    """statsmodels' KalmanFilter on the discretised system: α_{k+1} = F α_k + η, η ~ N(0, Q_h),
+    y_k = C(p_k) α_k + ε_k, ε_k ~ N(0, R/Δ_k); α_1 ~ N(0, F₀ Σ0 F₀ᵀ + Q₀), the prior
+    predicted from t0 to the first reading."""
+    from statsmodels.tsa.statespace.kalman_filter import KalmanFilter
+
+    pr, rd = data2
+    N, n = len(rd), pr.n
+    steps = np.diff(np.concatenate([[pr.t0], rd.t]))
+    kf = KalmanFilter(k_endog=1, k_states=n, k_posdef=n)
+    kf.bind(rd.y[None, :].copy())
+    kf["design"] = pr.C(rd.p).T[None, :, :].copy()  # (1, n, N)
+    kf["obs_cov"] = (pr.R / rd.intervals(pr.t0))[None, None, :].copy()
+    T = np.empty((n, n, N))
+    V = np.empty((n, n, N))
+    for k in range(N):  # transition from reading k to k + 1 (the last is unused)
+        T[:, :, k], V[:, :, k] = discretize(pr.A, pr.Q, steps[min(k + 1, N - 1)])
+    kf["transition"] = T
+    kf["selection"] = np.eye(n)
+    kf["state_cov"] = V
+    F0, Q0 = discretize(pr.A, pr.Q, steps[0])
+    kf.initialize_known(np.zeros(n), F0 @ pr.Sigma0 @ F0.T + Q0)
+    expected = float(kf.loglike())
+    got = lk.loglik(pr, rd)
+    assert abs(got - expected) <= 1e-8 * max(1.0, abs(expected)), (got, expected)
+    assert abs(numpy_loglik(pr, rd) - expected) <= 1e-8 * abs(expected)
+
+
+def test_loglik_of_a_team_is_one_update_per_time():
+    """Three robots read at each time: the sequential scalar updates equal the rank-3 one."""
+    pr = small_problem(2, m=3, tf=20.0)
+    rd = readings_of(pr, dt=0.2)
+    assert rd.robot is not None and len(np.unique(rd.t)) * 3 == len(rd)
+    expected = numpy_loglik(pr, rd)
+    assert abs(lk.loglik(pr, rd) - expected) <= 1e-8 * abs(expected)
+
+
+def test_loglik_of_irregular_times_and_full_dynamics(data2):
+    """Irregular times with a long gap, a full A and Q (Van Loan in JAX)."""
+    pr, rd = data2
+    rng = np.random.default_rng(5)
+    keep = np.sort(rng.choice(len(rd), 200, replace=False))
+    keep = keep[(keep < 50) | (keep > 400)]  # a gap of about 35 s
+    irregular = Readings(t=rd.t[keep], p=rd.p[keep], y=rd.y[keep])
+    full = pr.replace(A=[[-1.0, 0.4], [-0.2, -0.7]], Q=[[3.0, 0.5], [0.5, 2.0]])
+    for problem in (pr, full):
+        expected = numpy_loglik(problem, irregular)
+        assert abs(lk.loglik(problem, irregular) - expected) <= 1e-8 * abs(expected)
+
+
+STRUCTURES = [
+    ("diagonal", "diagonal", False),
+    ("full", "full", False),
+    ("scalar", "scalar", True),
+]
+
+
+@pytest.mark.parametrize("a,q,fit_sigma", STRUCTURES)
+def test_gradient_matches_finite_differences(data2, a, q, fit_sigma):
+    pr, rd = data2
+    short = Readings(t=rd.t[:150], p=rd.p[:150], y=rd.y[:150])
+    par = lk.Parameterization(pr.n, 1, a=a, q=q, fit_sigma=fit_sigma)
+    lik = lk.Likelihood(pr, short, par)
+    rng = np.random.default_rng(0)
+    theta = lik.start() + 0.2 * rng.standard_normal(par.size)
+    value, grad = lik.value_and_grad(theta)
+    assert value == pytest.approx(lik(theta), rel=1e-13)
+    for i in range(par.size):
+        h = 1e-5
+        e = np.zeros(par.size)
+        e[i] = h
+        fd = (lik(theta + e) - lik(theta - e)) / (2 * h)
+        assert grad[i] == pytest.approx(fd, rel=1e-6, abs=1e-6), (i, grad[i], fd)
+
+
+def test_hessian_by_differences_matches_jax(data2):
+    pr, rd = data2
+    short = Readings(t=rd.t[:150], p=rd.p[:150], y=rd.y[:150])
+    lik = lk.Likelihood(pr, short, lk.Parameterization(pr.n, 1))
+    theta = lik.start() + 0.1
+    H_jax = lik.hessian(theta, method="jax")
+    H_fd = lik.hessian(theta, method="differences")
+    np.testing.assert_allclose(H_fd, H_jax, rtol=1e-5, atol=1e-6 * np.max(np.abs(H_jax)))
+
+
+def test_parameterisation_round_trip():
+    par = lk.Parameterization(3, 2, a="full", q="full", fit_sigma=True)
+    A = np.array([[-1.0, 0.3, 0.0], [-0.1, -2.0, 0.2], [0.0, 0.1, -0.5]])
+    Q = np.array([[2.0, 0.3, 0.1], [0.3, 1.0, 0.2], [0.1, 0.2, 3.0]])
+    theta = par.pack(A, Q, np.array([1.5, 2.5]), 4.0)
+    A2, Q2, R2, s2 = par.unpack(theta, 1.0)
+    np.testing.assert_allclose(np.asarray(A2), A, atol=1e-8)  # up to ε = 1e-9
+    np.testing.assert_allclose(np.asarray(Q2), Q, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(R2), [1.5, 2.5], rtol=1e-14)
+    assert float(s2) == pytest.approx(4.0)
+    assert len(par.names()) == par.natural(theta, 1.0).size == 9 + 6 + 2 + 1
+
+
+# --------------------------------------------------------------------------- the fit
+
+
+def test_fit_recovers_known_parameters():
+    pr = small_problem(2, tf=600.0)
+    rd = readings_of(pr, shuttle(pr), seed=11)
+    start = pr.replace(A=-0.5 * np.eye(2), Q=np.eye(2), R=3.0)
+    fit = lk.fit_model(pr, rd, start=start)
+    assert fit.success, fit.message
+    truth = {"A_11": -0.8, "A_22": -1.3, "Q_11": 2.0, "Q_22": 4.0, "R": 1.0}
+    for name, value in truth.items():
+        assert abs(fit.estimates[name] - value) < 3.5 * fit.stderr[name], (name, fit.estimates)
+        lo, hi = fit.ci95[name]
+        assert lo < fit.estimates[name] < hi
+    assert fit.stderr["R"] < 0.05  # 6,000 readings pin R down
+    assert fit.n_readings == len(rd) and fit.n_params == 5
+    assert fit.bic == pytest.approx(5 * np.log(len(rd)) - 2 * fit.loglik)
+    # the fitted problem: estimates in place, Sigma0 the filter's posterior at the last reading
+    np.testing.assert_allclose(np.diag(fit.problem.A), [fit.estimates["A_11"],
+                                                        fit.estimates["A_22"]])
+    from fieldwatch.model.kalman import estimate
+
+    est = estimate(fit.problem.replace(Sigma0=pr.Sigma0), rd)
+    np.testing.assert_allclose(fit.problem.Sigma0, est.P[-1], rtol=1e-7, atol=1e-12)
+    z = fit.innovations["z"]
+    assert abs(np.mean(z)) < 0.05 and abs(np.std(z) - 1) < 0.05  # N(0, 1) under the fit
+
+
+def test_a_fit_that_cannot_converge_says_so(data2, monkeypatch):
+    pr, rd = data2
+    monkeypatch.setattr(lk, "NEWTON_STEPS", 0)
+    fit = lk.fit_model(pr, rd, maxiter=2, start={"A": -5.0, "Q": 20.0})
+    assert not fit.success and fit.status in ("not converged", "not a maximum")
+    assert "not" in fit.message
+
+
+@pytest.mark.slow
+def test_coverage_of_the_95_percent_intervals():
+    """200 datasets from one model (n = 1, the robot at the basis's centre, 100 s at 10 Hz):
+    each 95 % interval (A, Q, R) holds the truth in a share within the binomial bounds."""
+    pr = small_problem(1, tf=100.0).replace(p0=[8.0, 10.0])
+    runs = 200
+    sim = simulate(pr, None, runs=runs, seed=2024, dt=0.1, keep=runs, predict=False)
+    truth = {"A_11": -1.0, "Q_11": 3.0, "R": 1.0}
+    hits = dict.fromkeys(truth, 0)
+    failed = 0
+    for r in range(runs):
+        fit = lk.fit_model(pr, sim.sample(r))
+        if not fit.success:
+            failed += 1
+            continue
+        for name, value in truth.items():
+            lo, hi = fit.ci95[name]
+            hits[name] += lo <= value <= hi
+    assert failed == 0
+    lo, hi = stats.binom.interval(0.99, runs, 0.95)
+    for name, count in hits.items():
+        assert lo <= count <= hi, (name, count, (lo, hi), hits)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_bad_input_is_refused(data2):
+    pr, rd = data2
+    early = Readings(t=rd.t - 1.0, p=rd.p, y=rd.y)
+    with pytest.raises(InputError, match="t0"):
+        lk.fit_model(pr, early)
+    with pytest.raises(InputError, match="too few"):
+        lk.fit_model(pr, Readings(t=rd.t[:4], p=rd.p[:4], y=rd.y[:4]))
+    with pytest.raises(InputError, match="start.R must be > 0"):
+        lk.fit_model(pr, rd, start={"R": 0.0})
+    with pytest.raises(InputError, match="start stable"):
+        lk.fit_model(pr, rd, start={"A": 0.5})
+    far = rd.p.copy()
+    far[7] = [500.0, 10.0]
+    with pytest.raises(InputError, match="row 8 .* outside the domain"):
+        lk.fit_model(pr, Readings(t=rd.t, p=far, y=rd.y))
+    team = Readings(t=rd.t, p=rd.p, y=rd.y, robot=np.full(len(rd), 2))
+    with pytest.raises(InputError, match="robot 2"):
+        lk.fit_model(pr, team)
+    with pytest.raises(InputError, match="must be one of"):
+        lk.fit_model(pr, rd, a="banded")
+    with pytest.raises(InputError, match="sigma0"):
+        lk.fit_model(pr, rd, sigma0="prior")
