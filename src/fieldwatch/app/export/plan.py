@@ -171,9 +171,10 @@ def dense_times(t: np.ndarray, p: np.ndarray, u: np.ndarray, step: float) -> np.
             f"is too fine for this run: {total} dense samples would be needed (at most "
             f"{DENSE_MAX}); give a larger tolerance",
         )
-    frac = [np.arange(k) / k for k in range(1, int(cuts.max()) + 1)]
-    pieces = [t[i] + frac[k - 1] * dt[i] for i, k in enumerate(cuts)]
-    return np.concatenate([*pieces, t[-1:]])
+    piece = np.repeat(np.arange(dt.size), cuts)  # the interval of each dense sample
+    first = np.repeat(np.cumsum(cuts) - cuts, cuts)
+    frac = (np.arange(piece.size) - first) / np.repeat(cuts, cuts)  # k / cuts, k < cuts
+    return np.concatenate([t[piece] + frac * dt[piece], t[-1:]])
 
 
 def run_period(run: Run) -> float | None:
