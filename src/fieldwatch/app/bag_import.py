@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import InputError, invalid
 from ..model.kalman import Readings
 from .csv_io import write_readings_csv
-from .export import write_atomically
+from .export import shown, write_atomically
 
 #: readings message types and the field holding the value
 VALUE_FIELDS = {
@@ -72,7 +72,7 @@ class Imported:
 
     def summary(self) -> list[str]:
         r = self.readings
-        lines = [f"wrote {self.out}"] if self.out is not None else []
+        lines = [f"wrote {shown(self.out)}"] if self.out is not None else []
         span = f"t in [{r.t[0]:g}, {r.t[-1]:g}]"
         lines.append(f"  {r.t.size} readings, {span}")
         for topic, c in self.counts.items():

@@ -68,7 +68,7 @@ class Exported:
     def summary(self) -> list[str]:
         """Lines for the command line: what was written, the deviation, the time error."""
         plan = self.plan
-        lines = [f"wrote {f}" for f in self.files]
+        lines = [f"wrote {shown(f)}" for f in self.files]
         if self.fmt == "rosbag":
             n = plan.run.solution.t.size
             lines.append(
@@ -88,6 +88,12 @@ class Exported:
                 f"times (repeat count {plan.laps - 1})"
             )
         return lines + [f"  {n}" for n in self.notes]
+
+
+def shown(path: FilePath) -> str:
+    """A path as a message shows it: relative to the working directory when inside it."""
+    rel = os.path.relpath(path)
+    return rel if not rel.startswith("..") else str(path)
 
 
 def default_out(run_dir: str | os.PathLike, fmt: str) -> FilePath:
