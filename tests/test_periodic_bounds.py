@@ -122,19 +122,51 @@ def test_when_every_polish_fails_the_best_loop_is_returned(problem):
     assert sol.verification["rho_discrete"] == pytest.approx(per["average_cost"], rel=1e-3)
 
 
-def test_parking_is_returned_where_it_is_cheaper(problem):
-    """A control weight of 1e4: every loop costs more than parking at the best spot."""
-    from fieldwatch.methods.periodic_gradient import parking_rate, solve_periodic_gradient
+def test_a_loop_that_shrinks_onto_a_point_is_parking(problem):
+    """A control weight of 1e4: the descent's loop shrinks onto a point (random periodic
+    scenarios do this too); parking at the best spot is returned, first-order verified,
+    its ρ against SciPy's algebraic Riccati solver (an independent implementation)."""
+    from scipy.linalg import solve_continuous_are
+
+    from fieldwatch.methods.periodic_gradient import solve_periodic_gradient
 
     pr = problem.replace(control_weight=1e4)
-    sol = solve_periodic_gradient(
-        pr, period_bounds=(0.5, 10.0), starts=_one_circle, max_nodes=10, time_limit=120
-    )
+    sol = solve_periodic_gradient(pr, period_bounds=(0.5, 10.0), starts=_one_circle, time_limit=120)
     per = sol.diagnostics["periodic"]
-    assert sol.status == Status.NOT_VERIFIED and per["parked"], sol.message
-    assert "parking at" in sol.message
+    assert sol.success and per["parked"] and "shrank onto a point" in sol.message, sol.message
     assert np.ptp(sol.p, axis=0).max() == 0.0 and np.all(sol.u == 0)
-    assert per["average_cost"] == pytest.approx(parking_rate(pr, sol.p[0]), rel=1e-6)
+    C = pr.C(sol.p[0])[None, :]
+    # Σ∞: A Σ + Σ Aᵀ − Σ Cᵀ R⁻¹ C Σ + Q = 0, the filter's ARE (the dual of the regulator's)
+    S = solve_continuous_are(np.asarray(pr.A).T, C.T, np.asarray(pr.Q), np.array([[pr.R]]))
+    assert per["average_cost"] == pytest.approx(float(np.trace(pr.M @ S)), rel=1e-8)
+    assert sol.verification["parking_gradient_relative"] < 1e-4
+
+
+def test_parking_is_the_best_found_where_it_beats_every_loop(problem):
+    """best_found with the one descent's loop made dearer than parking: parking is returned,
+    labelled best found (no Newton converged), not verified."""
+    from dataclasses import replace as copy
+
+    from fieldwatch.budget import Budget
+    from fieldwatch.methods.periodic_gradient import (
+        PeriodicCost,
+        best_found,
+        descend,
+        parking_rate,
+    )
+    from fieldwatch.methods.verify import Stopwatch
+
+    cost = PeriodicCost(problem, period_bounds=(0.5, 10.0), period_ref=2.0)
+    name, theta = _one_circle(cost)[0]
+    d = descend(cost, name, theta)
+    dear = copy(d, rho=1e9)
+    sol = best_found(problem, cost, [dear], ["circle: mesh nodes exceeded"], budget=Budget.of(60),
+                     diagnostics={}, clock=Stopwatch())  # fmt: skip
+    per = sol.diagnostics["periodic"]
+    assert sol.status == Status.NOT_VERIFIED and per["parked"] and per["best_found"]
+    assert "best found" in sol.message and "parking at" in sol.message
+    assert np.ptp(sol.p, axis=0).max() == 0.0 and np.all(sol.u == 0)
+    assert per["average_cost"] == pytest.approx(parking_rate(problem, sol.p[0]), rel=1e-6)
 
 
 def _with_bounds(lo: float, hi: float):

@@ -333,7 +333,7 @@ def _turnpike(
         "average_cost": periodic.get("average_cost"),
         "seconds": clock.elapsed,
     }
-    if not loop.success:
+    if not loop.success or (loop.diagnostics.get("periodic") or {}).get("parked"):
         progress(f"auto: no verified loop ({loop.message}); no turnpike start")
         return [], record, None
     T = float(record["period"])

@@ -89,6 +89,8 @@ WINDING_TOL = 1e-3
 #: a Newton polish of (16) stops after this many seconds, and all of them after the total
 POLISH_SECONDS = 30.0
 POLISH_TOTAL_SECONDS = 90.0
+#: a loop whose extent is below this fraction of σ_c has shrunk onto a point (parking)
+COLLAPSED = 1e-3
 #: a period within this fraction of a bound is at it
 BOUND_RTOL = 1e-9
 #: default period bounds when the problem says none: this fraction of the horizon, and the horizon
@@ -792,6 +794,17 @@ def solve_periodic_gradient(
             extra={"period": math.exp(float(d.theta[-1])), "gradient_norm": d.gnorm},
         )
     descents.sort(key=lambda d: d.rho)
+    live = [d for d in descents if math.isfinite(d.rho)]
+    if live and collapsed(problem, cost, live[0]):
+        progress("  the cheapest loop shrank onto a point: parking at the best spot")
+        return parking_answer(
+            problem,
+            live,
+            budget=budget,
+            diagnostics={"candidates": records, "optima": _optima(descents),
+                         "steps_per_lap": cost.N, "period_bounds": [lo, hi]},  # fmt: skip
+            clock=clock,
+        )
     orbit, chosen, tried = None, None, []
     polish_end = time.perf_counter() + POLISH_TOTAL_SECONDS
     for d in descents:
@@ -967,27 +980,21 @@ def best_found(
         "rho_discrete": d.rho,
         "gradient_norm": d.gnorm,
         "steps_per_lap": cost.N,
-        "parked_average_cost": rho_park,
-        "parked_at": [float(x) for x in p_park],
     }
     parked = rho_park < d.rho
     if parked:
-        C = problem.C(p_park)
-        S = steady_covariance(
-            np.asarray(problem.A, float), np.asarray(problem.Q, float), np.outer(C, C) / problem.R
-        )
-        p, u, Sig0 = np.tile(p_park, (t.size, 1)), np.zeros((t.size, 2)), S
+        ev, rho, more = _parked_lap(problem, T, budget)
+        figures.update(more)
     else:
-        Sig0 = Sig[0]
-    # the lap flown from its discrete Σ* until the evaluator's Σ settles: its periodic Σ
-    rate = closed_loop_rate(
-        problem.replace(name=problem.name), path_from_samples(t, p, u), Sigma0=Sig0,
-        max_laps=100, deadline=budget.final,
-    )  # fmt: skip
-    ev = rate["evaluation"]
-    rho = rate["average_cost"]
-    figures.update(average_cost=rho, period=T, laps_to_settle=rate["laps"],
-                   settled=rate["converged"])  # fmt: skip
+        # the lap flown from its discrete Σ* until the evaluator's Σ settles: its periodic Σ
+        rate = closed_loop_rate(
+            problem, path_from_samples(t, p, u), Sigma0=Sig[0], max_laps=100,
+            deadline=budget.final,
+        )  # fmt: skip
+        ev, rho = rate["evaluation"], rate["average_cost"]
+        figures.update(average_cost=rho, period=T, laps_to_settle=rate["laps"],
+                       settled=rate["converged"], parked_average_cost=rho_park,
+                       parked_at=[float(x) for x in p_park])  # fmt: skip
     lead = "stopped by the time limit; " if budget.expired() else ""
     if parked:
         what = (
@@ -1015,6 +1022,96 @@ def best_found(
         diagnostics=diagnostics,
         wall_time=clock.elapsed,
     )
+
+
+def _parked_lap(problem: Problem, T: float, budget: Budget):
+    """Parking at the best spot as a lap of period T, costed by the evaluator, and checked.
+
+    Returns the evaluation of one lap from the steady Σ∞ (:func:`steady_covariance`),
+    ρ (its cost over T), and figures: ``parked_average_cost`` (the algebraic Riccati
+    equation's), ``parked_at``, ``average_cost``, and ``parking_gradient_relative``: the
+    gradient of ``tr(M Σ∞(p))`` at the spot by central differences (step σ_c·1e-4), times
+    σ_c / ρ. With ``u = λ = 0`` and Σ, Λ constant, the periodic conditions (16) reduce to
+    ``λ̇ = (2/R)(∂C/∂p) Σ Λ Σ Cᵀ = 0``, which is that gradient (up to its sign and the
+    factor): parking there is a stationary point of (16) when it is ~0.
+    """
+    rho_park, p_park = parked_average_cost(problem)
+    C = problem.C(p_park)
+    S = steady_covariance(
+        np.asarray(problem.A, float), np.asarray(problem.Q, float), np.outer(C, C) / problem.R
+    )
+    t = np.linspace(0.0, T, 65)
+    p, u = np.tile(p_park, (t.size, 1)), np.zeros((t.size, 2))
+    rate = closed_loop_rate(
+        problem, path_from_samples(t, p, u), Sigma0=S, max_laps=20, deadline=budget.final
+    )
+    h = 1e-4 * problem.basis.sigma
+    grad = [
+        (parking_rate(problem, p_park + h * e) - parking_rate(problem, p_park - h * e)) / (2 * h)
+        for e in np.eye(2)
+    ]
+    rho = rate["average_cost"]
+    return rate["evaluation"], rho, {
+        "parked_average_cost": rho_park,
+        "parked_at": [float(x) for x in p_park],
+        "average_cost": rho,
+        "period": T,
+        "parking_gradient_relative": float(np.linalg.norm(grad) * problem.basis.sigma / rho),
+        "rho_relative_error": abs(rho - rho_park) / rho_park,
+    }
+
+
+def collapsed(problem: Problem, cost: PeriodicCost, d: Descent) -> bool:
+    """Whether a descent's loop has shrunk to a point (its extent below ``COLLAPSED`` σ_c)."""
+    p, _ = cost.positions(d.theta)
+    return bool(np.ptp(p, axis=0).max() <= COLLAPSED * problem.basis.sigma)
+
+
+def parking_answer(
+    problem: Problem,
+    descents: list[Descent],
+    *,
+    budget: Budget,
+    diagnostics: dict[str, Any],
+    clock: Stopwatch,
+) -> Solution:
+    """The cheapest loop descended shrank to a point: parking at the best spot is the answer.
+
+    Verified (first-order) when parking there is a stationary point of (16)
+    (:func:`_parked_lap`: the gradient of the parking rate below ``1e-4`` relative)
+    and the evaluator's lap agrees with the algebraic Riccati equation's ρ.
+    """
+    d = descents[0]
+    T = math.exp(float(d.theta[-1]))
+    ev, rho, figures = _parked_lap(problem, T, budget)
+    failures = []
+    if not figures["parking_gradient_relative"] <= 1e-4:
+        failures.append(
+            f"the parking rate's gradient at the spot is {figures['parking_gradient_relative']:.1e}"
+            " (relative): not a stationary point"
+        )
+    if not figures["rho_relative_error"] <= COST_RTOL:
+        failures.append(f"the evaluator's ρ differs by {figures['rho_relative_error']:.1e}")
+    p = figures["parked_at"]
+    g = figures["parking_gradient_relative"]
+    what = (
+        f"parking at ({p[0]:.6g}, {p[1]:.6g}), average cost {rho:.10g}: the cheapest of "
+        f"{len(descents)} loops descended shrank onto a point (ρ_Δ {d.rho:.10g}); parking "
+        f"there is a stationary point of (16) (u = λ = 0; the parking rate's gradient {g:.1e}"
+        " relative)"
+    )
+    diagnostics = dict(diagnostics)
+    diagnostics["chosen"] = "parking"
+    diagnostics["periodic"] = {"period": T, "average_cost": rho, "parked": True}
+    if failures:
+        status = Status.TIME_LIMIT if budget.expired() else Status.NOT_VERIFIED
+        message = "parking, not verified: " + "; ".join(failures)
+    else:
+        status, message = Status.VERIFIED, f"first-order verified: {what}"
+    return Solution.from_evaluation(
+        problem, "periodic", status, message, ev, kind="first-order", verification=figures,
+        diagnostics=diagnostics, wall_time=clock.elapsed,
+    )  # fmt: skip
 
 
 def _family(name: str) -> str:
