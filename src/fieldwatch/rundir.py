@@ -11,6 +11,7 @@ one of its parents.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import tempfile
@@ -262,3 +263,16 @@ def replace_file(path: str | os.PathLike, write: Callable[[FilePath], None]) -> 
             tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+@contextlib.contextmanager
+def default_out(default: bool, where: str):
+    """Where ``--out`` was not given, an error about it names the default directory
+    (``where``, e.g. ``runs/<name>``), not the flag the user did not type."""
+    try:
+        yield
+    except InputError as exc:
+        if not default or exc.param not in ("out", "--out"):
+            raise
+        raise InputError(f"the default directory {exc.detail} ({where}, as no --out was given)",
+                         param="default directory") from None  # fmt: skip

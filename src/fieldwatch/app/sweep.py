@@ -41,7 +41,7 @@ from typing import Any
 
 from .. import interrupts
 from ..errors import invalid
-from ..rundir import replace_file, write_run_dir
+from ..rundir import default_out, replace_file, write_run_dir
 from . import sweep_results
 from .scenario import parse_scenario
 from .solve import solve_scenario
@@ -624,9 +624,11 @@ def sweep_command(
         The scheduler at ``scheduler`` cannot be reached.
     """
     sweep = load_sweep(file)
+    default = out is None
     out = out if out is not None else os.path.join("sweeps", sweep.name)
     capped = check_workers(workers, scheduler)
-    check_sweep_dir(out, sweep, force=force)
+    with default_out(default, "sweeps/<name>"):
+        check_sweep_dir(out, sweep, force=force)
     if capped is not None and capped < workers:
         print(f"fieldwatch: --workers {workers} capped at the {capped} cores of this machine "
               "(a cluster: --scheduler)", file=sys.stderr)  # fmt: skip

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable
 
 from ...errors import InputError, NonFiniteError
-from ...rundir import check_output
+from ...rundir import check_output, default_out
 from .parser import EXIT_FAILED, EXIT_OK
 from .report import ProgressPrinter, has_trajectory, nothing_written
 
@@ -136,7 +136,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
     # the output is checked before any work: only a run directory is ever replaced
     out = args.out if args.out is not None else os.path.join("runs", scenario.name)
     from_file = args.scenario not in builtin_names()
-    target = check_output(out, protect=[args.scenario] if from_file else [])
+    with default_out(args.out is None, "runs/<name>"):
+        target = check_output(out, protect=[args.scenario] if from_file else [])
     progress = ProgressPrinter(args.quiet, updating=not args.verbose)
     # IPOPT's own log (--verbose) goes with the progress, to stderr: stdout is the summary
     log_to_stderr = contextlib.redirect_stdout(sys.stderr) if args.verbose else None

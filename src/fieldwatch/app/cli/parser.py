@@ -38,9 +38,13 @@ def cli_words(text: str) -> str:
 
 
 def error_words(exc: Exception) -> str:
-    """An input error's message with its parameter named as the flag that sets it."""
+    """An input error's message with its parameter named as the flag that sets it; a file's
+    error (a dotted TOML key, ``solver.max_nodes``, or a scenario file's) keeps the file's
+    words: ``max_nodes`` is a TOML key there, not ``--max-nodes``."""
     text = str(exc)
     param = getattr(exc, "param", None)
+    if (isinstance(param, str) and "." in param) or type(exc).__name__ == "ScenarioError":
+        return text
     if param in FLAGS and text.startswith(param):
         text = FLAGS[param] + text[len(param) :]
     return cli_words(text)
