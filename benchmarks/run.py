@@ -7,7 +7,7 @@ For each scenario (the paper's cases A, B, C and two larger ones,
 ``benchmarks/scenarios/grid-3x3.toml`` and ``grid-5x5.toml``) it measures the
 time to a verified solution and its J for
 
-- every fieldwatch solver in ``fieldwatch.methods.METHODS`` (the registry's methods of
+- every fieldwatch solver in ``fieldwatch.methods.solver_names()`` (the registry's methods of
   kind ``"solver"``: auto, gradient, direct, indirect), through
   ``fieldwatch.app.solve.solve_scenario``, which verifies its own answer. The periodic
   method (kind ``"periodic"``) is left out: it solves a periodic scenario (the loop of
@@ -724,7 +724,7 @@ def main(argv: list[str] | None = None) -> int:
         "--methods",
         nargs="*",
         default=None,
-        help="fieldwatch methods (default: all of fieldwatch.methods.METHODS; none: the "
+        help="fieldwatch methods (default: all of fieldwatch.methods.solver_names(); none: the "
         "references alone)",
     )
     parser.add_argument("--no-references", action="store_true")
@@ -772,7 +772,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.from_json:
         doc = json.loads(Path(args.from_json).read_text(encoding="utf-8"))
         fw = doc["settings"].get("fieldwatch_methods") or [
-            m for m in solvers.METHODS if any(m in r["runs"] for r in doc["results"].values())
+            m
+            for m in solvers.solver_names()
+            if any(m in r["runs"] for r in doc["results"].values())
         ]
         text = report(doc["results"], doc["settings"], doc["machine"], fw, doc.get("notes", []))
         Path(args.out).write_text(text, encoding="utf-8")
@@ -781,12 +783,12 @@ def main(argv: list[str] | None = None) -> int:
 
     started = time.perf_counter()
     MACHINE.update(machine())
-    fw_methods = list(solvers.METHODS if args.methods is None else args.methods)
+    fw_methods = list(solvers.solver_names() if args.methods is None else args.methods)
     notes = []
-    missing = [m for m in ("direct", "auto") if m not in solvers.METHODS]
+    missing = [m for m in ("direct", "auto") if m not in solvers.solver_names()]
     if missing:
         notes.append(
-            f"fieldwatch methods available in this run: {', '.join(solvers.METHODS)}. "
+            f"fieldwatch methods available in this run: {', '.join(solvers.solver_names())}. "
             f"{' and '.join(missing)} {'is' if len(missing) == 1 else 'are'} not yet wired into "
             "`fieldwatch.methods.solve`; re-run `python benchmarks/run.py` once "
             f"{'it is' if len(missing) == 1 else 'they are'} to add "

@@ -173,6 +173,7 @@ def _fake(problem, **changes):
         Status.VERIFIED,
         "fake",
         ev,
+        kind="first-order",
         verification={"min_eig_Sigma": ev.min_eig_Sigma},
     )
     return dataclasses.replace(sol, **changes)
@@ -277,7 +278,7 @@ def test_an_unverified_message_without_the_words_gets_them_first(tmp_path, monke
     [
         ({"t": np.empty(0), "p": np.empty((0, 2)), "u": np.empty((0, 2))}, "IPOPT gave up"),
         ({"verification": {"cost_solver": 2801.5}}, "the solver's own J = 2801.5,"),
-        ({"verification": {"kind": "none", "cost_solver": 2801.5}}, "J_Δ = 2801.5,"),
+        ({"verification": {"kind": "none", "cost_solver": 2801.5}}, "own J = 2801.5,"),
     ],
 )
 def test_no_recosted_trajectory_writes_nothing(tmp_path, monkeypatch, capsys, changes, said):
@@ -311,6 +312,7 @@ def test_the_summary_says_which_verification_and_prints_its_figures(tmp_path, pa
 
     pr = paper_a.problem
     pmp = {
+        "kind": "pmp",
         "cost_relative_error": 3.9e-13,
         "bvp_max_rms_residual": 1.0e-6,
         "hamiltonian_relative_drift": 1.4e-10,
@@ -342,18 +344,21 @@ def test_the_summary_says_which_verification_and_prints_its_figures(tmp_path, pa
     assert not any(w in text for w in ("nan", "inf"))
     # the direct method: IPOPT's convergence; nothing at all: no figures, no crash
     direct = {
+        "kind": "ipopt",
         "cost_relative_error": 3.5e-11,
         "ipopt_iterations": 5,
         "ipopt_status": "Solve_Succeeded",
     }
     direct["hamiltonian_drift"] = 6.9e-5
     text = "\n".join(solve_summary("paper-a", _fake(pr, method="direct", verification=direct), "d"))
-    assert "verification: verified (IPOPT converged" in text and "IPOPT iterations" in text
+    assert "verification: IPOPT converged (the KKT" in text and "IPOPT iterations" in text
+    # the kind is the method's word, never guessed from keys: a plug-in's own kind, and none
+    own = {"kind": "toy-check", "cost_relative_error": 1e-12, "ipopt_iterations": 5}
+    text = "\n".join(solve_summary("paper-a", _fake(pr, verification=own), "d"))
+    assert "verification: the method's own check (toy-check)" in text
+    assert "solver vs evaluator cost" in text and "IPOPT" not in text
     lines = solve_summary("paper-a", _fake(pr, verification={}), "d")
-    assert (
-        lines[5]
-        == "  verification: verified (the method's own checks; cost re-checked by the evaluator)"
-    )
+    assert lines[5] == "  verification: the method's own check (undeclared)"
     assert lines[6].startswith("  ends at")
     # not verified: says so, with the figures of the check it was put to
     unverified = _fake(pr, success=False, status=2, message="x", verification=pmp)

@@ -296,3 +296,71 @@ def test_bad_input_is_refused(data2):
         lk.fit_model(pr, rd, a="banded")
     with pytest.raises(InputError, match="sigma0"):
         lk.fit_model(pr, rd, sigma0="prior")
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def _files(tmp_path, problem: Problem, rd: Readings):
+    from fieldwatch.app.csv_io import write_readings_csv
+    from fieldwatch.app.scenario import Scenario, scenario_to_toml
+
+    scenario_file = tmp_path / "site.toml"
+    scenario_file.write_text(scenario_to_toml(Scenario(problem=problem.replace(name="site"))))
+    readings_file = tmp_path / "readings.csv"
+    write_readings_csv(readings_file, rd)
+    return str(scenario_file), str(readings_file)
+
+
+def test_fit_command_writes_a_run_every_command_loads(tmp_path, monkeypatch, data2, capsys):
+    import json
+
+    from fieldwatch.app.fit import fit_command
+    from fieldwatch.app.scenario import load_scenario
+    from fieldwatch.app.solve import solve_scenario
+
+    monkeypatch.chdir(tmp_path)
+    pr, rd = data2
+    scenario_file, readings_file = _files(tmp_path, pr, rd)
+    assert fit_command(scenario_file, readings_file) == 0
+    run = tmp_path / "runs" / "site-fit"
+    assert sorted(p.name for p in run.iterdir()) == [
+        ".fieldwatch-run", "fit.json", "residuals.png", "scenario.toml"
+    ]
+    doc = json.loads((run / "fit.json").read_text())
+    assert doc["status"] == "converged" and doc["n_readings"] == len(rd)
+    for key in ("loglik", "aic", "bic", "iterations", "parameters"):
+        assert key in doc
+    est = {p["name"]: p for p in doc["parameters"]}
+    fitted = load_scenario(run / "scenario.toml")
+    assert np.diag(fitted.problem.A) == pytest.approx([est["A_11"]["estimate"],
+                                                       est["A_22"]["estimate"]], rel=1e-12)
+    assert fitted.problem.R == pytest.approx(est["R"]["estimate"], rel=1e-12)
+    np.testing.assert_array_equal(fitted.problem.basis.centres, pr.basis.centres)
+    out = capsys.readouterr().out
+    assert "±" in out and "A_11" in out and "BIC" in out
+    solution = solve_scenario(fitted, method="stay")  # solve takes the fitted scenario
+    assert np.isfinite(solution.cost)
+
+
+def test_fit_command_bad_input_writes_nothing(tmp_path, monkeypatch, data2):
+    from fieldwatch.app.fit import fit_command
+
+    monkeypatch.chdir(tmp_path)
+    pr, rd = data2
+    scenario_file, readings_file = _files(tmp_path, pr, rd)
+    bad = tmp_path / "bad.csv"
+    cases = {
+        "t,x,y\n1,2,3\n": "missing reading",
+        "t,x,y,reading\n": "no readings",
+        "t,x,y,reading\n0.1,2,3,nan\n0.2,2,3,1\n": "not finite",
+        "t,x,y,reading\n0.2,2,3,1\n0.1,2,3,1\n": "strictly increasing",
+        "t,x,y,reading\n-1,2,3,1\n0.1,2,3,1\n": "t0",
+    }
+    for text, message in cases.items():
+        bad.write_text(text)
+        with pytest.raises(InputError, match=message):
+            fit_command(scenario_file, str(bad))
+    with pytest.raises(InputError, match="q must be one of"):
+        fit_command(scenario_file, readings_file, a="full", q="bogus")
+    assert not (tmp_path / "runs").exists()

@@ -16,16 +16,13 @@ from fieldwatch.app.cli import main
 from fieldwatch.app.csv_io import read_trajectory_csv
 from fieldwatch.app.scenario import load_scenario, parse_scenario, scenario_to_toml
 from fieldwatch.errors import InputError, ScenarioError
-from fieldwatch.methods.gradient import (
-    _TeamObjective,
-    least_separation,
-    solve_gradient,
-)
+from fieldwatch.methods.gradient import _TeamObjective, solve_gradient
 from fieldwatch.methods.gradient_cost import DiscreteCost, make_grid
 from fieldwatch.methods.result import load_solution
 from fieldwatch.methods.starts import team_library, team_parts
 from fieldwatch.model.judge import evaluate
 from fieldwatch.model.riccati_scalable import evaluate_scalable
+from fieldwatch.model.team import least_separation
 from fieldwatch.model.trajectory import path_from_samples
 
 # --------------------------------------------------------------------------- one robot: unchanged
@@ -312,7 +309,8 @@ def test_team_speed_limits_and_domain_together_are_exact(paper_b):
 def test_one_robot_methods_refuse_a_team(paper_b, method):
     pr = paper_b.problem.replace(p0=[[22.0, 24.0], [38.0, 24.0]])
     with pytest.raises(
-        InputError, match="Methods that take teams: gradient, auto, indirect, direct, stay"
+        InputError, match="plans for one robot only. Methods that take it: auto, gradient, "
+        "direct, indirect, stay, best-spot, loop, lawnmower, greedy$"
     ) as info:
         fw.methods.solve(pr, method)
     assert info.value.param == "p0"

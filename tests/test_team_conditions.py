@@ -291,7 +291,7 @@ def test_methods_that_take_teams_list_the_indirect_and_direct(paper_b_two):
     import fieldwatch as fw
     from fieldwatch.errors import InputError
 
-    with pytest.raises(InputError, match="take teams: gradient, auto, indirect, direct") as info:
+    with pytest.raises(InputError, match="take it: auto, gradient, direct, indirect") as info:
         fw.methods.solve(paper_b_two, "periodic")
     assert info.value.param == "p0"
 

@@ -257,8 +257,7 @@ def test_simulate_refuses_a_path_of_another_team_size(pair, paper_b):
 @pytest.fixture(scope="module")
 def team_baselines(paper_b):
     """Every team baseline on paper-b with two robots, one near each centre (about 4 s)."""
-    from fieldwatch.methods.baselines import run_baseline
-    from fieldwatch.methods.contract import TEAM_BASELINES
+    from fieldwatch.methods.baselines import TEAM_BASELINES, run_baseline
 
     pr = _pair(paper_b, R=10.0)
     return pr, {name: run_baseline(pr, name) for name in TEAM_BASELINES}
@@ -316,7 +315,7 @@ def test_a_baseline_that_breaks_the_separation_says_so(team3):
     baseline is costed, but it is not a success, and it says why (about 4 s)."""
     from fieldwatch.methods import Status
     from fieldwatch.methods.baselines import run_baseline
-    from fieldwatch.methods.gradient import pair_distances
+    from fieldwatch.model.team import pair_distances
 
     sol = run_baseline(team3, "loop")
     least = sol.verification["least_separation"]
@@ -332,7 +331,7 @@ def test_random_loops_refuses_a_team(pair):
     from fieldwatch.methods.baselines import random_loops, run_baseline
 
     for call in (lambda: run_baseline(pair, "random-loops"), lambda: random_loops(pair)):
-        with pytest.raises(InputError, match="Methods that take teams: .*stay, best-spot") as e:
+        with pytest.raises(InputError, match="'random-loops' plans for one robot only") as e:
             call()
         assert e.value.param == "p0"
 

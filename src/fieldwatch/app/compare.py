@@ -6,7 +6,7 @@ solvers (through :func:`fieldwatch.app.solve.solve_scenario`) after.
 A method that raises or returns ``success=False`` is a row too, with its
 message; it never stops the comparison. A team's rows (``p0`` of m robots) are
 the team baselines, each robot patrolling its own part of the domain
-(:data:`fieldwatch.methods.contract.TEAM_BASELINES`), and the solvers; the
+(:data:`fieldwatch.methods.baselines.TEAM_BASELINES`), and the solvers; the
 methods that plan for one robot only are rows with their refusal.
 
 A periodic scenario (``[horizon] kind = "periodic"``) compares *rates*: the

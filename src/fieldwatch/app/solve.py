@@ -8,7 +8,7 @@ import numpy as np
 
 from ..budget import Budget
 from ..errors import InputError
-from ..methods import REGISTRY, Progress, Solution, get_method
+from ..methods import REGISTRY, Progress, Solution, accepted
 from ..methods.contract import Status
 from ..model.problem import Problem
 from .scenario import Scenario
@@ -66,7 +66,7 @@ def solve_scenario(
                 param="method",
             )
         extra["period_bounds"] = scenario.period_bounds
-    chosen = get_method(method)
+    chosen = accepted(scenario.problem, method)
     settings = dict(scenario.solver)
     if tol is not None:
         settings["tol"] = tol

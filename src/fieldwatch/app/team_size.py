@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import invalid
-from ..methods import Progress, get_method
+from ..methods import Progress, accepted, get_method
 from ..methods.starts import spread_points
 from ..model.problem import Problem
 from .scenario import Scenario
@@ -117,8 +117,9 @@ def team_size(
     max_robots : int
         ``M``, 1 to ``MAX_ROBOTS``.
     starts : {"spread", "depot"}
-    method : {"gradient", "auto"}
-        A method that takes teams (auto polishes ``m = 1`` with the indirect method).
+    method : str
+        A solver that takes teams (:meth:`~fieldwatch.methods.Method.accepts`; auto
+        polishes ``m = 1`` with the indirect method).
     time_limit : float, optional
         Seconds for each team size.
     progress : callable, optional
@@ -133,13 +134,15 @@ def team_size(
         1 <= max_robots <= MAX_ROBOTS
     ):
         raise invalid("max_robots", f"must be a whole number 1 to {MAX_ROBOTS}; got {max_robots!r}")
-    if method not in ("gradient", "auto"):
-        raise invalid("method", f"must be 'gradient' or 'auto' (they take teams); got {method!r}")
     if scenario.periodic is not None:
         raise invalid("scenario", "is periodic; team-size solves finite horizons")
     say = progress or (lambda line: None)
     chosen = get_method(method)
     problems = [team_problem(scenario.problem, m, starts) for m in range(1, max_robots + 1)]
+    if chosen.kind != "solver":
+        raise invalid("method", f"must be a solver; {method!r} is a {chosen.kind} method")
+    for pr in problems:  # every team size, before any work
+        accepted(pr, method)
     rows: list[TeamSizeRow] = []
     for pr in problems:
         say(f"team-size: {pr.m} robot{'s' * (pr.m > 1)} from {np.round(pr.P0, 3).tolist()}")

@@ -53,10 +53,11 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..model.judge import evaluate
 from ..model.kalman import discretize
 from ..model.problem import Problem
-from ..model.judge import evaluate
 from ..model.riccati import Evaluation
+from ..model.team import least_separation
 from ..model.trajectory import Trajectory, path_from_samples
 from .contract import Method, Options, Status, require_one_robot
 from .paths import smoothstep
@@ -570,7 +571,6 @@ def _finish(
     }
     status = Status.VERIFIED
     if problem.m > 1:
-        from .gradient import least_separation
 
         least = least_separation(problem, ev.t, ev.p, ev.u)
         verification["least_separation"] = least

@@ -193,10 +193,21 @@ class Method:
                 f"unknown option {unknown[0]!r} (options: {', '.join(Options.names())})",
                 param=unknown[0],
             )
-        reason = self.accepts(problem)
-        if reason is not None:
-            raise InputError(reason, param="p0" if problem.m > 1 and not self.teams else "method")
+        refused = self.refusal(problem)
+        if refused is not None:
+            raise refused
         return self.run(problem, Options(**options))
+
+    def refusal(self, problem: Problem) -> InputError | None:
+        """The InputError :meth:`solve` raises for ``problem`` (None: it accepts it).
+
+        Its ``param`` is ``"p0"`` for a team given to a method for one robot, else
+        ``"method"``.
+        """
+        reason = self.accepts(problem)
+        if reason is None:
+            return None
+        return InputError(reason, param="p0" if problem.m > 1 and not self.teams else "method")
 
 
 #: the kinds of method

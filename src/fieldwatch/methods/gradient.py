@@ -51,8 +51,9 @@ from threadpoolctl import threadpool_limits
 
 from ..budget import Budget, OutOfTimeError, check_memory
 from ..errors import invalid
-from ..model.problem import Problem
 from ..model.judge import evaluate
+from ..model.problem import Problem
+from ..model.team import SEPARATION_SAMPLES, pair_distances
 from .contract import Method, Options, Status, candidate_record
 from .result import Solution
 from .starts import start_library, team_library
@@ -344,9 +345,6 @@ class _Objective:
 #: the separation penalty aims this fraction beyond ``min_separation``, so that the
 #: penalised optimum (which breaks its target by O(1/weight)) holds the real one
 SEPARATION_MARGIN = 1e-3
-#: points per step at which the returned path's separation is checked (each robot's
-#: path is quadratic on a step, so their distance is smooth there)
-SEPARATION_SAMPLES = 16
 
 
 def team_positions(p: np.ndarray, u: np.ndarray, dt: float, samples: int, xp=np):
@@ -359,24 +357,6 @@ def team_positions(p: np.ndarray, u: np.ndarray, dt: float, samples: int, xp=np)
     q = (p[:-1, None] + tau[None, :, None, None] * u[:-1, None]
          + (tau**2)[None, :, None, None] * a[:, None])
     return xp.concatenate([q.reshape(-1, *p.shape[1:]), p[-1:]], axis=0)
-
-
-def pair_distances(q: np.ndarray, xp=np) -> np.ndarray:
-    """Distances between every two robots, shape (..., m, 2) -> (..., m (m − 1) / 2)."""
-    m = q.shape[-2]
-    i, j = np.triu_indices(m, 1)
-    return xp.sqrt(xp.sum((q[..., i, :] - q[..., j, :]) ** 2, axis=-1))
-
-
-def least_separation(problem: Problem, t: np.ndarray, p: np.ndarray, u: np.ndarray) -> float:
-    """The least distance between two robots on the returned path (samples of the cubic
-    Hermite spline through ``t, p, u``, ``SEPARATION_SAMPLES`` per step)."""
-    from ..model.trajectory import path_from_samples
-
-    path = path_from_samples(t, p, u)
-    k = np.arange(t.size - 1)[:, None] + np.arange(SEPARATION_SAMPLES)[None] / SEPARATION_SAMPLES
-    tt = np.interp(np.append(k.ravel(), t.size - 1), np.arange(t.size), t)
-    return float(np.min(pair_distances(path.p(tt))))
 
 
 class _TeamObjective(_Objective):

@@ -23,6 +23,7 @@ from ..budget import Budget, OutOfTimeError, TooLargeError
 from ..model.judge import evaluate
 from ..model.problem import Problem
 from ..model.riccati import Evaluation
+from ..model.team import least_separation
 from ..model.trajectory import path_from_samples
 
 Progress = Callable[[str], None]
@@ -93,7 +94,7 @@ def check_team_limits(
     """A team's constraints on its path, recorded in ``figures`` and ``failures``: each
     robot's speed limit (``speed`` of shape (N, m); ``speed_limit_excess``, relative) and
     the minimum separation (``least_separation`` on the path,
-    :func:`~fieldwatch.methods.gradient.least_separation`: 16 points per step), each
+    :func:`~fieldwatch.model.team.least_separation`: 16 points per step), each
     allowed ``rtol`` relative."""
     limits = problem.speed_limits
     if limits is not None:
@@ -103,7 +104,6 @@ def check_team_limits(
             j = int(np.argmax(ratio.max(axis=0)))
             failures.append(f"robot {j + 1}'s speed exceeds its u_max = {limits[j]:g}")
     if problem.min_separation is not None:
-        from .gradient import least_separation  # (JAX: only where a separation is asked)
 
         dmin = least_separation(problem, t, p, u)
         figures["min_separation"] = problem.min_separation
@@ -150,7 +150,7 @@ def verify_trajectory(
         relative error estimate of the cost, when it ran); for a team ``robots``,
         ``max_speed_per_robot``, ``u_tf_norm_per_robot`` (``u_tf_norm`` and
         ``max_speed`` are the largest), each robot's speed limit and the separation
-        on the path (:func:`~fieldwatch.methods.gradient.least_separation`: 16 points
+        on the path (:func:`~fieldwatch.model.team.least_separation`: 16 points
         per step); and, where the problem
         has them, constraint figures.
     failures : list of str

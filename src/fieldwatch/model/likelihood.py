@@ -950,8 +950,8 @@ def fit_model(
     if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
         raise invalid("starts", f"must be a whole number >= 1; got {starts!r}")
     par = Parameterization(problem.n, problem.m, a=a, q=q, fit_sigma=bool(fit_sigma))
-    _check_count(len(readings), par.size)
     lik = Likelihood(problem, readings, par, x0_mean=x0_mean)
+    _check_count(len(readings), par.size)
     N = lik.n_readings
     theta0 = lik.start(start)
     rng = np.random.default_rng(seed)

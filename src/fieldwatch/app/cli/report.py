@@ -84,27 +84,18 @@ def nothing_written(solution) -> str:
     own = solution.verification.get("cost_solver")
     has_path = solution.t is not None and solution.t.size > 1
     if has_path and _number(own) and math.isfinite(own) and f"{own:.10g}" not in text:
-        what = "J_Δ" if "kind" in solution.verification else "the solver's own J"  # gradient
-        text += f" ({what} = {own:.10g}, not re-costed by the evaluator)"
+        text += f" (the solver's own J = {own:.10g}, not re-costed by the evaluator)"
     return text
 
 
 def verification_kind(solution) -> str:
-    """Which check the answer's figures come from: ``"pmp"``, ``"first-order"``, ``"ipopt"``...
+    """The kind of check the answer's figures come from, as the method declared it.
 
-    ``"pmp"``: the necessary conditions (16) solved by solve_bvp (the indirect
-    method, auto's polish); ``"first-order"``: the gradient method's vanishing
-    projected gradient of ``J_Δ`` with Δt refined; ``"ipopt"``: the direct
-    method's IPOPT convergence; ``"other"``: anything else.
+    One of :data:`fieldwatch.methods.contract.VERIFICATION_KINDS` (``"pmp"``,
+    ``"first-order"``, ``"ipopt"``, ``"evaluated"``, ``"none"``), a plug-in method's own
+    kind, or ``"undeclared"`` (a run saved without one).
     """
-    v = solution.verification or {}
-    if v.get("kind") == "first-order":
-        return "first-order"
-    if "hamiltonian_relative_drift" in v and "bvp_max_rms_residual" in v:
-        return "pmp"
-    if "ipopt_status" in v or "ipopt_iterations" in v:
-        return "ipopt"
-    return "other"
+    return str((solution.verification or {}).get("kind", "undeclared"))
 
 
 #: the figures printed for each kind of verification: (key, label, format); absent keys skipped
@@ -131,21 +122,23 @@ _FIGURES = {
         ("u_tf_norm", "|u(tf)|", "{:.2e}"),
         ("speed_limit_excess", "speed over u_max", "{:.2e} relative"),
     ],
-    "other": [
-        ("cost_relative_error", "solver vs evaluator cost", "{:.2e} relative"),
+    "evaluated": [
+        ("max_speed", "fastest speed", "{:.4g}"),
         ("u_tf_norm", "|u(tf)|", "{:.2e}"),
     ],
 }
+#: the figures of a kind not listed above (a plug-in's): these where present
+_ANY_KIND = [
+    ("cost_relative_error", "solver vs evaluator cost", "{:.2e} relative"),
+    ("u_tf_norm", "|u(tf)|", "{:.2e}"),
+]
 
 #: printed whatever the kind
 _EVERY_KIND = [("min_eig_Sigma", "min eigenvalue of Sigma", "{:.4g}")]
 
-_VERIFIED_AS = {
-    "pmp": "PMP-verified (the necessary conditions (16) solved by solve_bvp)",
-    "first-order": "first-order (projected gradient of J_Δ ~ 0, Δt refined until J settles)",
-    "ipopt": "verified (IPOPT converged; cost re-checked by the evaluator)",
-    "other": "verified (the method's own checks; cost re-checked by the evaluator)",
-}
+#: how a failed check is named: "figures of the ... check"
+_CHECK_NAMES = {"pmp": "PMP", "first-order": "first-order", "ipopt": "IPOPT",
+                "evaluated": "evaluator's"}  # fmt: skip
 
 
 def _figure(value, fmt: str) -> str:
@@ -170,15 +163,18 @@ def solve_summary(name: str, solution, run_dir) -> list[str]:
     """
     import numpy as np  # the solution's arrays are NumPy's: it is loaded already
 
+    from ...methods.contract import Verification
+
     v = solution.verification or {}
-    kind = verification_kind(solution)
+    checked = Verification.of(v)
+    kind = checked.kind
     head = cli_words(solution.message)
     if solution.success:
-        verified = _VERIFIED_AS[kind]
+        verified = checked.description
     else:
         if "not verified" not in head:
             head = f"best found, optimality not verified: {head}"
-        check = {"pmp": "PMP", "first-order": "first-order", "ipopt": "IPOPT"}.get(kind, "solver's")
+        check = _CHECK_NAMES.get(kind, f"{kind!r}")
         verified = f"NOT verified (status {solution.status}; figures of the {check} check)"
     lines = [f"{name}: {head}"]
     for key, label in (
@@ -189,7 +185,7 @@ def solve_summary(name: str, solution, run_dir) -> list[str]:
     ):
         lines.append(f"  {label:12s} = {getattr(solution, key):.10g}")
     lines.append(f"  verification: {verified}")
-    for key, label, fmt in _FIGURES[kind] + _EVERY_KIND:
+    for key, label, fmt in _FIGURES.get(kind, _ANY_KIND) + _EVERY_KIND:
         if _number(v.get(key)):
             lines.append(f"    {label:28s} {_figure(v[key], fmt)}")
     lines.extend(periodic_lines(solution.diagnostics))
