@@ -45,3 +45,15 @@ def test_the_cli_prints_them_on_stderr(tmp_path, capsys):
     err = [e for e in capsys.readouterr().err.splitlines() if e.startswith("fieldwatch:")]
     assert err == ["fieldwatch: warning: 1 of 3 readings lie after the horizon's tf = 10 "
                    "(the last at t = 11)"]  # fmt: skip
+
+
+def test_a_robot_number_of_1e20_is_bad_input_naming_the_line(tmp_path, capsys):
+    """It had wrapped to 2**63 - 1 as an int: an IndexError deep in the team's update."""
+    from fieldwatch.app.cli import main
+
+    path = tmp_path / "r.csv"
+    path.write_text("t,x,y,reading,robot\n0.1,20,25,1.0,1\n0.2,20,25,1.0,1e20\n")
+    assert main(["estimate", "team-3", "--readings", str(path), "--out",
+                 str(tmp_path / "e")]) == 2  # fmt: skip
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "column robot must hold robot numbers 1, 2, ...; line 3 has 1e+20" in line

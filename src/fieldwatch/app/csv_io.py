@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import InputError, invalid
-from ..model.kalman import Readings
+from ..model.kalman import MAX_ROBOT, Readings
 from ..model.trajectory import check_times
 
 #: the header of a readings file (``fieldwatch estimate``)
@@ -216,7 +216,7 @@ def read_readings_csv(path) -> Readings:
     t = data[:, 0]
     robot = cols.get("robot")
     if robot is not None:
-        bad = np.flatnonzero((robot != np.round(robot)) | (robot < 1))
+        bad = np.flatnonzero((robot != np.round(robot)) | (robot < 1) | (robot > MAX_ROBOT))
         if bad.size:
             k = int(bad[0])
             raise invalid(

@@ -380,14 +380,22 @@ class Readings:
         return out
 
 
+#: the largest robot number a readings file may name
+MAX_ROBOT = 1e6
+
+
 def _robot_numbers(value: Any, t: np.ndarray) -> np.ndarray:
     """``readings.robot``: whole numbers >= 1, one per reading, no robot twice at one time."""
     a = as_array(value, "readings.robot")
     if a.shape != t.shape:
         raise invalid("readings.robot", f"must have shape {t.shape}; got shape {a.shape}")
-    if not np.all((a == np.round(a)) & (a >= 1)):
-        k = int(np.flatnonzero((a != np.round(a)) | (a < 1))[0])
-        raise invalid("readings.robot", f"must be robot numbers 1, 2, ...; row {k} has {a[k]}")
+    ok = (a == np.round(a)) & (a >= 1) & (a <= MAX_ROBOT)  # 1e20 would wrap as an int
+    if not np.all(ok):
+        k = int(np.flatnonzero(~ok)[0])
+        raise invalid(
+            "readings.robot",
+            f"must be robot numbers 1, 2, ... (at most {MAX_ROBOT:g}); row {k} has {a[k]:g}",
+        )
     bad = np.flatnonzero(np.diff(t) < 0)
     if bad.size:
         k = int(bad[0])
