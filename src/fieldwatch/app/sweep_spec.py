@@ -162,7 +162,10 @@ def parse_sweep(
     try:  # it names the sweep directory sweeps/<name>: one safe path component
         check_run_name(name)
     except InputError as exc:
-        raise bad("name", exc.detail.replace("the run directory runs/<name>", "the sweep directory sweeps/<name>")) from None
+        detail = exc.detail.replace(
+            "the run directory runs/<name>", "the sweep directory sweeps/<name>"
+        )
+        raise bad("name", detail) from None
     if "scenario" not in doc:
         raise bad("scenario", "is missing: a built-in name or a scenario file")
     ref = doc["scenario"]
