@@ -1,7 +1,7 @@
 """fieldwatch import-bag: readings and poses from ROS 2 bags written here with rosbags.
 
 Ends with the whole loop: simulate -> a bag of readings and poses -> import-bag ->
-estimate -> solve -> export --format rosbag -> read back.
+estimate, fit -> solve -> export --format rosbag -> read back.
 """
 
 from __future__ import annotations
@@ -217,10 +217,12 @@ def test_bad_bags_write_nothing(tmp_path):
 
 def test_simulate_bag_import_estimate_solve_export(tmp_path):
     """The loop of the issue: simulate -> a bag (readings and poses) -> import-bag ->
-    estimate -> solve -> export --format rosbag, each step reading the last one's files."""
+    estimate and fit -> solve -> export --format rosbag, each step reading the last one's
+    files."""
     from rosbags.highlevel import AnyReader
 
     from fieldwatch.app.export import export_run
+    from fieldwatch.app.fit import fit_scenario
     from fieldwatch.app.geo import Site
     from fieldwatch.app.scenario import load_scenario, parse_scenario, scenario_to_toml
     from fieldwatch.app.solve import solve_scenario
@@ -238,7 +240,7 @@ def test_simulate_bag_import_estimate_solve_export(tmp_path):
     w = 2 * np.pi / 5
     p = np.column_stack([30 - 5 * np.cos(w * tt), 25 + 5 * np.sin(w * tt)])  # from p0
     u = np.column_stack([5 * w * np.sin(w * tt), 5 * w * np.cos(w * tt)])
-    sim = simulate(pr, path_from_samples(tt, p, u), runs=2, seed=3)
+    sim = simulate(pr, path_from_samples(tt, p, u), runs=2, seed=1)
     truth = sim.sample(0)
     # the robot's bag: its sensor at the readings' times, its pose at 50 Hz and at them
     tp = np.union1d(np.linspace(pr.t0, pr.tf, 501), truth.t)
@@ -265,9 +267,13 @@ def test_simulate_bag_import_estimate_solve_export(tmp_path):
     np.testing.assert_array_equal(back.y, truth.y)
     est, ref = estimate(pr, back), estimate(pr, truth)
     np.testing.assert_allclose(est.xhat, ref.xhat, rtol=1e-6, atol=1e-9)
-    # plan the next flight and hand it back to the robot as a bag
-    sol = solve_scenario(sc, method="greedy", time_limit=30)
-    run = sol.save(tmp_path / "run", scenario_toml=scenario_to_toml(sc))
+    # learn the model from the flight (fieldwatch fit), plan the next flight on it, and
+    # hand that back to the robot as a bag
+    fitted, fit = fit_scenario(sc, back)
+    assert fitted.site is sc.site and fitted.problem.A.shape == pr.A.shape
+    assert fitted.problem.R != pr.R  # estimated, not copied
+    sol = solve_scenario(fitted, method="greedy", time_limit=30)
+    run = sol.save(tmp_path / "run", scenario_toml=scenario_to_toml(fitted))
     ex = export_run(run, "rosbag", tmp_path / "plan-bag")
     with AnyReader([ex.files[0]]) as reader:
         ((conn, _, raw),) = list(reader.messages())

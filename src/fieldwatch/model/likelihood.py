@@ -48,7 +48,6 @@ positive definite there and the Newton decrement is below tolerance.
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections.abc import Mapping
@@ -547,7 +546,7 @@ def _filter(A, Q, R, sigma, arrays, prior, *, full: bool, K: float, blocks: int,
     def run_block(carry, zb):
         return jax.lax.scan(step, carry, zb, unroll=UNROLL)
 
-    if not keep and per["y"].size * n * n > 4_000_000:  # tapes beyond ~30 MB: recompute blocks
+    if per["y"].size * n * n > 4_000_000:  # tapes beyond ~30 MB: recompute blocks
         run_block = jax.checkpoint(run_block)
     (x, P), out = jax.lax.scan(run_block, (prior[0], prior[1]), per)
     if keep:
@@ -566,9 +565,28 @@ def _theta_loglik(theta, arrays, prior, K, sigma0, *, par, blocks, keep=False):
 
 _STATIC = ("par", "blocks")
 _value = _jit(_theta_loglik, static_argnames=_STATIC)
-_value_and_grad = _jit(jax.value_and_grad(_theta_loglik), static_argnames=_STATIC)
+
+
+def _theta_loglik_aux(theta, arrays, prior, K, sigma0, *, par, blocks):
+    """``(log L, (e, S, x̂_N, P_N))``: the innovations ride along with the gradient's program."""
+    value, e, S, x, P = _theta_loglik(
+        theta, arrays, prior, K, sigma0, par=par, blocks=blocks, keep=True
+    )
+    return value, (e, S, x, P)
+
+
+_value_and_grad = _jit(
+    jax.value_and_grad(_theta_loglik_aux, has_aux=True), static_argnames=_STATIC
+)
 _hessian = _jit(jax.hessian(_theta_loglik), static_argnames=_STATIC)
-_innovations = _jit(functools.partial(_theta_loglik, keep=True), static_argnames=_STATIC)
+
+
+def _natural_of(theta, sigma0, *, par):
+    return par.natural(theta, sigma0)
+
+
+_natural = _jit(_natural_of, static_argnames=("par",))
+_natural_jacobian = _jit(jax.jacfwd(_natural_of), static_argnames=("par",))
 
 
 class Likelihood:
@@ -611,6 +629,7 @@ class Likelihood:
         # per structure and shape, shared by every Likelihood of that shape)
         self._args = (self._arrays, self.prior, float(problem.basis.K), float(problem.basis.sigma))
         self._static = {"par": par, "blocks": self.data.y.size // self.data.block}
+        self._last: tuple[np.ndarray, Any] | None = None  # θ and the innovations there
 
     @property
     def n_readings(self) -> int:
@@ -654,7 +673,8 @@ class Likelihood:
 
     def value_and_grad(self, theta) -> tuple[float, np.ndarray]:
         """``log L(θ)`` and its gradient in ``θ``."""
-        v, g = _value_and_grad(jnp.asarray(theta), *self._args, **self._static)
+        (v, aux), g = _value_and_grad(jnp.asarray(theta), *self._args, **self._static)
+        self._last = (np.array(theta, dtype=float), aux)
         return float(v), np.asarray(g)
 
     def hessian(self, theta, method: str = "auto") -> np.ndarray:
@@ -688,21 +708,25 @@ class Likelihood:
         """The filter at ``θ``: innovations ``e_k``, their variances ``S_k`` and the
         standardised ``e_k/√S_k`` (N(0, 1), independent, if the model is right), the
         last reading's ``x̂`` and ``P``."""
-        v, e, S, x, P = _innovations(jnp.asarray(theta), *self._args, **self._static)
+        theta = np.asarray(theta, dtype=float)
+        if self._last is None or not np.array_equal(self._last[0], theta):
+            self.value_and_grad(theta)
+        e, S, x, P = self._last[1]
         N = self.n_readings
         e, S = np.asarray(e)[:N], np.asarray(S)[:N]
         return {
-            "loglik": float(v), "t": self.data.t, "e": e, "S": S, "z": e / np.sqrt(S),
+            "t": self.data.t, "e": e, "S": S, "z": e / np.sqrt(S),
             "x": np.asarray(x), "P": np.asarray(P),
         }
 
     def natural(self, theta) -> np.ndarray:
         """The reported parameters at ``θ`` (:meth:`Parameterization.natural`)."""
-        return np.asarray(self.par.natural(jnp.asarray(theta), self.problem.basis.sigma))
+        sigma0 = float(self.problem.basis.sigma)
+        return np.asarray(_natural(jnp.asarray(theta), sigma0, par=self.par))
 
     def natural_jacobian(self, theta) -> np.ndarray:
-        sigma0 = self.problem.basis.sigma
-        return np.asarray(jax.jacfwd(lambda th: self.par.natural(th, sigma0))(jnp.asarray(theta)))
+        sigma0 = float(self.problem.basis.sigma)
+        return np.asarray(_natural_jacobian(jnp.asarray(theta), sigma0, par=self.par))
 
     def problem_at(self, theta, Sigma0: Any = None) -> Problem:
         """The problem with ``(A, Q, R, σ_c)`` of ``θ`` (and ``Sigma0`` if given)."""
@@ -970,11 +994,17 @@ def fit_model(
     t_phase = time.perf_counter()
     runs = []
     iterations = 0
-    for i, th in enumerate(inits):
-        res = minimize(
+
+    def lbfgsb(th, strict: bool):
+        # loose first (Newton finishes from near the top); strict where Newton cannot start
+        tol = {"ftol": 1e-14, "gtol": 1e-9} if strict else {"ftol": 1e-12, "gtol": 1e-7}
+        return minimize(
             objective, th, jac=True, method="L-BFGS-B",
-            options={"maxiter": maxiter, "ftol": 1e-12, "gtol": 1e-6, "maxcor": 20},
+            options={"maxiter": maxiter, "maxcor": 20, **tol},
         )
+
+    for i, th in enumerate(inits):
+        res = lbfgsb(th, strict=False)
         iterations += int(res.nit)
         runs.append(
             {"start": i, "loglik": float(-res.fun * N) if np.isfinite(res.fun) else None,
@@ -1003,13 +1033,29 @@ def fit_model(
     if hessian:
         # Newton on the exact Hessian from where L-BFGS-B stopped: quadratic convergence, and
         # the decrement ½ gᵀ(−H)⁻¹g is the test of convergence (the log-likelihood still to gain)
+        info = None
+        strict = False
         while True:
-            info = -lik.hessian(theta)
-            info = 0.5 * (info + info.T)
-            w, V = np.linalg.eigh(info)
-            definite = bool(np.all(np.isfinite(w)) and w[0] > 0)
-            if not definite:
-                break
+            if info is None:
+                info = -lik.hessian(theta)
+                info = 0.5 * (info + info.T)
+                w, V = np.linalg.eigh(info)
+                definite = bool(np.all(np.isfinite(w)) and w[0] > 0)
+                if not definite and not strict:
+                    # not yet where log L is concave: L-BFGS-B again, to its tightest
+                    strict = True
+                    res = lbfgsb(theta, strict=True)
+                    iterations += int(res.nit)
+                    best["iterations"] += int(res.nit)
+                    best["message"] = str(res.message)
+                    opt_ok = bool(res.success)
+                    if np.isfinite(res.fun) and -res.fun * N >= value:
+                        theta = res.x
+                        value, grad = lik.value_and_grad(theta)
+                    info = None
+                    continue
+                if not definite:
+                    break
             step = np.linalg.solve(info, grad)  # θ + (−H)⁻¹ g
             decrement = float(0.5 * grad @ step)
             if decrement < NEWTON_TOL or newton >= NEWTON_STEPS:
@@ -1023,6 +1069,10 @@ def fit_model(
                 break
             theta, value, grad = theta + step, v2, g2
             newton += 1
+            # the next decrement with this Hessian (it moved O(|step|)); a new one only if
+            # the decrement is not yet small
+            if float(0.5 * grad @ np.linalg.solve(info, grad)) >= NEWTON_TOL:
+                info = None
         if definite:
             cov = np.linalg.inv(info)
             cov = 0.5 * (cov + cov.T)
