@@ -725,3 +725,97 @@ def test_a_projected_crs_site_and_an_origin_override(tmp_path):
     ex = export_run(run, "csv", tmp_path / "moved.csv", origin="-33.9,151.2")
     assert (ex.plan.site.lat, ex.plan.site.lon) == (-33.9, 151.2)
     assert (ex.plan.site.altitude, ex.plan.site.crs) == (488.0, "EPSG:32632")
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def test_export_command(runs, tmp_path, capsys):
+    """``fieldwatch export``: the parser's formats are the library's; a good export prints what
+    it wrote and its figures (exit 0); bad input is exit 2 and one line, nothing written."""
+    from fieldwatch.app.cli import build_parser, main
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices["export"]
+    fmt = next(a for a in sub._actions if a.dest == "fmt")
+    assert tuple(fmt.choices) == FORMATS
+    out = tmp_path / "m.plan"
+    argv = ["export", str(runs["finite"]), "--format", "qgc", "--out", str(out)]
+    assert main([*argv, "--tolerance", "0.5", "--altitude", "25"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("wrote ") and lines[0].endswith("m.plan")
+    assert "waypoints (tolerance 0.5 m)" in lines[1]
+    items = json.loads(out.read_text())["mission"]["items"]
+    assert {it["params"][6] for it in items if it["command"] == 16} == {25.0}
+    # a southern, eastern origin as --origin=LAT,LON (argparse takes "-33.9,..." for a flag)
+    csv = tmp_path / "m.csv"
+    argv = ["export", str(runs["nosite"]), "--format", "csv", "--out", str(csv)]
+    assert main([*argv, "--origin=-33.9,151.2"]) == 0
+    lat = np.genfromtxt(csv, delimiter=",", names=True)["lat"]
+    assert np.all(np.abs(lat + 33.9) < 1e-3)
+    capsys.readouterr()
+    before = _listing(tmp_path)
+    for argv, words in [
+        (["export", str(runs["nosite"]), "--format", "wpl"], "--origin is needed"),
+        (["export", str(runs["finite"]), "--format", "qgc", "--tolerance", "0"],
+         "--tolerance must be a positive number"),  # fmt: skip
+        (["export", str(tmp_path / "nothing"), "--format", "nav2"], "no such directory"),
+    ]:
+        assert main([*argv, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("fieldwatch: error: ") and words in err
+    with pytest.raises(SystemExit) as exc:
+        main(["export", str(runs["finite"]), "--format", "kml"])
+    assert exc.value.code == 2 and "invalid choice: 'kml'" in capsys.readouterr().err
+    assert _listing(tmp_path) == before
+
+
+def test_import_bag_command(tmp_path, capsys):
+    """``fieldwatch import-bag``: a bag of Float64 readings and PoseStamped poses to the
+    readings CSV (exit 0); a topic the bag lacks is exit 2, one line listing its topics."""
+    from rosbags.rosbag2 import Writer
+
+    from fieldwatch.app.cli import main
+    from fieldwatch.app.csv_io import read_readings_csv
+    from fieldwatch.app.export.plan import sec_nanosec
+    from fieldwatch.app.export.rosbag import typestore
+
+    ts = typestore()
+    T = ts.types
+
+    def pose(t, x, y):
+        sec, nsec = sec_nanosec(t)
+        header = T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id="map"
+        )
+        position = T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0)
+        q = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+        return T["geometry_msgs/msg/PoseStamped"](
+            header=header, pose=T["geometry_msgs/msg/Pose"](position=position, orientation=q)
+        )
+
+    bag = tmp_path / "flight"
+    tp = np.linspace(0.0, 4.0, 41)
+    tr = np.array([0.55, 1.25, 3.05])
+    with Writer(bag, version=8) as w:
+        cp = w.add_connection("/robot/pose", "geometry_msgs/msg/PoseStamped", typestore=ts)
+        cr = w.add_connection("/sensor/value", "std_msgs/msg/Float64", typestore=ts)
+        for t in tp:  # the robot at (2t, 10 - t)
+            msg = pose(float(t), 2.0 * t, 10.0 - t)
+            w.write(cp, int(round(t * 1e9)), ts.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
+        for k, t in enumerate(tr):
+            msg = T["std_msgs/msg/Float64"](data=float(k) + 0.5)
+            w.write(cr, int(round(t * 1e9)), ts.serialize_cdr(msg, "std_msgs/msg/Float64"))
+    out = tmp_path / "readings.csv"
+    argv = ["import-bag", str(bag), "--readings-topic", "/sensor/value"]
+    assert main([*argv, "--pose-topic", "/robot/pose", "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].endswith("readings.csv") and lines[1] == "  3 readings, t in [0.55, 3.05]"
+    r = read_readings_csv(out)
+    np.testing.assert_allclose(r.t, tr, atol=1e-9)
+    np.testing.assert_allclose(r.p, np.column_stack([2 * tr, 10 - tr]), atol=1e-9)
+    np.testing.assert_array_equal(r.y, [0.5, 1.5, 2.5])
+    out.unlink()
+    assert main([*argv, "--pose-topic", "/odom", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "/odom" in err and "/robot/pose" in err
+    assert not out.exists()

@@ -236,6 +236,30 @@ def cmd_team_size(args: argparse.Namespace) -> int:
     return EXIT_FAILED
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from ..export import export_run
+
+    exported = export_run(
+        args.run_dir,
+        args.fmt,
+        args.out,
+        origin=args.origin,
+        tolerance=args.tolerance,
+        altitude=args.altitude,
+        laps=args.laps,
+    )
+    print("\n".join(exported.summary()))
+    return EXIT_OK
+
+
+def cmd_import_bag(args: argparse.Namespace) -> int:
+    from ..bag_import import import_bag
+
+    imported = import_bag(args.bag, args.readings_topic, args.pose_topic, args.out)
+    print("\n".join(imported.summary()))
+    return EXIT_OK
+
+
 #: the handler of each subcommand of :func:`.parser.build_parser`
 HANDLERS: dict[str, Callable[[argparse.Namespace], int]] = {
     "scenarios": cmd_scenarios,
@@ -248,4 +272,6 @@ HANDLERS: dict[str, Callable[[argparse.Namespace], int]] = {
     "compare": cmd_compare,
     "sweep": cmd_sweep,
     "team-size": cmd_team_size,
+    "export": cmd_export,
+    "import-bag": cmd_import_bag,
 }

@@ -255,6 +255,47 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default runs/NAME-team-size)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    p = sub.add_parser(
+        "export", help="a run as a robot's files: QGroundControl mission, MAVLink waypoints, "
+        "Nav2 goal, ROS 2 bag, GeoJSON, CSV"
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by fieldwatch solve")
+    p.add_argument(
+        "--format", required=True, metavar="FORMAT", dest="fmt",
+        choices=("qgc", "wpl", "nav2", "rosbag", "geojson", "csv"),
+        help="qgc (.plan), wpl (QGC WPL 110), nav2 (FollowWaypoints YAML), rosbag "
+        "(nav_msgs/Path), geojson, csv",
+    )
+    p.add_argument(
+        "--out", metavar="FILE", help="output file (default beside RUN_DIR: RUN.plan, "
+        "RUN.waypoints, RUN.nav2.yaml, RUN-bag, RUN.geojson, RUN.waypoints.csv)"
+    )
+    p.add_argument(
+        "--origin", metavar="LAT,LON",
+        help="WGS84 origin of the plane's (0, 0), where the scenario has no [site] or to "
+        "override it (a southern or western one as --origin=-33.9,151.2)",
+    )
+    p.add_argument("--tolerance", type=float, default=None, metavar="T",
+                   help="largest distance of the flown legs from the plan, m (default 0.1)")
+    p.add_argument("--altitude", type=float, default=None, metavar="Z",
+                   help="flight height above the ground, m (missions: default 10)")
+    p.add_argument("--laps", type=int, default=None, metavar="N",
+                   help="a periodic run's laps (default: enough to cover the horizon)")
+
+    p = sub.add_parser(
+        "import-bag", help="the readings CSV of estimate and fit from a ROS 2 bag "
+        "(readings and poses)"
+    )
+    p.add_argument("bag", metavar="BAG", help="ROS 2 bag directory (or .mcap/.db3 file)")
+    p.add_argument("--readings-topic", action="append", required=True, metavar="T",
+                   help="readings (std_msgs Float64/Float32, or sensor_msgs Temperature, ...); "
+                   "a team: once per robot")
+    p.add_argument("--pose-topic", action="append", required=True, metavar="P",
+                   help="poses (PoseStamped, PoseWithCovarianceStamped, Odometry); a team: "
+                   "once per robot, in the readings topics' order")
+    p.add_argument("--out", default="readings.csv", metavar="CSV",
+                   help="output CSV (default readings.csv)")
+
     # a new subcommand goes here (sub.add_parser), its handler in commands.HANDLERS
     return parser
 
