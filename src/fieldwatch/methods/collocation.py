@@ -78,6 +78,8 @@ from ..model.problem import Problem
 from ..model.riccati import riccati_rhs
 from ..model.symmetric import pack, packed_size, triu, unpack
 from ..model.trajectory import Trajectory
+from .obstacles import active as obstacles_active
+from .obstacles import casadi_margins, length_scale
 from .verify import Progress, Stopwatch
 
 #: IPOPT return statuses counted as converged
@@ -493,6 +495,8 @@ def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Tran
     i_tri, j_tri = triu(n)
     pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
     separated = problem.min_separation is not None and m > 1
+    sited = obstacles_active(problem)
+    clear: list = []
 
     # one interval, in SX: defects, cost, C¹ data, Bernstein coefficients
     xs = ca.SX.sym("x", nx, d + 1)
@@ -513,6 +517,8 @@ def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Tran
         cost = cost + hs * scheme.B[jj] * ell
         # squared distance of every pair of robots at this Radau point
         gaps += [ca.sumsqr(xj[2 * a : 2 * a + 2] - xj[2 * b : 2 * b + 2]) for a, b in pairs]
+        if sited:  # d(p) − d* − μ ≥ 0 to every keep-out region (methods/obstacles.py)
+            clear += [e for k in range(m) for e in casadi_margins(problem, xj[2 * k : 2 * k + 2])]
     P = xs[:r, :]
     pdot0 = P @ ca.DM(scheme.dx0) / hs
     speed2 = ca.vertcat(
@@ -526,7 +532,8 @@ def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Tran
     F = ca.Function(
         "interval",
         [xs, us, hs],
-        [ca.vertcat(*defects), cost, pdot0, speed2, ca.vec(bern_p), ca.vertcat(*gaps)],
+        [ca.vertcat(*defects), cost, pdot0, speed2, ca.vec(bern_p), ca.vertcat(*gaps),
+         ca.vertcat(*clear)],
     )
     Fm = F.map(N, "serial")
 
@@ -542,7 +549,7 @@ def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Tran
     idx[:, -1] = np.arange(1, N + 1)
     idx[:, 1:-1] = N + 1 + np.arange(N * (d - 1)).reshape(N, d - 1)
     Xs = ca.horzcat(Xb, Xi)[:, idx.ravel().tolist()]
-    g_def, costs, pd0, sp2, bp, gap2 = Fm(Xs, U, ca.DM(h).T)
+    g_def, costs, pd0, sp2, bp, gap2, clr = Fm(Xs, U, ca.DM(h).T)
 
     J = ca.sum2(costs)
     if not running:
@@ -579,6 +586,11 @@ def _transcribe(problem, mesh, scheme, obj_scale, ipopt, form, progress) -> Tran
         g.append(ca.vec(gap2) / (SEPARATION_MARGIN * problem.min_separation) ** 2)
         lbg.append(np.ones(len(pairs) * d * N))
         ubg.append(np.full(len(pairs) * d * N, np.inf))
+
+    if sited:  # every Radau point keeps out of the regions (the spline: check_path)
+        g.append(ca.vec(clr) / length_scale(problem))
+        lbg.append(np.zeros(len(clear) * N))
+        ubg.append(np.full(len(clear) * N, np.inf))
 
     # bounds: x(t0) fixed; diag(Σ) ≥ floor; p in the domain if asked
     diag = 2 + np.flatnonzero(i_tri == j_tri)

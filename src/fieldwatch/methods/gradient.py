@@ -243,8 +243,14 @@ class _Objective:
             last = 2.0 * (pN - b[-1]) / dt
             return xp.concatenate([first[None], inner, last[None]])
 
-        def fun(x, weight):
-            return dc.cost(to_u(x))
+        self.site, self.site_shift = site_penalty(dc, problem)
+
+        def fun(x, weight, site_shift):
+            u = to_u(x)
+            J = dc.cost(u)
+            if self.site is not None:  # obstacles, a geofence polygon: PHR (methods/obstacles)
+                J = J + self.site.value(dc.positions_fn(u)[0], u, weight, site_shift, jnp)
+            return J
 
         self._to_u = to_u
         self._vg = jit(jax.value_and_grad(fun))
@@ -305,11 +311,15 @@ class _Objective:
         return float(np.linalg.norm(inward)) * self.dc.dt / self.scale
 
     def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        J, g = self._vg(x, self.weight)
+        J, g = self._vg(x, self.weight, 0.0 if self.site is None else self.site_shift)
         return float(J), np.asarray(g)
 
     def raise_penalty(self, x: np.ndarray) -> None:
-        """After a round that left a penalised constraint broken: the weight × 100."""
+        """After a round that left a penalised constraint broken: the weight × 100 (a site's
+        keep-out regions: :func:`raise_site_penalty`)."""
+        if self.site is not None:
+            raise_site_penalty(self, self.to_u(x))
+            return
         self.weight *= 100.0
 
     def feasible(self, x: np.ndarray) -> np.ndarray:
@@ -330,8 +340,9 @@ class _Objective:
 
     @property
     def penalised(self) -> bool:
-        """Whether a constraint is a penalty (never for one robot: all are exact)."""
-        return False
+        """Whether a constraint is a penalty (for one robot only a site's keep-out regions:
+        the others are exact)."""
+        return self.site is not None
 
     def initial_weight(self, J0: float) -> float:
         """The penalty's first weight, from the start's ``J_Δ``."""
@@ -339,7 +350,7 @@ class _Objective:
 
     def penalty_excess(self, x: np.ndarray) -> float:
         """How far the penalised constraints are broken, relative (0: they hold)."""
-        return self.speed_excess(x)
+        return self.speed_excess(x) + site_breach(self, x)
 
 
 #: the separation penalty aims this fraction beyond ``min_separation``, so that the
@@ -446,9 +457,13 @@ class _TeamObjective(_Objective):
             np.zeros((4 * self.N + 1) * len(self._pairs[0])) if sep is not None else None
         )
 
-        def fun(x, weight, sep_shift):
+        self.site, self.site_shift = site_penalty(dc, problem)
+
+        def fun(x, weight, sep_shift, site_shift):
             u = to_u(x)
             J = dc.cost(u)
+            if self.site is not None:
+                J = J + self.site.value(dc.positions_fn(u)[0], u, weight, site_shift, jnp)
             if sep is not None:  # PHR: ρ/2 Σ (max(c + shift, 0)² − shift²), ρ/2 = weight Δ / 4
                 c = self.separation_constraints(u, jnp)
                 J = J + weight * dt / 4.0 * jnp.sum(
@@ -472,16 +487,23 @@ class _TeamObjective(_Objective):
 
     def value_and_grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         shift = 0.0 if self.sep_shift is None else self.sep_shift
-        J, g = self._vg(x, self.weight, shift)
+        site_shift = 0.0 if self.site is None else self.site_shift
+        J, g = self._vg(x, self.weight, shift, site_shift)
         return float(J), np.asarray(g)
 
     def raise_penalty(self, x: np.ndarray) -> None:
         """After a round that left a constraint broken: the separation's multipliers are
         updated (``shift ← max(c + shift, 0)``) and the weight × 10 when the breach has not
         fallen to a quarter of the last round's (a speed penalty alone: weight × 100)."""
+        if self.site is not None and self.sep_shift is None:
+            raise_site_penalty(self, self.to_u(x))
+            return
         if self.sep_shift is None:
             self.weight *= 100.0
             return
+        if self.site is not None:  # the regions' multipliers too, at the same weight
+            u = self.to_u(x)
+            self.site_shift = self.site.update(self.dc.positions(u), u, self.site_shift)
         c = self.separation_constraints(self.to_u(x))
         breach = float(np.max(c, initial=0.0))
         if breach > 0.25 * getattr(self, "_breach", np.inf):
@@ -523,7 +545,7 @@ class _TeamObjective(_Objective):
 
     @property
     def penalised(self) -> bool:
-        return self.separation is not None
+        return self.separation is not None or self.site is not None
 
     def initial_weight(self, J0: float) -> float:
         return 10.0 * max(abs(J0), 1.0) / self.problem.duration
@@ -544,7 +566,39 @@ class _TeamObjective(_Objective):
         return max(0.0, 1.0 - float(np.min(pair_distances(q))) / self.separation)
 
     def penalty_excess(self, x: np.ndarray) -> float:
-        return self.separation_excess(x)
+        return self.separation_excess(x) + site_breach(self, x)
+
+
+def site_penalty(dc, problem: Problem):
+    """A site's keep-out penalty (:class:`~fieldwatch.methods.obstacles.SitePenalty`) and its
+    zero shifts, or ``(None, None)`` without obstacles or a fenced ``stay_in_domain``."""
+    from . import obstacles
+
+    if not obstacles.active(problem):
+        return None, None
+    site = obstacles.SitePenalty(problem, dc.dt)
+    return site, np.zeros(site.size(dc.grid.N))
+
+
+def raise_site_penalty(obj: _Objective, u: np.ndarray) -> None:
+    """After a round that left a region breached: the shifts moved (``shift ← max(c +
+    shift, 0)``), and the weight × 10 where the breach has not fallen to a quarter of the
+    last round's (the separation's rule)."""
+    p = obj.dc.positions(u)
+    breach = obj.site.breach(p, u)
+    if breach > 0.25 * getattr(obj, "_site_breach", np.inf):
+        obj.weight *= 10.0
+        obj.site_shift = obj.site_shift / 10.0  # the same multipliers ρ · shift
+    obj._site_breach = breach
+    obj.site_shift = obj.site.update(p, u, obj.site_shift)
+
+
+def site_breach(obj: _Objective, x: np.ndarray) -> float:
+    """How far a sample of the path comes inside a region's least distance (in ``ℓ``)."""
+    if obj.site is None:
+        return 0.0
+    u = obj.to_u(x)
+    return obj.site.breach(obj.dc.positions(u), u)
 
 
 def objective(dc, problem: Problem) -> _Objective:
@@ -685,8 +739,16 @@ def _start_controls(
 ) -> list[tuple[str, np.ndarray]]:
     """The starts' velocities at the grid's nodes: the given paths, or the start library."""
     if starts is None:
+        if problem.m > 1 and problem.layout is not None and problem.layout.obstacles:
+            from .routes import site_team_starts  # each robot routed round the obstacles
+
+            return site_team_starts(problem, t, seed=seed)
         if problem.m > 1:
             return team_library(problem, t, seed=seed)
+        if problem.layout is not None and problem.layout.obstacles:
+            from .routes import site_starts  # routed round the obstacles
+
+            return site_starts(problem, t, seed=seed)
         return start_library(problem, t, seed=seed)
     return [(name, np.asarray(path.u(t), dtype=float)) for name, path in starts]
 
@@ -926,6 +988,10 @@ def solve_gradient(
     order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))
     order = order[~np.isnan(screened[order])]
     paths = np.stack([dc.positions(u) for _, u in cands])
+    if obj.site is not None:  # starts clear of the keep-out regions first
+        from .obstacles import order_starts
+
+        order = order_starts(problem, list(paths), screened)
     picked = _diverse(order, paths, max(1, keep), DIVERSITY * problem.domain.size)
     records: list[dict[str, Any]] = [
         {"candidate": name, "start_cost": float(J0), "descended": False}
@@ -1108,6 +1174,10 @@ def _solution(
         )
     else:
         check_speed_limit(problem, speed, verification, failures, rtol=1e-9)
+    if problem.layout is not None:  # obstacles, the fence: the whole path (methods/obstacles)
+        from .obstacles import check_path
+
+        check_path(problem, last.t, last.evaluation.p, last.descent.u, verification, failures)
     if problem.stay_in_domain:
         verification["hull_outside_domain"] = d.hull_excess
         if d.hull_excess > 1e-9 * problem.domain.size:
@@ -1143,6 +1213,7 @@ def _solution(
         status,
         message,
         ev,
+        kind="first-order",
         verification=verification,
         diagnostics={
             "candidates": _candidates(records),

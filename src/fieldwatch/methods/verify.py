@@ -199,4 +199,8 @@ def verify_trajectory(
         figures["outside_domain_samples"] = int(np.sum(~inside))
         if not np.all(inside):
             failures.append(f"{int(np.sum(~inside))} samples lie outside the domain")
+    if problem.layout is not None:  # obstacles, the fence: the whole spline
+        from .obstacles import check_path
+
+        check_path(problem, t, p, u, figures, failures)
     return ev, figures, failures

@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from ...errors import invalid
 from ...methods.contract import candidate_records
 from ..runs import Run
-from .drawing import TEAM_COLOURS, TRAIL
+from .drawing import TEAM_COLOURS, TRAIL, draw_site
 
 #: the detail window is added when the horizon holds more than this many periods of the motion
 DETAIL_ABOVE = 12
@@ -381,6 +381,7 @@ def _plot_path(run: Run, ax, window: tuple[float, float] | None = None):
     else:
         ax.plot(p[:, 0], p[:, 1], **TRAIL, gid=_gid("path", window))
     sc = ax.scatter(pts[:, 0], pts[:, 1], c=tau, cmap="plasma", s=18, zorder=4)
+    draw_site(ax, pr)
     c = pr.basis.centres
     ax.plot(c[:, 0], c[:, 1], "x", color="C3", ms=8, mew=2)
     if window is None:

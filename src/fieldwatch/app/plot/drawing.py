@@ -1,8 +1,9 @@
 """What every picture over the domain is drawn with: colour scales, contours, markers, panels.
 
 Shared by the modules of :mod:`fieldwatch.app.plot` (not re-exported): one look for
-the robot (yellow circle), its path (black line) and the basis centres (white
-crosses) on every map, one colour scale per figure, one panel grid.
+the robot (yellow circle), its path (black line), the basis centres (white
+crosses) and a site's geofence and obstacles (:func:`draw_site`) on every map, one
+colour scale per figure, one panel grid.
 """
 
 from __future__ import annotations
@@ -24,6 +25,12 @@ LINE_LEVELS = 8
 ROBOT = dict(marker="o", ms=9, mfc="yellow", mec="k", mew=1.2, ls="none", zorder=5, clip_on=False)
 CENTRES = dict(marker="x", ms=8, color="white", mew=2.0, ls="none", zorder=4)
 TRAIL = dict(color="k", lw=1.3, zorder=3)
+#: a site (issue 25): the obstacles grey with a black edge, their clearance dashed, what the
+#: geofence cuts off the rectangle veiled white, the fence a black line; under the path
+OBSTACLE = dict(facecolor="0.55", edgecolor="k", lw=1.0, zorder=2.6)
+CLEARANCE = dict(color="k", lw=0.7, ls=(0, (3, 2)), zorder=2.6)
+OUTSIDE = dict(facecolor="white", edgecolor="none", alpha=0.75, zorder=2.5)
+FENCE = dict(color="k", lw=1.6, zorder=2.7)
 #: a team's robots, one colour each (paths and markers), in robot order
 TEAM_COLOURS = ("#e41a1c", "#ff7f00", "#ffff33", "#4daf4a", "#f781bf", "#a65628", "#984ea3",
                 "#377eb8", "#999999", "#ffffff")
@@ -62,8 +69,52 @@ def image(ax, grid: np.ndarray, values: np.ndarray, norm: Normalize, cmap):
     )
 
 
+def _patch(geometry, **style):
+    """A shapely polygon (holes included) as one matplotlib patch."""
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path
+
+    rings = [geometry.exterior, *geometry.interiors]
+    verts = [np.asarray(r.coords) for r in rings]
+    codes = [np.r_[Path.MOVETO, np.full(len(v) - 2, Path.LINETO), Path.CLOSEPOLY] for v in verts]
+    return PathPatch(Path(np.vstack(verts), np.concatenate(codes)), **style)
+
+
+def draw_site(ax, problem: Problem) -> list:
+    """A site's geofence and obstacles on a map (nothing for a plain rectangle).
+
+    The obstacles filled grey (``gid`` ``"obstacle"``), each one's clearance dashed round it
+    (``"clearance"``), what the geofence polygon cuts off the rectangle veiled
+    (``"outside-fence"``) and the fence's outline (``"geofence"``). Returns the artists.
+    """
+    import shapely
+
+    lay = problem.layout
+    if lay is None:
+        return []
+    out = []
+    d = problem.domain
+    if lay.polygon is not None:
+        fence = lay.fence(d)
+        rest = shapely.box(d.x[0], d.y[0], d.x[1], d.y[1]).difference(fence)
+        for g in getattr(rest, "geoms", [rest]):
+            if g.geom_type == "Polygon" and g.area > 0:
+                out.append(ax.add_patch(_patch(g, gid="outside-fence", **OUTSIDE)))
+        xy = np.asarray(fence.exterior.coords)
+        (line,) = ax.plot(xy[:, 0], xy[:, 1], gid="geofence", **FENCE)
+        out.append(line)
+    for ob in lay.obstacles:
+        out.append(ax.add_patch(_patch(ob.geometry, gid="obstacle", **OBSTACLE)))
+        if lay.clearance > 0:
+            xy = np.asarray(ob.geometry.buffer(lay.clearance, quad_segs=16).exterior.coords)
+            (line,) = ax.plot(xy[:, 0], xy[:, 1], gid="clearance", **CLEARANCE)
+            out.append(line)
+    return out
+
+
 def overlay(ax, problem: Problem, trail, robot, title: str):
-    """Trajectory so far, robot and basis centres on a map of the domain; axes in domain units.
+    """Trajectory so far, robot and basis centres on a map of the domain (and a site's
+    geofence and obstacles, :func:`draw_site`); axes in domain units.
 
     Parameters
     ----------
@@ -77,6 +128,7 @@ def overlay(ax, problem: Problem, trail, robot, title: str):
         are drawn one colour each (``TEAM_COLOURS``), every path with ``gid``
         ``"trajectory"`` and every marker ``"robot"``; the first robot's are returned.
     """
+    draw_site(ax, problem)
     c = problem.basis.centres
     (centres,) = ax.plot(c[:, 0], c[:, 1], **CENTRES)
     centres.set_gid("centres")
