@@ -47,6 +47,8 @@ nav:
       - Sweeps: guide/sweeps.md
       - Simulate and estimate: guide/simulate.md
       - Pictures: guide/pictures.md
+      - Export to a robot: guide/export.md
+      - Safeguards: guide/safeguards.md
   - The model: model.md
   - Methods and verification: methods.md
   - Results against the paper: results.md
