@@ -193,3 +193,31 @@ def test_cli_refuses_a_bad_site_with_one_line_and_exit_2(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert code == 2 and out == ""
     assert len(err.splitlines()) == 1 and "initial.p0 must not lie inside an obstacle" in err
+
+
+WALL = ('[[obstacles]]\npolygon = [[18.0, 0.0], [22.0, 0.0], [22.0, 13.0], [18.0, 13.0]]\n'
+        '[[obstacles]]\npolygon = [[18.0, 17.0], [22.0, 17.0], [22.0, 30.0], [18.0, 30.0]]\n')
+
+
+def test_a_clearance_wider_than_a_passage_warns_when_it_cuts_a_centre_off(tmp_path, capsys):
+    """A wall with a 4 m gap between the start's side and centre 1: clearance 1 leaves a
+    2 m passage (no warning); 2.5 closes it, which is allowed but said, in one line on the
+    command line (exit 0)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", LayoutWarning)
+        parse_scenario(site(obstacles=WALL, clearance=1.0))
+    text = site(obstacles=WALL, clearance=2.5)
+    with pytest.warns(LayoutWarning, match=r"constraints.clearance = 2.5 disconnects the start "
+                      r"\[2.0, 2.0\] from basis centres \[1\]"):
+        parse_scenario(text)
+    path = tmp_path / "wall.toml"
+    path.write_text(text)
+    code = main(["show", str(path)])
+    out, err = capsys.readouterr()
+    assert code == 0 and "[[obstacles]]" in out
+    assert err.splitlines() == [
+        "fieldwatch: warning: constraints.clearance = 2.5 disconnects the start [2.0, 2.0] "
+        "from basis centres [1]"
+    ]

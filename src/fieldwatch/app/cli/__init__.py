@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import warnings
 from collections.abc import Sequence
 
 from ... import interrupts
@@ -79,7 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     one line, also while a command imports its numerics or runs inside IPOPT
     (:mod:`fieldwatch.interrupts`); what an interrupted save had written is removed.
     """
-    with interrupts.handling():
+    with interrupts.handling(), warnings.catch_warnings():
+        warnings.showwarning = _warning_line
         try:
             args = build_parser().parse_args(argv)
             return HANDLERS[args.command](args)
@@ -92,6 +94,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             signum = signal.SIGINT if signum is None else signum
             print(f"fieldwatch: {interrupts.SIGNALS[signum]}", file=sys.stderr)
             return 128 + signum
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """fieldwatch's own warnings (a site's, :class:`~fieldwatch.app.scenario.LayoutWarning`)
+    as one line on stderr; any other as Python shows it."""
+    if category.__module__.startswith("fieldwatch"):
+        print(f"fieldwatch: warning: {message}", file=sys.stderr)
+        return
+    sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 def _failure(exc: BaseException) -> int:
