@@ -222,3 +222,20 @@ def test_direct_method_keeps_the_clearance_along_the_spline():
     assert sol.success, sol.message
     assert sol.verification["hull_clearance_excess"] >= 0
     assert 1.0 <= least_distance_1ms(pr, sol) < 1.5
+
+
+def test_solve_summary_names_the_least_clearance_and_the_fence_margin():
+    from fieldwatch.app.cli.report import site_lines
+
+    pr = small(p0="[3.0, 3.0]", constraints="stay_in_domain = true")
+    t = np.array([0.0, 4.0])
+    p = np.array([[3.0, 3.0], [3.0, 17.0]])
+    u = np.array([[0.0, 0.0], [0.0, 0.0]])
+    figures, failures = {}, []
+    check_path(pr, t, p, u, figures, failures)
+    assert failures == []
+    lines = site_lines(figures)
+    assert lines[0] == ("  nearest obstacle 9 away on a 0.001 s resampling (clearance 1; its "
+                        "spline's hulls 9)")
+    assert len(lines) == 1  # no geofence polygon: no fence line
+    assert site_lines({}) == []

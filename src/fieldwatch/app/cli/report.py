@@ -200,8 +200,28 @@ def solve_summary(name: str, solution, run_dir) -> list[str]:
             )
     else:
         lines.append(f"  ends at {_point(solution.p[-1])}; fastest speed {speed:.4g}")
+    lines.extend(site_lines(v))
     lines.append(f"  wall time {solution.wall_time:.1f} s; files in {run_dir}")
     return lines
+
+
+def site_lines(v: dict) -> list[str]:
+    """A site's figures (methods/obstacles.check_path): the path's least clearance to the
+    obstacles and its margin inside the geofence, on the spline's hulls and its resampling."""
+    out = []
+    if _number(v.get("least_clearance")):
+        hull = v.get("hull_clearance_excess")
+        proof = (f"; its spline's hulls {v['clearance'] + hull:.6g}" if _number(hull) else "")
+        out.append(
+            f"  nearest obstacle {v['least_clearance']:.6g} away on a "
+            f"{v['clearance_resolution']:.3g} s resampling (clearance {v['clearance']:g}{proof})"
+        )
+    if _number(v.get("least_fence_margin")):
+        out.append(
+            f"  inside the geofence by at least {v['least_fence_margin']:.6g} (resampling); "
+            f"{int(v.get('hulls_outside_fence', 0))} steps' hulls outside it"
+        )
+    return out
 
 
 def _multiplier(z) -> str:
