@@ -22,13 +22,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from numbers import Real
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError, invalid
 from .field import Domain, RBFBasis
+from .inputs import as_array, as_float, as_matrix, as_vector, is_number
 from .site import TRIANGLE_MIN_SIDE, TRIANGLE_SIDE, SiteLayout, gram_on_region
 
 COST_KINDS = ("running", "terminal")
@@ -58,96 +58,6 @@ def one_robot_only(problem: Problem, what: str, missing: str) -> None:
             f"{tuple(problem.P0.shape)}): {missing}",
             param="p0",
         )
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (Real, np.number)) and not isinstance(v, (bool, np.bool_))
-
-
-def as_float(value: Any, param: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    """A finite real number (not a bool or a string), optionally > 0 or >= 0."""
-    if not _is_number(value):
-        raise invalid(param, f"must be a number; got {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:  # an int beyond float range
-        v = np.inf
-    if not np.isfinite(v):
-        raise invalid(param, f"must be finite; got {value!r}")
-    if positive and not v > 0:
-        raise invalid(param, f"must be > 0; got {value!r}")
-    if nonneg and not v >= 0:
-        raise invalid(param, f"must be >= 0; got {value!r}")
-    return v
-
-
-def as_array(value: Any, param: str) -> np.ndarray:
-    """A finite float array from nested lists or an ndarray of numbers."""
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind not in "iuf":
-            raise invalid(param, f"must hold numbers; got an array of dtype {value.dtype}")
-        a = value.astype(float)
-    else:
-        _check_nested_numbers(value, param)
-        try:
-            a = np.array(value, dtype=float)
-        except OverflowError:  # an int beyond float range
-            raise invalid(param, f"must be finite; got {value!r}") from None
-        except (TypeError, ValueError):
-            raise invalid(param, f"must be a rectangular array of numbers; got {value!r}") from None
-    if not np.all(np.isfinite(a)):
-        raise invalid(param, f"must be finite; got {a.tolist()}")
-    return a
-
-
-def _check_nested_numbers(value: Any, param: str) -> None:
-    if isinstance(value, (list, tuple)):
-        for v in value:
-            _check_nested_numbers(v, param)
-    elif isinstance(value, np.ndarray):  # e.g. a list of position arrays
-        if value.dtype.kind not in "iuf":
-            raise invalid(param, f"must hold only numbers; got {value!r}")
-    elif not _is_number(value):
-        raise invalid(param, f"must hold only numbers; got {value!r}")
-
-
-def as_vector(value: Any, size: int, param: str) -> np.ndarray:
-    """A finite vector of the given size."""
-    a = as_array(value, param)
-    if a.shape != (size,):
-        raise invalid(param, f"must have shape ({size},); got shape {a.shape} ({a.tolist()})")
-    return a
-
-
-def as_matrix(value: Any, n: int, param: str, *, spd: bool = False) -> np.ndarray:
-    """An (n, n) matrix; a scalar ``s`` broadcasts to ``s·I``.
-
-    With ``spd=True`` the matrix must be symmetric (to 1e-10 relative) and
-    positive definite; it is then returned exactly symmetric.
-    """
-    a = as_array(value, param)
-    if a.ndim == 0:
-        a = float(a) * np.eye(n)
-    if a.shape != (n, n):
-        raise invalid(param, f"must be a scalar or have shape ({n}, {n}); got shape {a.shape}")
-    if spd:
-        scale = max(float(np.max(np.abs(a))), np.finfo(float).tiny)
-        asym = float(np.max(np.abs(a - a.T)))
-        if asym > 1e-10 * scale:
-            raise invalid(
-                param,
-                f"must be symmetric positive definite; it is not symmetric "
-                f"(max |{param} - {param}ᵀ| = {asym:.3g}): {a.tolist()}",
-            )
-        a = 0.5 * a + 0.5 * a.T  # not 0.5 (a + aᵀ), which overflows near the float limit
-        eigmin = float(np.linalg.eigvalsh(a)[0])
-        if not eigmin > 0:
-            raise invalid(
-                param,
-                f"must be symmetric positive definite; its smallest eigenvalue is "
-                f"{eigmin:.6g}: {a.tolist()}",
-            )
-    return a
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -413,7 +323,7 @@ def _starts(value: Any) -> np.ndarray:
 
 def _per_robot(value: Any, m: int, param: str) -> Any:
     """A positive number, or (a team) one per robot: a float or a read-only array (m,)."""
-    if _is_number(value) or m == 1:
+    if is_number(value) or m == 1:
         return as_float(value, param, positive=True)
     a = as_array(value, param)
     if a.shape != (m,):
@@ -427,7 +337,7 @@ def _per_robot(value: Any, m: int, param: str) -> Any:
 
 def _noise(value: Any, m: int) -> Any:
     """``R``: a float, or (a team) one level per robot (a diagonal) or an SPD (m, m) matrix."""
-    if _is_number(value) or m == 1:
+    if is_number(value) or m == 1:
         return _per_robot(value, m, "R")
     a = as_array(value, "R")
     if a.shape == (m,):

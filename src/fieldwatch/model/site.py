@@ -29,6 +29,7 @@ from shapely.geometry import Point, Polygon, box
 from shapely.validation import explain_validity
 
 from ..errors import invalid
+from .inputs import as_array, as_float
 
 #: vertices of the polygon that stands for a circle where shapely needs one (plots,
 #: triangulation, routing); distances to a circle use its exact formula
@@ -43,8 +44,6 @@ TRIANGLE_MIN_SIDE = 1.0 / 300
 
 
 def _points(value: Any, param: str) -> np.ndarray:
-    from .problem import as_array
-
     a = as_array(value, param)
     if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 3:
         raise invalid(
@@ -87,8 +86,6 @@ class Obstacle:
     geometry: Polygon = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        from .problem import as_array
-
         if (self.vertices is None) == (self.circle is None):
             raise invalid(self.param, "needs exactly one of polygon or circle")
         if not isinstance(self.monitored, (bool, np.bool_)):
@@ -142,8 +139,6 @@ class SiteLayout:
     clearance: float = 0.0
 
     def __post_init__(self) -> None:
-        from .problem import as_float
-
         if self.polygon is not None:
             v = _points(self.polygon, "domain.polygon")
             _polygon(v, "domain.polygon")
