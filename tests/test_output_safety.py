@@ -48,7 +48,7 @@ def _fake_solution(problem, tag: str) -> Solution:
     ev = evaluate(problem, path_from_samples(t, p))
     verification = dict(cost_relative_error=0.0, u_tf_norm=0.0, min_eig_Sigma=1.0, max_speed=0.6)
     return Solution.from_evaluation(
-        problem, tag, Status.VERIFIED, "fake", ev, verification=verification
+        problem, tag, Status.VERIFIED, "fake", ev, kind="pmp", verification=verification
     )
 
 
@@ -317,6 +317,8 @@ def _corrupt(run: Path, kind: str) -> None:
         npz.write_bytes(npz.read_bytes()[: npz.stat().st_size // 2])
     elif kind == "empty npz":
         npz.write_bytes(b"")
+    elif kind == "text as npz":  # np.load takes it for a pickle and suggests allow_pickle
+        npz.write_bytes(b"garbage\n")
     elif kind == "npz bit flip":
         data = bytearray(npz.read_bytes())
         data[len(data) // 2] ^= 0xFF
@@ -340,6 +342,7 @@ def _corrupt(run: Path, kind: str) -> None:
 CORRUPTIONS = [
     "truncated npz",
     "empty npz",
+    "text as npz",
     "npz bit flip",
     "object array",
     "truncated json",
@@ -363,6 +366,7 @@ def test_a_corrupt_run_is_one_line_in_plot_and_simulate(tmp_path, paper_a, capsy
         assert main(argv) == 2, argv
         line = one_error_line(capsys)
         assert line.startswith(f"fieldwatch: error: run directory '{run}'"), line
+        assert "allow_pickle" not in line and "pickle.load" not in line, line  # issue 30
     assert not (tmp_path / "figs").exists() and not (tmp_path / "sim").exists()
 
 

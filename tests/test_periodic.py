@@ -350,8 +350,9 @@ def test_parked_average_cost_is_the_least_parking_rate(problem):
 def test_a_long_horizon_settles_on_the_cheapest_steady_behaviour(paper_b):
     """The held-out-style check: the finite-horizon optimum's average cost over its middle
     third is the infinite-horizon rate. On paper-b over 60 s that rate is parking's
-    (531.92 per unit time, below the best loop's 556.14): auto's turnpike stage finds the
-    loop and says parking is cheaper; the PMP-verified answer parks (about 25 s)."""
+    (531.92 per unit time, below the best loop's 556.14): auto's turnpike stage answers
+    parking, at the rate the algebraic Riccati equation gives; the PMP-verified answer parks
+    (about 25 s)."""
     from scipy.integrate import trapezoid
 
     from fieldwatch.methods.auto import solve_auto
@@ -363,7 +364,7 @@ def test_a_long_horizon_settles_on_the_cheapest_steady_behaviour(paper_b):
     loop = sol.diagnostics["turnpike"]
     assert loop["success"] and "parking at" in loop["message"]
     rho_park, _ = parked_average_cost(pr)
-    assert rho_park < loop["average_cost"]
+    assert loop["parked"] and loop["average_cost"] == pytest.approx(rho_park, rel=1e-9)
     t = sol.t
     rate = 0.5 * pr.control_weight * np.sum(sol.u**2, axis=1) + sol.trace_MSigma
     mid = (t >= 20.0) & (t <= 40.0)

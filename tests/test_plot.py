@@ -522,7 +522,7 @@ def test_a_run_shorter_than_its_horizon_is_drawn_only_where_it_has_samples(paper
     t = np.linspace(lap.t0, lap.tf, 31)
     p = pr.p0 + np.column_stack([5 * np.sin(t - lap.t0), 0 * t])
     ev = evaluate(lap, t, p)
-    sol = Solution.from_evaluation(pr, "test", Status.VERIFIED, "one lap", ev)
+    sol = Solution.from_evaluation(pr, "test", Status.VERIFIED, "one lap", ev, kind="pmp")
     run = Run(paper_b, sol, "lap")
     assert run.tf == pytest.approx(lap.tf) and run.t0 == pr.t0
     for default in ("plot", "field"):
@@ -531,5 +531,5 @@ def test_a_run_shorter_than_its_horizon_is_drawn_only_where_it_has_samples(paper
     with pytest.raises(InputError, match="times must be"):
         check_times(run, [pr.tf])
     full = Run(paper_b, Solution.from_evaluation(pr, "test", Status.VERIFIED, "", evaluate(
-        pr, np.linspace(pr.t0, pr.tf, 11), np.tile(pr.p0, (11, 1)))), "full")
+        pr, np.linspace(pr.t0, pr.tf, 11), np.tile(pr.p0, (11, 1))), kind="pmp"), "full")
     assert full.tf == pr.tf  # a whole-horizon run keeps the scenario's times

@@ -298,7 +298,7 @@ def test_cli_simulate_held_at_p0(tmp_path, capsys):
 def test_cli_simulate_run_directory_and_trajectory(tmp_path, capsys, paper_b, patrol_b):
     pr = paper_b.problem
     ev = evaluate(pr, patrol_b)
-    sol = Solution.from_evaluation(pr, "test", Status.VERIFIED, "", ev)
+    sol = Solution.from_evaluation(pr, "test", Status.VERIFIED, "", ev, kind="pmp")
     run = sol.save(tmp_path / "run", scenario_toml=scenario_to_toml(paper_b))
     args = ["--runs", "100", "--dt", "0.05", "--times", "1", "5"]
     assert main(["simulate", str(run), *args, "--out", str(tmp_path / "a")]) == 0

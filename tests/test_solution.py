@@ -32,6 +32,7 @@ def _solution(problem, *, costates=True, tag=0.0):
         Status.VERIFIED,
         "made by hand",
         ev,
+        kind="pmp",
         verification={"u_tf": np.float64(0.5), "ok": np.bool_(True), "v": np.arange(3)},
         diagnostics={"tries": [{"nodes": np.int64(10)}], "drift": np.inf},
         wall_time=1.5,
@@ -48,7 +49,7 @@ def test_summary_is_plain_json(problem):
     sol = _solution(problem)
     s = sol.summary()
     assert json.loads(json.dumps(s)) == s
-    assert s["verification"] == {"u_tf": 0.5, "ok": True, "v": [0, 1, 2]}
+    assert s["verification"] == {"u_tf": 0.5, "ok": True, "v": [0, 1, 2], "kind": "pmp"}
     assert s["diagnostics"] == {"tries": [{"nodes": 10}], "drift": "inf"}
     assert set(COST_KEYS) <= set(s)
     assert sol.parts()["cost"] == pytest.approx(

@@ -461,8 +461,8 @@ def test_team_size_refuses_what_it_cannot_vary(paper_b):
     with pytest.raises(InputError) as info:
         team_size(paper_b, 0)
     assert info.value.param == "max_robots"
-    with pytest.raises(InputError) as info:
-        team_size(paper_b, 2, method="indirect")
+    with pytest.raises(InputError, match="must be a solver; 'stay' is a baseline") as info:
+        team_size(paper_b, 2, method="stay")  # every solver takes a team; a patrol is no solver
     assert info.value.param == "method"
 
 
@@ -487,7 +487,7 @@ def test_one_robot_methods_refuse_a_team_when_called_directly():
     direct methods take teams)."""
     from fieldwatch.app.scenario import load_scenario
     from fieldwatch.errors import InputError
-    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.patrols import run_baseline
     from fieldwatch.methods.periodic import solve_periodic
 
     team = load_scenario("team-3").problem

@@ -43,3 +43,19 @@ def test_without_out_the_default_directory_is_named(tmp_path, monkeypatch, capsy
     assert line.startswith(f"fieldwatch: error: the default directory '{where}' holds files")
     assert f"({marker}, as no --out was given)" in line and "--out '" not in line
     assert (tmp_path / where / "mine.txt").read_text() == "keep"
+
+
+def test_the_python_api_names_the_argument_not_an_internal_function():
+    """Issue 30: ``fw.evaluate(None, ...)`` was an AttributeError, ``fw.solve(problem,
+    bogus=1)`` a TypeError naming solve_scenario."""
+    import fieldwatch as fw
+    from fieldwatch.app.scenario import load_scenario
+    from fieldwatch.errors import InputError
+
+    with pytest.raises(InputError, match=r"^problem must be a fieldwatch.Problem; got NoneType"):
+        fw.evaluate(None, [0.0, 10.0], [[0.0, 0.0], [1.0, 1.0]])
+    problem = load_scenario("paper-a").problem
+    with pytest.raises(InputError, match=r"^fieldwatch.solve: unknown option 'bogus'; the options"
+                       r" are tol, max_nodes, time_limit, verbose, progress, seed$") as info:
+        fw.solve(problem, bogus=1)
+    assert info.value.param == "bogus" and "solve_scenario" not in str(info.value)

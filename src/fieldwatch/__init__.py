@@ -93,8 +93,8 @@ def solve(problem_or_scenario, method: str = "auto", **options) -> "Solution":
         A name in :data:`fieldwatch.REGISTRY` (default ``"auto"``): a solver
         or a baseline patrol.
     **options
-        ``tol``, ``max_nodes``, ``time_limit``, ``verbose``, ``progress``
-        (:class:`fieldwatch.methods.Options`).
+        ``tol``, ``max_nodes``, ``time_limit``, ``verbose``, ``progress``, ``seed``
+        (:func:`fieldwatch.app.solve.solve_scenario`).
 
     Raises
     ------
@@ -109,10 +109,23 @@ def solve(problem_or_scenario, method: str = "auto", **options) -> "Solution":
         sol.success, sol.message, sol.cost
         sol.save("runs/mine")
     """
+    import inspect
+
     from .app.scenario import Scenario, load_scenario
     from .app.solve import solve_scenario
+    from .errors import InputError
     from .model.problem import Problem
 
+    params = inspect.signature(solve_scenario).parameters
+    known = [k for k, v in params.items()
+             if k not in ("scenario", "method") and v.kind is v.KEYWORD_ONLY]  # fmt: skip
+    open_ended = any(v.kind is v.VAR_KEYWORD for v in params.values())
+    unknown = [] if open_ended else sorted(set(options) - set(known))
+    if unknown:  # named here, in solve's words: not as solve_scenario's TypeError
+        raise InputError(
+            f"fieldwatch.solve: unknown option {unknown[0]!r}; the options are {', '.join(known)}",
+            param=unknown[0],
+        )
     if isinstance(problem_or_scenario, Problem):
         scenario = Scenario(problem=problem_or_scenario)
     elif isinstance(problem_or_scenario, Scenario):

@@ -302,8 +302,11 @@ def load_solution(run_dir: str | os.PathLike) -> Solution:
     except FileNotFoundError:
         raise InputError(f"{where}: missing solution.npz", param="run_dir") from None
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        # np.load takes a file that is not a zip for a pickle, and suggests allow_pickle:
+        # loading it so would run whatever it holds
+        why = "not a NumPy .npz archive" if "allow_pickle" in str(exc) else str(exc)
         raise InputError(
-            f"{where}: solution.npz is unreadable (truncated or corrupt?): {exc}",
+            f"{where}: solution.npz is unreadable (truncated or corrupt?): {why}",
             param="run_dir",
         ) from None
     if not isinstance(summary, dict):

@@ -96,7 +96,8 @@ def evaluate(
     Raises
     ------
     InputError
-        The trajectory does not span ``[t0, tf]`` or does not start at ``p0``;
+        ``problem`` is not a :class:`~fieldwatch.model.problem.Problem`; the
+        trajectory does not span ``[t0, tf]`` or does not start at ``p0``;
         ``rtol``, ``atol`` or ``start_tol`` is not a finite number > 0 (>= 0);
         ``t_eval`` is not strictly increasing within ``[t0, tf]`` (give or
         take ``start_tol``: times just outside are clipped to the ends); ``integrator``
@@ -111,6 +112,8 @@ def evaluate(
         The integration would need more memory than the machine has; raised before
         allocating (a ``RuntimeError``).
     """
+    if not isinstance(problem, Problem):
+        raise invalid("problem", f"must be a fieldwatch.Problem; got {type(problem).__name__}")
     if integrator not in INTEGRATORS:
         raise invalid(
             "integrator", f"must be one of {', '.join(INTEGRATORS)}; got {integrator!r}"
