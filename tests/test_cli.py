@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from fieldwatch import __version__
@@ -384,6 +384,7 @@ def _readings_csv(draw):
 
 @settings(max_examples=25, deadline=None)  # a success draws field.png: ~0.3 s each
 @given(text=_readings_csv())
+@example(text="t,x,y,reading\n1.7e308,0,0,0.5\n")  # had warned (after tf), then refused
 def test_fuzz_readings_csvs_give_a_finite_answer_or_one_line(text):
     import tempfile
 

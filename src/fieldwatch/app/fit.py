@@ -12,7 +12,11 @@ the readings, fits, and writes a run directory atomically
 - ``fit.json``: each parameter's estimate, standard error and 95 % interval,
   ``log L``, AIC, BIC, the number of readings, the iterations and the status;
 - ``residuals.png``: the standardised innovations over time, their
-  autocorrelation and a normal QQ plot.
+  autocorrelation and a normal QQ plot;
+- with ``--compare``, ``compare.json``: every structure of A and Q ranked by BIC
+  and by the held-out predictive log-likelihood of the last 20 % of the readings
+  (:func:`fieldwatch.model.likelihood.compare_structures`); the run is then the
+  fit of the structure BIC ranks first.
 
 A fit that does not converge writes nothing: it is reported, not presented as
 an estimate.
@@ -30,7 +34,7 @@ import numpy as np
 
 from ..errors import NonFiniteError
 from ..model.kalman import Readings
-from ..model.likelihood import FitResult, fit_model
+from ..model.likelihood import Comparison, FitResult, compare_structures, fit_model
 from ..rundir import write_run_dir
 from .scenario import Scenario, scenario_to_toml
 
@@ -117,11 +121,21 @@ def plot_residuals(fit: FitResult):
     return fig
 
 
+def compare_document(scenario: Scenario, rows: list[Comparison]) -> str:
+    """``compare.json``'s text: one entry per structure, in BIC order."""
+    doc = {"scenario": scenario.name, "structures": [r.summary() for r in rows]}
+    try:
+        return json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    except ValueError as exc:
+        raise NonFiniteError(f"the comparison is not finite, so not written: {exc}") from None
+
+
 def write_fit(
     target: str | FilePath,
     scenario: Scenario,
     fit: FitResult,
     readings_path: str | None = None,
+    comparison: list[Comparison] | None = None,
 ) -> FilePath:
     """Write the run directory (atomically: a temporary folder renamed into place).
 
@@ -129,11 +143,14 @@ def write_fit(
     """
     toml_text = scenario_to_toml(scenario)
     json_text = fit_document(scenario, fit, readings_path)
+    compare_text = None if comparison is None else compare_document(scenario, comparison)
     fig = plot_residuals(fit)
 
     def fill(tmp: FilePath) -> None:
         (tmp / "scenario.toml").write_text(toml_text, encoding="utf-8")
         (tmp / "fit.json").write_text(json_text, encoding="utf-8")
+        if compare_text is not None:
+            (tmp / "compare.json").write_text(compare_text, encoding="utf-8")
         fig.savefig(tmp / "residuals.png", dpi=110)
 
     return write_run_dir(target, fill)
@@ -166,6 +183,35 @@ def fit_lines(name: str, fit: FitResult) -> list[str]:
     return lines
 
 
+def compare_lines(name: str, rows: list[Comparison]) -> list[str]:
+    """``--compare``'s table: each structure's k, log L, BIC, held-out log L and ranks."""
+    first = rows[0]
+    held = first.heldout
+    lines = [
+        f"compare {name}: {len(rows)} structures; BIC on {first.fit.n_readings} readings, "
+        f"held-out log L of the last {held.n_heldout} given the first {held.n_readings}",
+        f"  {'A':<9} {'Q':<9} {'k':>4} {'log L':>14} {'BIC':>14} {'held-out log L':>15}"
+        f" {'BIC rank':>8} {'held-out rank':>13}",
+    ]
+
+    def rank(v: int | None) -> str:
+        return "-" if v is None else str(v)
+
+    for r in rows:
+        if r.success:
+            status = ""
+        elif not r.fit.success:
+            status = f"  ({r.fit.status})"
+        else:
+            status = f"  (held-out fit: {r.heldout.status})"
+        lines.append(
+            f"  {r.a:<9} {r.q:<9} {r.fit.n_params:>4} {r.fit.loglik:>14.8g} {r.fit.bic:>14.8g}"
+            f" {r.heldout.heldout_loglik:>15.8g} {rank(r.bic_rank):>8}"
+            f" {rank(r.heldout_rank):>13}{status}"
+        )
+    return lines
+
+
 def fit_command(
     scenario_ref: str,
     readings_path: str,
@@ -176,8 +222,13 @@ def fit_command(
     fit_sigma: bool = False,
     sigma0: str = "posterior",
     starts: int = 1,
+    seed: int = 0,
+    compare: bool = False,
 ) -> int:
     """``fieldwatch fit``: returns the exit status (0 converged and written, 1 not converged).
+
+    With ``compare``, every structure is fitted (``a`` and ``q`` are then not used), the
+    table is printed and the run is the fit of the structure BIC ranks first.
 
     The output is checked before any work (only a run directory or an empty one is
     replaced); bad input raises :class:`~fieldwatch.errors.InputError` (exit 2) with
@@ -186,25 +237,41 @@ def fit_command(
     import os
     import sys
 
-    from ..rundir import check_output
+    from ..rundir import check_output, default_out
     from .csv_io import read_readings_csv
     from .scenario import builtin_names, load_scenario
 
     scenario = load_scenario(scenario_ref)
     target_name = out if out is not None else os.path.join("runs", f"{scenario.name}-fit")
     protect = [scenario_ref] if scenario_ref not in builtin_names() else []
-    target = check_output(target_name, protect=[*protect, readings_path])
+    with default_out(out is None, "runs/<name>-fit"):
+        target = check_output(target_name, protect=[*protect, readings_path])
     readings = read_readings_csv(readings_path)
-    fitted, fit = fit_scenario(
-        scenario, readings, a=a, q=q, fit_sigma=fit_sigma, sigma0=sigma0, starts=starts
-    )
+    comparison = None
+    if compare:
+        comparison = compare_structures(
+            scenario.problem, readings, fit_sigma=fit_sigma, sigma0=sigma0, starts=starts,
+            seed=seed,
+        )
+        print("\n".join(compare_lines(scenario.name, comparison)))
+        if comparison[0].bic_rank is None:
+            print("fieldwatch: no structure's fit converged, nothing written", file=sys.stderr)
+            return 1
+        fit = comparison[0].fit
+        fitted = replace(scenario, problem=fit.problem)
+    else:
+        fitted, fit = fit_scenario(
+            scenario, readings, a=a, q=q, fit_sigma=fit_sigma, sigma0=sigma0, starts=starts,
+            seed=seed,
+        )
     if not fit.success:
         lines = fit_lines(scenario.name, fit)
         print(lines[0])
         print(f"fieldwatch: the fit did not converge, nothing written: {fit.message}",
               file=sys.stderr)
         return 1
-    run_dir = write_fit(target, fitted, fit, readings_path)
+    run_dir = write_fit(target, fitted, fit, readings_path, comparison)
     print("\n".join(fit_lines(scenario.name, fit)))
-    print(f"  wrote {run_dir}: scenario.toml, fit.json, residuals.png")
+    files = "scenario.toml, fit.json, residuals.png" + (", compare.json" if compare else "")
+    print(f"  wrote {run_dir}: {files}")
     return 0

@@ -603,6 +603,10 @@ class Likelihood:
         Prior mean ``x̄0`` at ``t0``; default zero (as :func:`~fieldwatch.model.kalman.estimate`).
     block : int, optional
         Readings per checkpointed block (default about ``√N``).
+    n_fit : int, optional
+        Only the first ``n_fit`` readings count (the rest are held out: the filter only
+        predicts through them). The program is the one of all the readings, so a
+        held-out fit and the full likelihood share one compilation.
     """
 
     def __init__(
@@ -613,6 +617,7 @@ class Likelihood:
         *,
         x0_mean: Any = None,
         block: int | None = None,
+        n_fit: int | None = None,
     ):
         if par.n != problem.n or par.m != problem.m:
             raise invalid(
@@ -625,6 +630,15 @@ class Likelihood:
         x0 = np.zeros(problem.n) if x0_mean is None else as_vector(x0_mean, problem.n, "x0_mean")
         self.prior = (jnp.asarray(x0), jnp.asarray(problem.Sigma0))
         self._arrays = _arrays(self.data)
+        self._n_fit = self.data.n_readings if n_fit is None else int(n_fit)
+        if not 0 < self._n_fit <= self.data.n_readings:
+            raise invalid(
+                "n_fit", f"must be in 1..{self.data.n_readings}; got {n_fit!r}"
+            )
+        if self._n_fit < self.data.n_readings:  # held out: c = 0 and no term (as padding)
+            mask = np.array(self.data.mask)
+            mask[self._n_fit :] = 0.0
+            self._arrays["mask"] = jnp.asarray(mask)
         # what the compiled functions take besides θ; par and blocks are static (compiled once
         # per structure and shape, shared by every Likelihood of that shape)
         self._args = (self._arrays, self.prior, float(problem.basis.K), float(problem.basis.sigma))
@@ -633,7 +647,8 @@ class Likelihood:
 
     @property
     def n_readings(self) -> int:
-        return self.data.n_readings
+        """Readings that count (``n_fit``)."""
+        return self._n_fit
 
     def start(self, source: Any = None) -> np.ndarray:
         """``θ`` of a start: the problem's own ``(A, Q, R, σ_c)`` (None), another
@@ -715,7 +730,7 @@ class Likelihood:
         N = self.n_readings
         e, S = np.asarray(e)[:N], np.asarray(S)[:N]
         return {
-            "t": self.data.t, "e": e, "S": S, "z": e / np.sqrt(S),
+            "t": self.data.t[:N], "e": e, "S": S, "z": e / np.sqrt(S),
             "x": np.asarray(x), "P": np.asarray(P),
         }
 
@@ -832,6 +847,9 @@ class FitResult:
         The filter's estimate and covariance at the last reading, under the fit.
     innovations : dict
         ``t``, ``z`` (standardised innovations) at the estimate.
+    heldout_loglik, n_heldout : float, int
+        With ``holdout``: the held-out readings' predictive log-likelihood given the
+        fitted ones (``nan`` and 0 without).
     """
 
     problem: Problem
@@ -859,6 +877,8 @@ class FitResult:
     timing: dict[str, float] = field(default_factory=dict)
     newton_decrement: float = math.nan
     gradient_norm: float = math.nan
+    heldout_loglik: float = math.nan
+    n_heldout: int = 0
 
     def summary(self) -> dict[str, Any]:
         """The fit as JSON-ready numbers (``fit.json``)."""
@@ -885,6 +905,11 @@ class FitResult:
             "iterations": self.iterations,
             "newton_decrement": _finite_or_none(self.newton_decrement),
             "gradient_norm": _finite_or_none(self.gradient_norm),
+            **(
+                {"n_heldout": self.n_heldout,
+                 "heldout_loglik": _finite_or_none(self.heldout_loglik)}
+                if self.n_heldout else {}
+            ),
             "identifiability": self.identifiability,
             "starts": self.starts,
             "seconds": self.seconds,
@@ -894,6 +919,19 @@ class FitResult:
 
 def _finite_or_none(v: float) -> float | None:
     return float(v) if np.isfinite(v) else None
+
+
+def _split(readings: Readings, holdout: float) -> int:
+    """Readings fitted when the last ``holdout`` share is held out (a time's readings together)."""
+    t = readings.t
+    k = int(math.floor((1.0 - holdout) * t.size))
+    while 0 < k < t.size and t[k] == t[k - 1]:
+        k += 1
+    if not 0 < k < t.size:
+        raise invalid(
+            "readings", f"are too few to hold out {holdout:.0%} of them: {t.size} readings"
+        )
+    return k
 
 
 def _check_count(N: int, k: int) -> None:
@@ -919,6 +957,7 @@ def fit_model(
     sigma0: str = "posterior",
     maxiter: int = 500,
     hessian: bool = True,
+    holdout: float = 0.0,
 ) -> FitResult:
     """Maximum-likelihood ``(A, Q, R[, σ_c])`` from readings (module docstring).
 
@@ -954,6 +993,11 @@ def fit_model(
     hessian : bool
         Compute the Hessian (standard errors, the Newton step); without it the
         fit is reported ``"not converged"`` unless the gradient alone is small.
+    holdout : float
+        Share of the readings, the last ones, held out of the fit (``0 <= holdout < 1``;
+        a team's readings at one time stay together). The result's ``heldout_loglik``
+        is their predictive log-likelihood given the fitted ones,
+        ``log L(all) − log L(fitted part)`` at the estimate (:func:`compare_structures`).
 
     Returns
     -------
@@ -973,9 +1017,12 @@ def fit_model(
         raise invalid("sigma0", f"must be 'posterior' or 'stationary'; got {sigma0!r}")
     if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
         raise invalid("starts", f"must be a whole number >= 1; got {starts!r}")
+    if not (isinstance(holdout, (int, float)) and 0.0 <= holdout < 1.0):
+        raise invalid("holdout", f"must be a share in [0, 1); got {holdout!r}")
     par = Parameterization(problem.n, problem.m, a=a, q=q, fit_sigma=bool(fit_sigma))
-    lik = Likelihood(problem, readings, par, x0_mean=x0_mean)
-    _check_count(len(readings), par.size)
+    n_fit = _split(readings, holdout) if holdout > 0 else None
+    lik = Likelihood(problem, readings, par, x0_mean=x0_mean, n_fit=n_fit)
+    _check_count(lik.n_readings, par.size)
     N = lik.n_readings
     theta0 = lik.start(start)
     rng = np.random.default_rng(seed)
@@ -1141,6 +1188,10 @@ def fit_model(
         Sigma_next = solve_continuous_lyapunov(fitted.A, -fitted.Q)  # A P + P Aᵀ + Q = 0
     fitted = fitted.replace(Sigma0=_symmetric(Sigma_next))
     ll = float(value)
+    heldout = math.nan
+    if n_fit is not None:
+        full = Likelihood(problem, readings, par, x0_mean=x0_mean)
+        heldout = full.value_and_grad(theta)[0] - ll  # log p(held out | fitted part)
     return FitResult(
         problem=fitted,
         par=par,
@@ -1167,7 +1218,107 @@ def fit_model(
         timing=dict(clock, report=time.perf_counter() - t_phase),
         newton_decrement=decrement,
         gradient_norm=gnorm,
+        heldout_loglik=heldout,
+        n_heldout=0 if n_fit is None else len(readings) - n_fit,
     )
+
+
+#: the structures :func:`compare_structures` fits by default: every (A, Q) pair
+COMPARED = tuple((a, q) for a in ("scalar", "diagonal", "full") for q in ("scalar", "diagonal",
+                                                                         "full"))
+#: the share of the readings :func:`compare_structures` holds out, the last ones
+HOLDOUT = 0.2
+
+
+@dataclass(frozen=True, eq=False)
+class Comparison:
+    """One structure of :func:`compare_structures`: its fit to all the readings (BIC) and
+    to the first ``1 − holdout`` of them (the held-out predictive log-likelihood).
+
+    ``bic_rank`` and ``heldout_rank`` are 1 for the best (least BIC, largest held-out
+    log-likelihood) among the structures whose fits both converged, ``None`` otherwise.
+    """
+
+    a: str
+    q: str
+    fit: FitResult
+    heldout: FitResult
+    bic_rank: int | None = None
+    heldout_rank: int | None = None
+
+    @property
+    def success(self) -> bool:
+        return self.fit.success and self.heldout.success
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "A": self.a, "Q": self.q, "n_params": self.fit.n_params,
+            "loglik": self.fit.loglik, "aic": self.fit.aic, "bic": self.fit.bic,
+            "heldout_loglik": _finite_or_none(self.heldout.heldout_loglik),
+            "n_heldout": self.heldout.n_heldout,
+            "bic_rank": self.bic_rank, "heldout_rank": self.heldout_rank,
+            "status": self.fit.status, "heldout_status": self.heldout.status,
+            "seconds": self.fit.seconds + self.heldout.seconds,
+        }
+
+
+def compare_structures(
+    problem: Problem,
+    readings: Readings,
+    structures: Any = None,
+    *,
+    holdout: float = HOLDOUT,
+    **options: Any,
+) -> list[Comparison]:
+    """Fit each structure of A and Q and rank them by BIC and by held-out prediction.
+
+    Each structure is fitted twice (:func:`fit_model`): to all the readings, whose
+    BIC ``k log N − 2 log L`` ranks it, and to all but the last ``holdout`` share,
+    whose estimate then predicts the held-out readings:
+    ``log p(y_held out | y_fitted) = log L(all) − log L(fitted)`` at that estimate.
+    Both fits share one compiled program per structure.
+
+    Parameters
+    ----------
+    problem, readings
+        As :func:`fit_model`.
+    structures : sequence of (a, q), optional
+        Default :data:`COMPARED` (all nine).
+    holdout : float
+        Share held out, default :data:`HOLDOUT`.
+    **options
+        Passed to :func:`fit_model` (``fit_sigma``, ``start``, ``starts``, ``seed``, ...).
+
+    Returns
+    -------
+    list of Comparison
+        In the order of BIC (converged first), then the rest as given.
+    """
+    chosen = list(COMPARED if structures is None else structures)
+    if not chosen:
+        raise invalid("structures", "must name at least one (a, q) pair")
+    for pair in chosen:
+        if not (isinstance(pair, (tuple, list)) and len(pair) == 2
+                and all(x in STRUCTURES for x in pair)):
+            raise invalid("structures", f"must be (a, q) pairs of {list(STRUCTURES)}; got {pair!r}")
+    if not 0.0 < holdout < 1.0:
+        raise invalid("holdout", f"must be a share in (0, 1); got {holdout!r}")
+    rows = []
+    for a, q in chosen:
+        fit = fit_model(problem, readings, a=a, q=q, **options)
+        held = fit_model(problem, readings, a=a, q=q, holdout=holdout, **options)
+        rows.append(Comparison(a, q, fit, held))
+    good = [r for r in rows if r.success]
+    by_bic = {id(r): i + 1 for i, r in enumerate(sorted(good, key=lambda r: r.fit.bic))}
+    by_pred = {
+        id(r): i + 1
+        for i, r in enumerate(sorted(good, key=lambda r: -r.heldout.heldout_loglik))
+    }
+    ranked = [
+        Comparison(r.a, r.q, r.fit, r.heldout, by_bic.get(id(r)), by_pred.get(id(r)))
+        for r in rows
+    ]
+    return sorted(ranked, key=lambda r: (r.bic_rank is None, r.bic_rank or 0))
 
 
 def _nonfinite() -> NonFiniteError:
@@ -1177,43 +1328,66 @@ def _nonfinite() -> NonFiniteError:
     )
 
 
-#: an eigenvalue of the information below this times the largest marks a combination not identified
-SINGULAR = 1e-10
+#: an eigenvalue of the information below this times the largest marks a combination the data
+#: (nearly) cannot tell apart: its standard error is over 1,000 times the best-determined one's
+SINGULAR = 1e-6
 
 
 def _theta_names(par: Parameterization) -> list[str]:
     """Names of θ's entries, for the identifiability message."""
     n = par.n
-    na = {"diagonal": [f"log(-A_{i})" for i in range(1, n + 1)], "scalar": ["log(-A)"]}.get(
+    na = {"diagonal": [f"log(-{_label('A', i, i, n)})" for i in range(1, n + 1)],
+          "scalar": ["log(-A)"]}.get(
         par.a, [f"θA_{i}" for i in range(1, n * n + 1)]
     )
-    nq = {"diagonal": [f"log Q_{i}" for i in range(1, n + 1)], "scalar": ["log Q"]}.get(
+    nq = {"diagonal": [f"log {_label('Q', i, i, n)}" for i in range(1, n + 1)],
+          "scalar": ["log Q"]}.get(
         par.q, [f"θQ_{i}" for i in range(1, n * (n + 1) // 2 + 1)]
     )
     nr = ["log R"] if par.m == 1 else [f"log R_{j}" for j in range(1, par.m + 1)]
     return na + nq + nr + (["log sigma"] if par.fit_sigma else [])
 
 
+def _plain(name: str) -> str:
+    """``log(-A_11)`` -> ``A_11``, ``log Q_11`` -> ``Q_11``."""
+    if name.startswith("log(-"):
+        return name[5:-1]
+    return name.removeprefix("log ")
+
+
 def _identifiability(w: np.ndarray, V: np.ndarray, par: Parameterization, sigma0: float):
-    """Combinations the data cannot tell apart: eigenvectors of eigenvalues <= SINGULAR·max."""
+    """Combinations the data cannot tell apart, in words: the eigenvectors of the information
+    ``−∇²log L`` (in ``θ``) whose eigenvalue is at most :data:`SINGULAR` times the largest."""
     names = _theta_names(par)
     top = float(np.max(np.abs(w))) if w.size else 0.0
     out = []
     for i in np.flatnonzero(w <= SINGULAR * top):
-        v = V[:, i] / np.max(np.abs(V[:, i]))
-        parts = [f"{v[j]:+.2f} {names[j]}" for j in np.argsort(-np.abs(v)) if abs(v[j]) > 0.05]
+        v = V[:, i] / V[np.argmax(np.abs(V[:, i])), i]
+        order = [j for j in np.argsort(-np.abs(v)) if abs(v[j]) > 0.05][:6]
+        who = [_plain(names[j]) for j in order]
+        if len(who) == 1:
+            head = f"the data cannot determine {who[0]}"
+        else:
+            head = f"the data cannot tell {', '.join(who[:-1])} and {who[-1]} apart"
+        combination = " ".join(f"{v[j]:+.2f} {names[j]}" for j in order)
+        se = 1.0 / math.sqrt(w[i]) if w[i] > 0 else math.inf
         out.append(
-            f"information eigenvalue {w[i]:.3g} (largest {top:.3g}) along " + " ".join(parts[:6])
+            f"{head}: log L hardly changes along {combination} (information {w[i]:.3g}, the "
+            f"largest {top:.3g}; standard error {se:.3g} along it)"
         )
     return out
 
 
 __all__ = [
+    "COMPARED",
+    "HOLDOUT",
     "STRUCTURES",
+    "Comparison",
     "FitResult",
     "Likelihood",
     "Parameterization",
     "discretize_jax",
+    "compare_structures",
     "fit_model",
     "loglik",
     "prepare",

@@ -95,9 +95,9 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     pr = scenario.problem
     readings = read_readings_csv(args.readings)
+    est = estimate(pr, readings)  # before the warnings: refused input is one line, alone
     for line in reading_warnings(pr, readings):
         print(f"fieldwatch: warning: {line}", file=sys.stderr)
-    est = estimate(pr, readings)
     times = plot_times(scenario, args.times, end=float(est.t[-1]))
     print(
         f"scenario {scenario.name}, {len(readings)} readings from {args.readings}, "
@@ -111,6 +111,15 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     files = write_estimate_outputs(out, scenario, est, times)
     print(f"wrote {', '.join(str(f) for f in files)}")
     return EXIT_OK
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from ..fit import fit_command
+
+    return fit_command(
+        args.scenario, args.readings, out=args.out, a=args.a, q=args.q, fit_sigma=args.fit_sigma,
+        sigma0=args.sigma0, starts=args.starts, seed=args.seed, compare=args.compare,
+    )
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -268,6 +277,7 @@ HANDLERS: dict[str, Callable[[argparse.Namespace], int]] = {
     "solve": cmd_solve,
     "simulate": cmd_simulate,
     "estimate": cmd_estimate,
+    "fit": cmd_fit,
     "plot": cmd_plot,
     "compare": cmd_compare,
     "sweep": cmd_sweep,

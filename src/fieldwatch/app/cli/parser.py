@@ -174,6 +174,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = sub.add_parser(
+        "fit", help="learn A, Q and R from readings: a fitted scenario, estimates ± SE, residuals"
+    )
+    p.add_argument("scenario", metavar="NAME|FILE",
+                   help="basis, domain and start; its [dynamics] and [sensor] are the first guess")
+    p.add_argument("--readings", required=True, metavar="CSV",
+                   help="CSV with header t,x,y,reading, or t,robot,x,y,reading for a team")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="run directory (default runs/NAME-fit)")
+    p.add_argument("--a", choices=("diagonal", "full", "scalar"), default="diagonal",
+                   help="structure of A (default diagonal)")
+    p.add_argument("--q", choices=("diagonal", "full", "scalar"), default="diagonal",
+                   help="structure of Q (default diagonal)")
+    p.add_argument("--fit-sigma", action="store_true", help="also fit the basis width sigma")
+    p.add_argument("--sigma0", choices=("posterior", "stationary"), default="posterior",
+                   help="Sigma0 of the fitted scenario: the filter's posterior at the last "
+                   "reading (default) or the stationary covariance")
+    p.add_argument("--starts", type=int, default=1, metavar="N",
+                   help="starts of the optimiser: the scenario's model and N - 1 perturbed (1)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the extra starts (0)")
+    p.add_argument("--compare", action="store_true",
+                   help="fit every structure of A and Q, rank them by BIC and by the held-out "
+                   "log-likelihood of the last 20 %% of the readings; write the one BIC "
+                   "ranks first")
+
+    p = sub.add_parser(
         "plot", help="figures of a run directory: uncertainty maps, field, diagnostics, animation"
     )
     p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by fieldwatch solve")
