@@ -345,14 +345,14 @@ def child_gradient(case: str) -> dict[str, Any]:
 
 def child_baseline(case: str, name: str) -> dict[str, Any]:
     """One baseline's J; for n > 12 its final cost by the scalable evaluator."""
-    import fieldwatch.methods.baselines as bl
     from fieldwatch.app.scenario import load_scenario
+    from fieldwatch.methods.patrols import run_baseline
     from fieldwatch.model.judge import choose_integrator
 
     problem = load_scenario(str(scenario_path(case))).problem
     scalable = choose_integrator(problem) == "scalable"
     start = time.perf_counter()
-    sol = bl.run_baseline(problem, name)
+    sol = run_baseline(problem, name)
     return {
         "case": case,
         "baseline": name,

@@ -75,7 +75,8 @@ def child(seed: int, time_limit: float, out: Path) -> None:
 
     from fieldwatch.app.random_scenarios import random_scenario
     from fieldwatch.app.solve import solve_scenario as solve
-    from fieldwatch.methods.baselines import BASELINES, run_baseline
+    from fieldwatch.methods.baselines import BASELINES
+    from fieldwatch.methods.patrols import run_baseline
     from fieldwatch.methods.verify import VERIFY_RTOL
 
     sc = random_scenario(seed)

@@ -81,7 +81,8 @@ import fieldwatch.methods.direct  # noqa: E402, F401
 import fieldwatch.methods.indirect  # noqa: E402, F401
 from fieldwatch.app.scenario import load_scenario  # noqa: E402
 from fieldwatch.app.solve import solve_scenario  # noqa: E402
-from fieldwatch.methods.baselines import BASELINES, run_baseline  # noqa: E402
+from fieldwatch.methods.baselines import BASELINES  # noqa: E402
+from fieldwatch.methods.patrols import run_baseline  # noqa: E402
 
 SCENARIOS = {
     "paper-a": "paper-a",

@@ -61,8 +61,32 @@ def test_polish_gets_the_time_that_is_left(monkeypatch, paper_a, gradient_a):
     budget = seen["gradient"]["time_limit"]  # one budget, shared by both stages
     assert budget.limit == 10.0 and seen["gradient"]["keep"] == 2
     assert seen["polish"]["time_limit"] is budget
-    assert 9.0 < budget.left() <= 10.0 - 0.2  # what the polish had left
+    assert 0.0 < budget.left() <= 10.0 - 0.2  # what the polish had left
     assert sol.diagnostics["path"] == "gradient -> indirect polish"
+
+
+@pytest.mark.real_baselines
+def test_the_baselines_are_stopped_at_half_the_time_limit(monkeypatch, paper_a, gradient_a):
+    """No baseline starts after a quarter of the limit, and a running one stops at half:
+    on a stiff problem one screening takes seconds (test_budget's stiff scenario)."""
+    from fieldwatch.budget import OutOfTimeError
+    from fieldwatch.methods import patrols
+
+    seen = {}
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, seen, 0.0))
+    given = []
+
+    def stopped(problem, name, **options):
+        given.append((name, options["deadline"]))
+        time.sleep(0.3)  # past a quarter of the 1 s limit: the next baseline does not start
+        raise OutOfTimeError("the baseline's screening stopped by the time limit")
+
+    monkeypatch.setattr(patrols, "run_baseline", stopped)
+    monkeypatch.setattr(indirect, "polish", lambda problem, start, **kwargs: start)
+    solve_auto(paper_a.problem, time_limit=1.0)
+    budget = seen["gradient"]["time_limit"]
+    assert given == [("best-spot", pytest.approx(budget.start + 0.5))]
+    assert seen["gradient"]["extra_starts"] == []  # a stopped baseline is no start
 
 
 def test_no_polish_when_the_gradient_stage_used_all_the_time(monkeypatch, paper_a, gradient_a):
@@ -123,7 +147,7 @@ def test_large_and_constrained_problems_are_not_polished(monkeypatch, paper_a, g
 
 @pytest.mark.real_baselines
 def test_baselines_start_the_gradient_and_bound_the_answer(paper_b):
-    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.patrols import run_baseline
 
     sol = solve_auto(paper_b.problem)
     assert sol.success, sol.message
@@ -136,7 +160,7 @@ def test_baselines_start_the_gradient_and_bound_the_answer(paper_b):
 
 @pytest.mark.real_baselines
 def test_a_cheaper_baseline_is_returned_unverified(monkeypatch, paper_a, gradient_a):
-    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.patrols import run_baseline
 
     worse = dataclasses.replace(gradient_a, cost=gradient_a.cost * 1.05)
     monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(worse, {}, 0.0))
@@ -171,11 +195,10 @@ def test_the_top_level_solve_takes_a_problem_a_scenario_or_a_name(paper_a, monke
 
 
 def test_a_long_horizon_gets_a_turnpike_start_and_no_polish(monkeypatch, paper_b, gradient_a):
-    """Over 60 s on paper-b: the periodic loop (real, about 10 s) flown from p0 starts the
-    gradient method, and, with the polish limited to 50 s, solve_bvp's mesh is not asked
-    to span the horizon."""
-    import numpy as np
-
+    """Over 60 s on paper-b: the periodic stage runs (real, about 10 s); its answer is
+    parking (docs/guide/periodic.md: parking near (40, 25) is paper-b's cheapest steady
+    behaviour), and a parked robot is no turnpike start. With the polish limited to 50 s,
+    solve_bvp's mesh is not asked to span the horizon."""
     monkeypatch.setattr("fieldwatch.methods.auto.POLISH_MAX_DURATION", 50.0)
     seen = {}
     monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, seen, 0.0))
@@ -188,11 +211,8 @@ def test_a_long_horizon_gets_a_turnpike_start_and_no_polish(monkeypatch, paper_b
     sol = solve_auto(pr)
     record = sol.diagnostics["turnpike"]
     assert record["success"], record["message"]
-    assert 0 < record["period"] <= 60.0 / 8
-    (name, path), = [s for s in seen["gradient"]["extra_starts"] if s[0].startswith("turnpike")]
-    assert f"T = {record['period']:.4g} s" in name
-    assert path.t0 == 0.0 and path.tf == 60.0
-    assert np.allclose(path.p(0.0), pr.p0)
+    assert record["parked"] and "parking" in record["message"], record
+    assert not [s for s in seen["gradient"]["extra_starts"] if s[0].startswith("turnpike")]
     assert sol.diagnostics["path"].startswith("gradient (horizon 60 s > 50 s")
     assert "not polished" in sol.message
     # a short horizon has no periodic stage

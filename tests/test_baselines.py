@@ -18,6 +18,7 @@ from fieldwatch.app.solve import solve_scenario as solve
 from fieldwatch.errors import InputError
 from fieldwatch.methods import Solution, Status
 from fieldwatch.methods import baselines as bl
+from fieldwatch.methods.patrols import run_baseline
 from fieldwatch.model.judge import evaluate
 from fieldwatch.model.trajectory import path_from_samples
 
@@ -29,7 +30,7 @@ CHECK_RTOL = 1e-9
 def runs(paper_a, paper_b):
     """Every baseline on paper-a and paper-b, run once."""
     return {
-        sc.name: {name: bl.run_baseline(sc.problem, name) for name in bl.BASELINES}
+        sc.name: {name: run_baseline(sc.problem, name) for name in bl.BASELINES}
         for sc in (paper_a, paper_b)
     }
 
@@ -196,7 +197,7 @@ def test_lawnmower_covers_the_domain_from_the_nearest_corner(paper_b):
 
 def test_unknown_baseline_is_refused(paper_a):
     with pytest.raises(InputError, match="baseline must be one of"):
-        bl.run_baseline(paper_a.problem, "teleport")
+        run_baseline(paper_a.problem, "teleport")
 
 
 # --------------------------------------------------------------------------- fieldwatch compare

@@ -164,14 +164,22 @@ def test_time_limit_stops_starting_new_attempts():
 
 
 def test_time_limit_stops_a_running_solve_bvp():
-    """paper-c's first attempt never converges (it grows its mesh for seconds); a limit of
-    1 s stops it inside solve_bvp."""
+    """From paper-c's stay start solve_bvp does not converge (it grows its mesh for more
+    than 30 s); a limit of 1 s stops it inside solve_bvp. The start's costate sweep is
+    done before the clock starts (it takes 0.3-2 s), so that the limit falls in solve_bvp
+    however fast the machine is."""
+    from fieldwatch.methods.indirect import plain_candidates, sweep_guess
+
     problem = load_scenario("paper-c").problem
-    sol = solve_indirect(problem, time_limit=1.0)
+    stay, *others = plain_candidates(problem)
+    mesh = np.linspace(problem.t0, problem.tf, 200)
+    ready = Candidate(stay.label, mesh=mesh, y=sweep_guess(problem, stay.path, mesh))
+    sol = solve_indirect(problem, candidates=[ready, *others], time_limit=1.0)
     assert not sol.success
     attempts = sol.diagnostics["attempts"]
-    assert attempts and attempts[0]["message"] == "stopped by the time limit"
-    assert attempts[0]["seconds"] < 5.0
+    assert attempts and attempts[0]["stage"] == "polish"  # solve_bvp from the ready start
+    assert attempts[0]["message"] == "stopped by the time limit"
+    assert attempts[0]["seconds"] < 1.0 + 10.0  # within one Newton step of the limit
     assert "1 of " in sol.message  # one candidate tried, the rest listed as not tried
 
 

@@ -21,12 +21,26 @@ def _module_name(path: FilePath) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _imports(path: FilePath) -> set[str]:
-    """Every fieldwatch module ``path`` imports, at the top or inside functions."""
+class _RunTimeOnly(ast.NodeTransformer):
+    """Drops the bodies of ``if TYPE_CHECKING:`` (imports for annotations, never run)."""
+
+    def visit_If(self, node: ast.If):
+        test = node.test
+        if getattr(test, "id", getattr(test, "attr", None)) == "TYPE_CHECKING":
+            return node.orelse or None
+        return self.generic_visit(node)
+
+
+def _imports(path: FilePath, run_time_only: bool = False) -> set[str]:
+    """Every fieldwatch module ``path`` imports, at the top or inside functions (with
+    ``run_time_only``, not those under ``if TYPE_CHECKING:``)."""
     name = _module_name(path)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    if run_time_only:
+        tree = _RunTimeOnly().visit(tree)
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name.startswith("fieldwatch")}
         elif isinstance(node, ast.ImportFrom):
@@ -62,6 +76,62 @@ def _known(module: str) -> bool:
     rel = module.split(".")[1:]
     here = SRC.joinpath(*rel)
     return here.with_suffix(".py").exists() or (here / "__init__.py").exists()
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """module -> the fieldwatch modules it imports when it runs (a name imported from a
+    module counts as the module)."""
+    graph = {}
+    for path in sorted(SRC.rglob("*.py")):
+        here = _module_name(path)
+        graph[here] = {t for t in _imports(path, run_time_only=True)
+                       if t != here and (t == "fieldwatch" or _known(t))}  # fmt: skip
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while not component or component[-1] != v:
+                component.append(stack.pop())
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_there_are_no_import_cycles():
+    """Not between rings, not inside a package: imports inside functions count (only those
+    under ``if TYPE_CHECKING:`` do not, as they never run)."""
+    graph = _import_graph()
+    found = _cycles(graph)
+    assert not found, "\n".join(
+        " <-> ".join(c) + ": " + "; ".join(f"{a} -> {sorted(graph[a] & set(c))}" for a in c)
+        for c in found
+    )
+
+
+def test_the_cycle_check_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
 
 
 def test_every_ring_imports_only_inward():

@@ -133,7 +133,7 @@ def test_site_solves_by_default_clear_and_below_every_baseline():
     at least the clearance, and J below every site baseline's."""
     from fieldwatch.app.scenario import load_scenario
     from fieldwatch.methods.auto import solve_auto
-    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.patrols import run_baseline
 
     pr = load_scenario("site").problem
     sol = solve_auto(pr)
@@ -166,7 +166,7 @@ def test_every_map_and_animation_draws_the_geofence_and_the_obstacles(tmp_path, 
         plot_fields,
         plot_uncertainty_panels,
     )
-    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.patrols import run_baseline
     from fieldwatch.model.kalman import estimate
     from fieldwatch.model.simulation import simulate
 

@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fieldwatch.methods.baselines import BASELINES, run_baseline
+from fieldwatch.methods.baselines import BASELINES
 from fieldwatch.methods.direct import solve_direct
+from fieldwatch.methods.patrols import run_baseline
 from fieldwatch.model.judge import evaluate
 from fieldwatch.model.trajectory import path_from_callables
 

@@ -84,7 +84,7 @@ def test_an_answer_outside_the_bounds_is_never_verified(problem, at_two):
 
 def test_a_finite_answer_must_span_its_horizon():
     from fieldwatch.app.solve import bound_failures
-    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.patrols import run_baseline
 
     pr = load_scenario("paper-a").problem
     sol = run_baseline(pr, "stay")

@@ -112,7 +112,8 @@ def test_a_time_limit_that_cuts_the_default_solve_writes_a_trajectory_at_the_bas
 
     from fieldwatch.app.cli import main
     from fieldwatch.app.scenario import load_scenario
-    from fieldwatch.methods.baselines import BASELINES, run_baseline
+    from fieldwatch.methods.baselines import BASELINES
+    from fieldwatch.methods.patrols import run_baseline
     from fieldwatch.methods.result import load_solution
     from fieldwatch.methods.verify import VERIFY_RTOL
     from fieldwatch.model.judge import evaluate

@@ -257,7 +257,8 @@ def test_simulate_refuses_a_path_of_another_team_size(pair, paper_b):
 @pytest.fixture(scope="module")
 def team_baselines(paper_b):
     """Every team baseline on paper-b with two robots, one near each centre (about 4 s)."""
-    from fieldwatch.methods.baselines import TEAM_BASELINES, run_baseline
+    from fieldwatch.methods.baselines import TEAM_BASELINES
+    from fieldwatch.methods.patrols import run_baseline
 
     pr = _pair(paper_b, R=10.0)
     return pr, {name: run_baseline(pr, name) for name in TEAM_BASELINES}
@@ -314,7 +315,7 @@ def test_a_baseline_that_breaks_the_separation_says_so(team3):
     their parts' centres bring two of them within 1.59 of each other near the depot: the
     baseline is costed, but it is not a success, and it says why (about 4 s)."""
     from fieldwatch.methods import Status
-    from fieldwatch.methods.baselines import run_baseline
+    from fieldwatch.methods.patrols import run_baseline
     from fieldwatch.model.team import pair_distances
 
     sol = run_baseline(team3, "loop")
@@ -328,7 +329,8 @@ def test_a_baseline_that_breaks_the_separation_says_so(team3):
 
 
 def test_random_loops_refuses_a_team(pair):
-    from fieldwatch.methods.baselines import random_loops, run_baseline
+    from fieldwatch.methods.baselines import random_loops
+    from fieldwatch.methods.patrols import run_baseline
 
     for call in (lambda: run_baseline(pair, "random-loops"), lambda: random_loops(pair)):
         with pytest.raises(InputError, match="'random-loops' plans for one robot only") as e:

@@ -28,7 +28,7 @@ from typing import Any
 
 from ..errors import InputError
 from ..methods import REGISTRY, baseline_names
-from ..methods.baselines import run_baseline
+from ..methods.patrols import run_baseline
 from ..methods.result import COST_KEYS, Solution
 from .scenario import Scenario
 

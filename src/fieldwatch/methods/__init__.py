@@ -7,15 +7,19 @@ Solvers:
 - :mod:`.direct`: Radau collocation NLP (CasADi + IPOPT)
 - :mod:`.indirect`: the necessary conditions (16) as a BVP (``scipy.integrate.solve_bvp``)
 
-Baselines (:mod:`.baselines`): simple patrols, costed exactly.
+Baselines (:mod:`.baselines`): simple patrols, costed exactly; by name through
+:mod:`.patrols`, which on a site with obstacles takes their routed versions (:mod:`.routes`).
 
 Periodic (kind ``"periodic"``, for periodic scenarios): :mod:`.periodic_gradient`,
 the loop of least average cost by gradient descent on the periodic problem,
 polished by Newton on (16) with periodic boundary conditions (:mod:`.periodic`).
 
-Also here: :mod:`.periodic` (the periodic loop of least average cost),
-:mod:`.verify` (verification shared by every method), :mod:`.starts` and
-:mod:`.guess` (starting paths), :mod:`.result` (the result type).
+Also here: :mod:`.contract` (what a method is given and returns), :mod:`.result` (the
+result type), :mod:`.verify` (verification shared by every method), :mod:`.starts`,
+:mod:`.paths` and :mod:`.guess` (starting paths), :mod:`.gradient_cost` (the gradient
+method's discrete cost and adjoint), :mod:`.collocation` (the direct method's NLP),
+:mod:`.shooting` (multiple shooting of (16)), :mod:`.turnpike` (long horizons through
+their turnpike), :mod:`.obstacles` (a site's keep-out regions in the solvers).
 
 :data:`REGISTRY` names every method and the module that defines it; a
 module is imported only when one of its methods is first used (JAX and
@@ -61,12 +65,12 @@ _ENTRIES: dict[str, tuple[str, str]] = {
     "direct": (".direct", "solver"),
     "indirect": (".indirect", "solver"),
     "periodic": (".periodic_gradient", "periodic"),
-    "stay": (".baselines", "baseline"),
-    "best-spot": (".baselines", "baseline"),
-    "loop": (".baselines", "baseline"),
-    "lawnmower": (".baselines", "baseline"),
-    "greedy": (".baselines", "baseline"),
-    "random-loops": (".baselines", "baseline"),
+    "stay": (".patrols", "baseline"),
+    "best-spot": (".patrols", "baseline"),
+    "loop": (".patrols", "baseline"),
+    "lawnmower": (".patrols", "baseline"),
+    "greedy": (".patrols", "baseline"),
+    "random-loops": (".patrols", "baseline"),
 }
 
 

@@ -67,7 +67,8 @@ TURNPIKE_TIME_SHARE = 0.25
 BASELINE_STARTS = ("best-spot", "greedy", "random-loops", "loop")
 BASELINE_MAX_N = 25
 BASELINE_MAX_DURATION = 60.0
-#: they may use at most this fraction of the time limit
+#: none starts after this fraction of the time limit, and a running one is stopped at twice
+#: it (its screening grid has up to 20,000 steps on a stiff problem: seconds per baseline)
 BASELINE_TIME_SHARE = 0.25
 #: before a polish, the gradient method's refinement stops when J moves less than
 #: this (the polish, not the grid, then gives the last digits)
@@ -331,9 +332,10 @@ def _turnpike(
         "message": loop.message,
         "period": periodic.get("period"),
         "average_cost": periodic.get("average_cost"),
+        "parked": bool(periodic.get("parked", False)),
         "seconds": clock.elapsed,
     }
-    if not loop.success or (loop.diagnostics.get("periodic") or {}).get("parked"):
+    if not loop.success or record["parked"]:
         progress(f"auto: no verified loop ({loop.message}); no turnpike start")
         return [], record, None
     T = float(record["period"])
@@ -403,19 +405,24 @@ def _turnpike_polish(
 
 def _baselines(problem: Problem, budget: Budget, progress: Progress) -> list[Solution]:
     """The baseline patrols of ``BASELINE_STARTS`` that fit the problem and the time."""
-    from .baselines import run_baseline
+    from .patrols import run_baseline
 
     if problem.n > BASELINE_MAX_N or problem.duration > BASELINE_MAX_DURATION:
         return []
     out = []
+    stop = None if budget.limit is None else budget.start + 2 * BASELINE_TIME_SHARE * budget.limit
     for name in BASELINE_STARTS:
         if budget.limit is not None and budget.elapsed > BASELINE_TIME_SHARE * budget.limit:
             break
         progress(f"auto: baseline {name} (a start, and a bound the answer must meet)")
         try:
-            out.append(run_baseline(problem, name, rtol=VERIFY_RTOL))
+            out.append(run_baseline(problem, name, rtol=VERIFY_RTOL, deadline=stop))
         except (RuntimeError, ValueError) as exc:  # a baseline is a start, not a requirement
             progress(f"auto: baseline {name} failed ({type(exc).__name__}: {exc})")
+    if problem.layout is not None:  # a site: a path through an obstacle is no bound
+        for b in [b for b in out if b.status is Status.NOT_VERIFIED]:
+            progress(f"auto: baseline {b.method} dropped ({b.message})")
+        out = [b for b in out if b.status is not Status.NOT_VERIFIED]
     return out
 
 

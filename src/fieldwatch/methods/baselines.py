@@ -40,18 +40,24 @@ a tenth of the grid spacing away, where the path turns on a short cubic.
 Speed limits (``u_max``) cap every speed searched; ``stay_in_domain`` clips
 loop vertices into the domain. The problems' own costs are used unchanged.
 Every baseline takes ``rtol``, the evaluator's tolerance for the reported
-cost (default: the evaluator's own default).
+cost (default: the evaluator's own default), and ``deadline``, a
+``time.perf_counter()`` value past which its screening and its re-costing
+stop (:class:`~fieldwatch.budget.OutOfTimeError`): the steps of the screening
+grid grow with the filter's rate (up to 20,000 for a stiff problem), so its
+run time is bounded but not small.
 """
 
 from __future__ import annotations
 
 import itertools
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from ..budget import OutOfTimeError
 from ..errors import InputError
 from ..model.judge import evaluate
 from ..model.kalman import discretize
@@ -59,7 +65,7 @@ from ..model.problem import Problem
 from ..model.riccati import Evaluation
 from ..model.team import least_separation
 from ..model.trajectory import Trajectory, path_from_samples
-from .contract import Method, Options, Status, require_one_robot
+from .contract import Status, require_one_robot
 from .paths import smoothstep
 from .result import Solution
 from .verify import Stopwatch
@@ -95,7 +101,12 @@ Positions = Callable[[np.ndarray], np.ndarray]
 
 
 def screen_costs(
-    problem: Problem, positions: Positions, energy: np.ndarray, N: int, chunk: int = 512
+    problem: Problem,
+    positions: Positions,
+    energy: np.ndarray,
+    N: int,
+    chunk: int = 512,
+    deadline: float | None = None,
 ) -> np.ndarray:
     """Approximate costs of a batch of paths on a uniform grid (discrete Kalman filter).
 
@@ -120,12 +131,21 @@ def screen_costs(
         ``∫ ½‖u‖² dt`` of each path (of each robot; unweighted).
     N : int
         Steps (:func:`screen_steps`).
+    chunk : int
+        Steps whose positions are computed at once.
+    deadline : float, optional
+        ``time.perf_counter()`` value checked before each chunk.
 
     Returns
     -------
     ndarray, shape (B,)
         Approximate J (cost (4) or (5)); about ``1e-5`` relative on the paper's
         cases with the steps of :func:`screen_steps`, ``1e-4`` on case C.
+
+    Raises
+    ------
+    OutOfTimeError
+        ``deadline`` passed.
     """
     team = problem.m > 1
     energy = np.asarray(energy, dtype=float)
@@ -138,6 +158,7 @@ def screen_costs(
     traces[:, 0] = np.einsum("ij,bji->b", problem.M, Sigma)
     Sigma = step.half(Sigma)
     for start in range(0, N, chunk):
+        _check(deadline, "screening")
         C = problem.C(positions(tm[start : start + chunk]))  # (B, K, n), a team's (B, K, m, n)
         for j in range(C.shape[1]):
             k = start + j
@@ -146,6 +167,16 @@ def screen_costs(
             if k < N - 1:
                 Sigma = step.full(Sigma)
     return _total(problem, traces, h, energy)
+
+
+#: the greedy rollouts check their deadline every this many steps
+CHECK_EVERY = 256
+
+
+def _check(deadline: float | None, what: str) -> None:
+    """Raise :class:`OutOfTimeError` if ``deadline`` (``time.perf_counter()``) has passed."""
+    if deadline is not None and time.perf_counter() > deadline:
+        raise OutOfTimeError(f"the baseline's {what} stopped by the time limit")
 
 
 def _total(problem: Problem, traces: np.ndarray, h: float, energy: np.ndarray) -> np.ndarray:
@@ -501,6 +532,7 @@ def best_speed(
     speeds: int = 16,
     rounds: int = 4,
     stay_cost: float | None = None,
+    deadline: float | None = None,
 ) -> SpeedSearch:
     """The constant speed (and loop, of several) that minimises J: a 1-D search.
 
@@ -517,13 +549,15 @@ def best_speed(
             lambda t: np.broadcast_to(problem.p0, (1, t.size, 2)),
             [0.0],
             screen_steps(problem),
+            deadline=deadline,
         )[0]
     vmax = speed_ceiling(problem, stay_cost)
     grid = np.concatenate([[0.0], np.geomspace(vmax / 300, vmax, speeds - 1)])
     distance = vmax * problem.duration
     energy = np.tile(0.5 * grid**2 * problem.duration, len(loops))
     positions = _stack([lp.positions(problem, grid) for lp in loops])
-    costs = screen_costs(problem, positions, energy, screen_steps(problem, distance, fine=False))
+    coarse = screen_steps(problem, distance, fine=False)
+    costs = screen_costs(problem, positions, energy, coarse, deadline=deadline)
     screened = costs.reshape(len(loops), speeds)
     i, j = np.unravel_index(int(np.argmin(screened)), screened.shape)
     loop, v, best = loops[i], float(grid[j]), np.inf
@@ -532,7 +566,11 @@ def best_speed(
     for _ in range(rounds):
         trial = np.linspace(lo, hi, 9) if lo == 0 else np.geomspace(lo, hi, 9)
         c = screen_costs(
-            problem, loop.positions(problem, trial), 0.5 * trial**2 * problem.duration, N
+            problem,
+            loop.positions(problem, trial),
+            0.5 * trial**2 * problem.duration,
+            N,
+            deadline=deadline,
         )
         k = int(np.argmin(c))
         if c[k] < best:
@@ -557,9 +595,12 @@ def _finish(
     message: str,
     diag: dict,
     rtol: float | None,
+    deadline: float | None = None,
 ) -> Solution:
-    """Cost the chosen path with the evaluator (at its default accuracy unless ``rtol``)."""
-    ev: Evaluation = evaluate(problem, path) if rtol is None else evaluate(problem, path, rtol=rtol)
+    """Cost the chosen path with the evaluator (at its default accuracy unless ``rtol``),
+    stopped at ``deadline``."""
+    accuracy = {} if rtol is None else {"rtol": rtol}
+    ev: Evaluation = evaluate(problem, path, deadline=deadline, **accuracy)
     if rtol is not None:
         diag = {**diag, "evaluator_rtol": rtol}
     speed = np.linalg.norm(ev.u, axis=-1)  # (N,), a team's (N, m)
@@ -594,11 +635,13 @@ def _finish(
     )
 
 
-def stay(problem: Problem, *, rtol: float | None = None) -> Solution:
+def stay(
+    problem: Problem, *, rtol: float | None = None, deadline: float | None = None
+) -> Solution:
     """The robot never moves: ``p(t) = p0``, ``u = 0`` (a team: no robot moves)."""
     clock = Stopwatch()
     path = _stay_path(problem) if problem.m == 1 else _team_path(problem, _stay_legs(problem))
-    return _finish(problem, "stay", path, clock, "held at p0", {}, rtol)
+    return _finish(problem, "stay", path, clock, "held at p0", {}, rtol, deadline)
 
 
 def best_spot(
@@ -608,6 +651,7 @@ def best_spot(
     durations: int = 6,
     rounds: int = 3,
     rtol: float | None = None,
+    deadline: float | None = None,
 ) -> Solution:
     """Fly straight to the best single spot, rest to rest, and stay there.
 
@@ -630,7 +674,7 @@ def best_spot(
         Rounds of the local search.
     """
     if problem.m > 1:
-        return _team_best_spot(problem, rtol)
+        return _team_best_spot(problem, rtol, deadline)
     clock = Stopwatch()
     b = problem.domain.bounds
     X, Y = np.meshgrid(np.linspace(*b[0], grid), np.linspace(*b[1], grid))
@@ -644,7 +688,8 @@ def best_spot(
         if problem.u_max is not None:  # the cubic's peak speed is 1.5 d / T
             T = np.maximum(T, 1.5 * dist / problem.u_max)
         energy = flight_energy(dist, T)
-        return q, T, screen_costs(problem, flight_positions(problem, q, T), energy, N)
+        positions = flight_positions(problem, q, T)
+        return q, T, screen_costs(problem, positions, energy, N, deadline=deadline)
 
     coarse = screen_steps(problem, fine=False)
     q, T, c = screen(np.repeat(spots, durations, axis=0), np.tile(Ts, len(spots)), coarse)
@@ -673,7 +718,7 @@ def best_spot(
     }
     msg = f"flies to ({best_q[0]:.4g}, {best_q[1]:.4g}) in {best_T:.4g} and stays"
     path = flight_path(problem, best_q, float(best_T))
-    return _finish(problem, "best-spot", path, clock, msg, diag, rtol)
+    return _finish(problem, "best-spot", path, clock, msg, diag, rtol, deadline)
 
 
 def _speed_baseline(
@@ -682,10 +727,11 @@ def _speed_baseline(
     loops: list[Loop],
     what: str,
     rtol: float | None,
+    deadline: float | None = None,
     **options: Any,
 ) -> Solution:
     clock = Stopwatch()
-    found = best_speed(problem, loops, **options)
+    found = best_speed(problem, loops, deadline=deadline, **options)
     lp = found.loop
     laps = (
         max(found.speed * problem.duration - lp.approach, 0.0) / lp.perimeter
@@ -704,11 +750,17 @@ def _speed_baseline(
     msg = f"{what} at constant speed {found.speed:.4g} ({laps:.3g} laps)"
     if found.speed == 0:
         msg = f"{what}: no constant speed beats never moving (speed 0)"
-    return _finish(problem, name, loop_path(problem, lp, found.speed), clock, msg, diag, rtol)
+    path = loop_path(problem, lp, found.speed)
+    return _finish(problem, name, path, clock, msg, diag, rtol, deadline)
 
 
 def centre_loop(
-    problem: Problem, *, speeds: int = 16, rounds: int = 4, rtol: float | None = None
+    problem: Problem,
+    *,
+    speeds: int = 16,
+    rounds: int = 4,
+    rtol: float | None = None,
+    deadline: float | None = None,
 ) -> Solution:
     """A closed loop through the basis centres (shortest order) at the best constant speed.
 
@@ -722,13 +774,15 @@ def centre_loop(
     """
     if problem.m > 1:
         return _team_speeds(problem, "loop", _team_centre_loops(problem),
-                            "each robot loops through its part's centres", rtol)  # fmt: skip
+                            "each robot loops through its part's centres", rtol,
+                            deadline)  # fmt: skip
     return _speed_baseline(
         problem,
         "loop",
         centre_loops(problem),
         "loop through the centres",
         rtol,
+        deadline,
         speeds=speeds,
         rounds=rounds,
     )
@@ -741,25 +795,29 @@ def lawnmower(
     speeds: int = 16,
     rounds: int = 4,
     rtol: float | None = None,
+    deadline: float | None = None,
 ) -> Solution:
     """A lawnmower sweep of the domain (:func:`lawnmower_loop`) at the best constant speed
     (:func:`best_speed`), entered straight from ``p0``. A team: each robot sweeps its own
     strip (:func:`_team_lawnmower_loops`) at its own speed (:func:`_team_speeds`)."""
     if problem.m > 1:
         return _team_speeds(problem, "lawnmower", _team_lawnmower_loops(problem, spacing),
-                            "each robot sweeps its own strip", rtol)  # fmt: skip
+                            "each robot sweeps its own strip", rtol, deadline)  # fmt: skip
     return _speed_baseline(
         problem,
         "lawnmower",
         [lawnmower_loop(problem, spacing)],
         "lawnmower sweep",
         rtol,
+        deadline,
         speeds=speeds,
         rounds=rounds,
     )
 
 
-def greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+def greedy_rollout(
+    problem: Problem, tau: np.ndarray, N: int, deadline: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Positions and screened costs of the greedy controller for each look-ahead ``τ``.
 
     Parameters
@@ -768,6 +826,8 @@ def greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.ndarra
     tau : ndarray, shape (B,)
     N : int
         Steps of length ``h = (tf − t0)/N``.
+    deadline : float, optional
+        ``time.perf_counter()`` value checked every ``CHECK_EVERY`` steps.
 
     Returns
     -------
@@ -787,6 +847,8 @@ def greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.ndarra
     traces[:, 0] = np.einsum("ij,bji->b", M, Sigma)
     energy = np.zeros(B)
     for k in range(N):
+        if k % CHECK_EVERY == 0:
+            _check(deadline, "greedy rollout")
         pk = p[:, k]
         C, dC = problem.basis.C(pk), problem.basis.dC_dp(pk)  # (B, n), (B, 2, n)
         SMSC = np.einsum("bij,jk,bkl,bl->bi", Sigma, M, Sigma, C)  # Σ M Σ Cᵀ
@@ -803,7 +865,9 @@ def greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.ndarra
     return p, _total(problem, traces, h, energy)
 
 
-def greedy(problem: Problem, *, taus: int = 8, rtol: float | None = None) -> Solution:
+def greedy(
+    problem: Problem, *, taus: int = 8, rtol: float | None = None, deadline: float | None = None
+) -> Solution:
     """Greedy feedback: at each step move so as to lower the rate of ``tr(MΣ)`` fastest,
     priced by the control effort.
 
@@ -832,7 +896,7 @@ def greedy(problem: Problem, *, taus: int = 8, rtol: float | None = None) -> Sol
     team = problem.m > 1
     tau = problem.duration * np.geomspace(1e-3, 1.0, taus)
     N = screen_steps(problem)
-    p, screened = (team_greedy_rollout if team else greedy_rollout)(problem, tau, N)
+    p, screened = (team_greedy_rollout if team else greedy_rollout)(problem, tau, N, deadline)
     k = int(np.argmin(screened))
     stride = int(np.ceil(N / 4000))
     t = problem.t0 + (problem.duration / N) * np.arange(N + 1)
@@ -856,7 +920,7 @@ def greedy(problem: Problem, *, taus: int = 8, rtol: float | None = None) -> Sol
             f"greedy feedback, look-ahead tau = {tau[k]:.4g}; "
             f"ends at ({end[0]:.4g}, {end[1]:.4g})"
         )
-    return _finish(problem, "greedy", path, clock, msg, diag, rtol)
+    return _finish(problem, "greedy", path, clock, msg, diag, rtol, deadline)
 
 
 def random_loops(
@@ -867,6 +931,7 @@ def random_loops(
     speeds: int = 8,
     seed: int = 0,
     rtol: float | None = None,
+    deadline: float | None = None,
 ) -> Solution:
     """Random search over closed loops (seeded).
 
@@ -888,7 +953,11 @@ def random_loops(
     b = problem.domain.bounds
     lo, hi = b[:, 0], b[:, 1]
     stay_cost = screen_costs(
-        problem, lambda t: np.broadcast_to(problem.p0, (1, t.size, 2)), [0.0], screen_steps(problem)
+        problem,
+        lambda t: np.broadcast_to(problem.p0, (1, t.size, 2)),
+        [0.0],
+        screen_steps(problem),
+        deadline=deadline,
     )[0]
     vmax = speed_ceiling(problem, stay_cost)
     grid = np.geomspace(vmax / 100, vmax, speeds)
@@ -917,10 +986,12 @@ def random_loops(
         ]
         energy = np.tile(0.5 * grid**2 * problem.duration, len(loops))
         positions = _stack([lp.positions(problem, grid) for lp in loops])
-        costs = screen_costs(problem, positions, energy, N).reshape(len(loops), speeds)
+        costs = screen_costs(problem, positions, energy, N, deadline=deadline)
+        costs = costs.reshape(len(loops), speeds)
         pool.extend((float(c), lp.vertices) for c, lp in zip(costs.min(axis=1), loops, strict=True))
     best_vertices = min(pool, key=lambda e: e[0])[1]
-    found = best_speed(problem, [Loop(problem.p0, best_vertices)], stay_cost=stay_cost)
+    loop = Loop(problem.p0, best_vertices)
+    found = best_speed(problem, [loop], stay_cost=stay_cost, deadline=deadline)
     diag = {
         "seed": seed,
         "loops_screened": len(pool),
@@ -934,7 +1005,7 @@ def random_loops(
         f"{found.loop.perimeter:.4g}) at constant speed {found.speed:.4g}"
     )
     path = loop_path(problem, found.loop, found.speed)
-    return _finish(problem, "random-loops", path, clock, msg, diag, rtol)
+    return _finish(problem, "random-loops", path, clock, msg, diag, rtol, deadline)
 
 
 # --------------------------------------------------------------------------- teams
@@ -1020,7 +1091,13 @@ def _team_path(problem: Problem, legs: list[_Leg]) -> Trajectory:
 
 
 def _screen_robot(
-    problem: Problem, legs: list[_Leg], j: int, positions: Positions, energy: np.ndarray, N: int
+    problem: Problem,
+    legs: list[_Leg],
+    j: int,
+    positions: Positions,
+    energy: np.ndarray,
+    N: int,
+    deadline: float | None = None,
 ) -> np.ndarray:
     """Screened J of the team with robot ``j``'s leg replaced by each of ``B`` candidates
     (``positions``: t (K,) -> (B, K, 2), ``energy`` (B,))."""
@@ -1035,28 +1112,29 @@ def _screen_robot(
         out[:, :, j] = mine
         return out
 
-    return screen_costs(problem, team, energies, N)
+    return screen_costs(problem, team, energies, N, deadline=deadline)
 
 
 def _team_finish(
     problem: Problem, name: str, legs: list[_Leg], clock: Stopwatch, what: str, diag: dict,
-    rtol: float | None,
+    rtol: float | None, deadline: float | None = None,
 ) -> Solution:  # fmt: skip
     parts = "; ".join(f"robot {j + 1} {leg.what}" for j, leg in enumerate(legs))
     diag = {**diag, "robots": [leg.what for leg in legs]}
-    return _finish(problem, name, _team_path(problem, legs), clock, f"{what}: {parts}", diag, rtol)
+    return _finish(problem, name, _team_path(problem, legs), clock, f"{what}: {parts}", diag,
+                   rtol, deadline)  # fmt: skip
 
 
-def _team_stay_cost(problem: Problem) -> float:
+def _team_stay_cost(problem: Problem, deadline: float | None = None) -> float:
     held = np.asarray(problem.P0)
     return float(screen_costs(
         problem, lambda t: np.broadcast_to(held, (1, t.size, *held.shape)),
-        np.zeros((1, problem.m)), screen_steps(problem),
+        np.zeros((1, problem.m)), screen_steps(problem), deadline=deadline,
     )[0])  # fmt: skip
 
 
-def _team_best_spot(problem: Problem, rtol: float | None, durations: int = 3,
-                    rounds: int = 2) -> Solution:  # fmt: skip
+def _team_best_spot(problem: Problem, rtol: float | None, deadline: float | None = None,
+                    durations: int = 3, rounds: int = 2) -> Solution:  # fmt: skip
     """best-spot for a team: each robot flies to one spot of its part and stays.
 
     Robot j's spots are its part's points and their weighted centroid, each with
@@ -1085,7 +1163,7 @@ def _team_best_spot(problem: Problem, rtol: float | None, durations: int = 3,
         if limits is not None:  # the cubic's peak speed is 1.5 d / T
             T = np.maximum(T, 1.5 * dist / limits[j])
         return q, T, _screen_robot(problem, legs, j, _flights(problem, P0[j], q, T),
-                                   flight_energy(dist, T), steps)  # fmt: skip
+                                   flight_energy(dist, T), steps, deadline)  # fmt: skip
 
     for j, (points, weights) in enumerate(team_parts(problem)):
         centroid = np.average(points, axis=0, weights=np.maximum(weights, 1e-300))
@@ -1108,18 +1186,19 @@ def _team_best_spot(problem: Problem, rtol: float | None, durations: int = 3,
     diag = {"screened_cost": best, "screened_candidates": screened, "screen_steps": N,
             "spots": [leg.what for leg in legs]}  # fmt: skip
     return _team_finish(problem, "best-spot", legs, clock, "each robot to a spot of its part",
-                        diag, rtol)  # fmt: skip
+                        diag, rtol, deadline)  # fmt: skip
 
 
 def _team_speeds(problem: Problem, name: str, loops: list[list[Loop]], what: str,
-                 rtol: float | None, speeds: int = 12, rounds: int = 2) -> Solution:  # fmt: skip
+                 rtol: float | None, deadline: float | None = None, speeds: int = 12,
+                 rounds: int = 2) -> Solution:  # fmt: skip
     """Robot j flies one of ``loops[j]`` at a constant speed: for each robot in turn (the
     others held), speed 0 and ``speeds − 1`` log-spaced speeds up to its
     :func:`speed_ceiling` on every loop of its own, screened coarsely, then ``rounds`` rounds
     of 9 speeds spanning the best one's neighbours (as :func:`best_speed`)."""
     clock = Stopwatch()
     legs = _stay_legs(problem)
-    stay_cost = _team_stay_cost(problem)
+    stay_cost = _team_stay_cost(problem, deadline)
     limits, weights = problem.speed_limits, problem.weights
     found = []
     for j, own in enumerate(loops):
@@ -1130,7 +1209,8 @@ def _team_speeds(problem: Problem, name: str, loops: list[list[Loop]], what: str
         positions = _stack([lp.positions(problem, grid) for lp in own])
         energy = np.tile(0.5 * grid**2 * problem.duration, len(own))
         c = _screen_robot(problem, legs, j, positions, energy,
-                          screen_steps(problem, distance, fine=False)).reshape(len(own), speeds)
+                          screen_steps(problem, distance, fine=False),
+                          deadline).reshape(len(own), speeds)  # fmt: skip
         i, k = np.unravel_index(int(np.argmin(c)), c.shape)
         loop, v, best = own[i], float(grid[k]), np.inf
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, speeds - 1)]
@@ -1138,7 +1218,7 @@ def _team_speeds(problem: Problem, name: str, loops: list[list[Loop]], what: str
         for _ in range(rounds):
             trial = np.linspace(lo, hi, 9) if lo == 0 else np.geomspace(lo, hi, 9)
             c = _screen_robot(problem, legs, j, loop.positions(problem, trial),
-                              0.5 * trial**2 * problem.duration, N)  # fmt: skip
+                              0.5 * trial**2 * problem.duration, N, deadline)  # fmt: skip
             k = int(np.argmin(c))
             if c[k] < best:
                 v, best = float(trial[k]), float(c[k])
@@ -1146,7 +1226,7 @@ def _team_speeds(problem: Problem, name: str, loops: list[list[Loop]], what: str
         legs[j] = _loop_leg(problem, loop, v)
         found.append({"speed": v, "vertices": loop.vertices.tolist(), "perimeter": loop.perimeter})
     diag = {"screened_cost": best, "robots_loops": found}
-    return _team_finish(problem, name, legs, clock, what, diag, rtol)
+    return _team_finish(problem, name, legs, clock, what, diag, rtol, deadline)
 
 
 def _team_centre_loops(problem: Problem) -> list[list[Loop]]:
@@ -1185,7 +1265,9 @@ def _team_lawnmower_loops(problem: Problem, spacing: float | None) -> list[list[
     ]
 
 
-def team_greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+def team_greedy_rollout(
+    problem: Problem, tau: np.ndarray, N: int, deadline: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """:func:`greedy_rollout` for a team: every robot's velocity from the team's rate.
 
     The rate's gradient in robot j's position (docs/model.md's team sensor term) is
@@ -1209,6 +1291,8 @@ def team_greedy_rollout(problem: Problem, tau: np.ndarray, N: int) -> tuple[np.n
     traces[:, 0] = np.einsum("ij,bji->b", M, Sigma)
     energy = np.zeros((B, m))
     for k in range(N):
+        if k % CHECK_EVERY == 0:
+            _check(deadline, "greedy rollout")
         pk = p[:, k]
         H, dC = problem.H(pk), problem.basis.dC_dp(pk)  # (B, m, n), (B, m, 2, n)
         V = Sigma @ M @ Sigma @ np.swapaxes(H, 1, 2) @ Rinv  # Σ M Σ Hᵀ R⁻¹, (B, n, m)
@@ -1237,34 +1321,3 @@ BASELINES: dict[str, Callable[..., Solution]] = {
     "greedy": greedy,
     "random-loops": random_loops,
 }
-
-
-def run_baseline(problem: Problem, name: str, **options: Any) -> Solution:
-    """Run one baseline by name (a key of :data:`BASELINES`).
-
-    Raises
-    ------
-    InputError
-        Unknown name; a team given to a baseline not in :data:`TEAM_BASELINES`.
-    """
-    if name not in BASELINES:
-        raise InputError(
-            f"baseline must be one of {list(BASELINES)}; got {name!r}", param="baseline"
-        )
-    reason = METHODS[name].accepts(problem)
-    if reason is not None:
-        raise InputError(reason, param="p0")
-    return BASELINES[name](problem, **options)
-
-
-def _baseline_method(name: str, function: Callable[..., Solution]) -> Method:
-    def run(problem: Problem, options: Options) -> Solution:
-        return function(problem)
-
-    summary = (function.__doc__ or name).strip().splitlines()[0]
-    return Method(name=name, kind="baseline", summary=summary, needs=(), run=run,
-                  teams=name in TEAM_BASELINES)  # fmt: skip
-
-
-#: the baselines as methods of the contract (:mod:`fieldwatch.methods.contract`)
-METHODS = {name: _baseline_method(name, function) for name, function in BASELINES.items()}

@@ -55,6 +55,7 @@ from ..model.judge import evaluate
 from ..model.problem import Problem
 from ..model.team import SEPARATION_SAMPLES, pair_distances
 from .contract import Method, Options, Status, candidate_record
+from .paths import team_positions
 from .result import Solution
 from .starts import start_library, team_library
 from .verify import (
@@ -356,18 +357,6 @@ class _Objective:
 #: the separation penalty aims this fraction beyond ``min_separation``, so that the
 #: penalised optimum (which breaks its target by O(1/weight)) holds the real one
 SEPARATION_MARGIN = 1e-3
-
-
-def team_positions(p: np.ndarray, u: np.ndarray, dt: float, samples: int, xp=np):
-    """A team's piecewise-quadratic paths at ``samples`` points per step (nodes included).
-
-    ``p, u`` of shape (N + 1, m, 2) at the nodes; returns shape (N·samples + 1, m, 2).
-    """
-    tau = xp.arange(samples) / samples * dt  # offsets within a step
-    a = (u[1:] - u[:-1]) / (2.0 * dt)  # p(t_k + τ) = p_k + τ u_k + τ² a_k
-    q = (p[:-1, None] + tau[None, :, None, None] * u[:-1, None]
-         + (tau**2)[None, :, None, None] * a[:, None])
-    return xp.concatenate([q.reshape(-1, *p.shape[1:]), p[-1:]], axis=0)
 
 
 class _TeamObjective(_Objective):

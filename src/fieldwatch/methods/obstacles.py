@@ -37,6 +37,7 @@ import shapely
 
 from ..model.problem import Problem
 from ..model.site import KeepOut, keep_out, margins
+from .paths import team_positions
 
 #: the solvers aim this fraction of the domain's diagonal beyond each least distance
 MARGIN = 1e-3
@@ -78,8 +79,6 @@ def length_scale(problem: Problem) -> float:
 def step_points(p, u, dt: float, samples: int, xp=np):
     """Each robot's piecewise-quadratic path at ``samples`` points per step (nodes included):
     ``p, u`` of shape (N + 1, 2) or (N + 1, m, 2) -> (N·samples + 1, m, 2)."""
-    from .gradient import team_positions
-
     if p.ndim == 2:
         p, u = p[:, None], u[:, None]
     return team_positions(p, u, dt, samples, xp=xp)

@@ -501,6 +501,18 @@ def run_site_baseline(problem: Problem, name: str, **options: Any) -> Solution:
 # --------------------------------------------------------------------------- starts
 
 
+def _flight_controls(problem, t, r: RoutedLoop, v_ref: float, u_max) -> np.ndarray:
+    """Velocities on ``t`` of flying ``r``'s approach rest to rest (arc length
+    ``L·smoothstep``) in ``min(1.5 L / v_ref, 0.4 (tf − t0))``, slower where ``u_max`` asks,
+    then staying."""
+    T = min(1.5 * r.approach / v_ref, 0.4 * problem.duration)
+    if u_max is not None:  # smoothstep peaks at 1.5 L / T
+        T = max(T, 1.5 * r.approach / (0.95 * u_max))
+    s, ds = smoothstep((t - problem.t0) / T)
+    _, unit = r.at(r.approach * s)
+    return (r.approach * ds / T)[:, None] * unit
+
+
 def _route_controls(problem, t, loop: RoutedLoop, speed: float, p0) -> np.ndarray:
     """Velocities on ``t`` of flying ``loop`` at ``speed`` from ``t0`` (entered from ``p0``)."""
     _, unit = loop.at(speed * (t - problem.t0))
@@ -526,12 +538,7 @@ def site_starts(problem: Problem, t: np.ndarray, seed: int = 0) -> list[tuple[st
             continue
         r = RoutedLoop(problem.p0, np.asarray(paths[0][i + 1][-1:]),
                        via=np.array(paths[0][i + 1][1:-1]))
-        T = min(1.5 * r.approach / v_ref, 0.4 * problem.duration)
-        if problem.u_max is not None:  # smoothstep peaks at 1.5 L / T
-            T = max(T, 1.5 * r.approach / (0.95 * problem.u_max))
-        s, ds = smoothstep((t - problem.t0) / T)
-        _, unit = r.at(r.approach * s)
-        out.append((f"route-line-{i}", (r.approach * ds / T)[:, None] * unit))
+        out.append((f"route-line-{i}", _flight_controls(problem, t, r, v_ref, problem.u_max)))
     named = []
     tour = routed_loop(problem, rm, centres)
     if tour is not None:
@@ -554,7 +561,9 @@ def site_team_starts(problem: Problem, t: np.ndarray, seed: int = 0) -> list:
     """A team's starts on a site: every robot tours its own part's points
     (:func:`~fieldwatch.methods.starts.team_parts`, by k-means and by sectors) by routes
     from its own start, all at ``START_SPEEDS`` times the reference speed (capped by each
-    robot's ``u_max``), and the plain team library besides; shape (N + 1, m, 2) each."""
+    robot's ``u_max``); every robot flies by route, rest to rest, to its part's weighted
+    centroid (``flight``) and to its heaviest point (``flight-top``), as the plain library's
+    flights; and the plain team library besides; shape (N + 1, m, 2) each."""
     from .starts import REFERENCE_SPEED, team_library, team_parts
 
     t = np.asarray(t, dtype=float)
@@ -563,8 +572,24 @@ def site_team_starts(problem: Problem, t: np.ndarray, seed: int = 0) -> list:
     limits = problem.speed_limits
     out = []
     for how in ("kmeans", "sectors"):
+        parts = team_parts(problem, how)
+        for kind in ("flight", "flight-top"):
+            u = []
+            for j, ((pts, w), q) in enumerate(zip(parts, problem.P0, strict=True)):
+                w = np.maximum(w, 1e-300)
+                goal = np.average(pts, axis=0, weights=w) if kind == "flight" else \
+                    pts[int(np.argmax(w))]
+                goal = rm.free_point(goal)
+                lengths, paths = rm.routes(np.vstack([q, goal]))
+                if not np.isfinite(lengths[0, 1]) or lengths[0, 1] == 0:
+                    u.append(np.zeros((t.size, 2)))
+                    continue
+                r = RoutedLoop(q, goal[None], via=np.array(paths[0][1][1:-1]).reshape(-1, 2))
+                cap = None if limits is None else float(limits[j])
+                u.append(_flight_controls(problem, t, r, v_ref, cap))
+            out.append((f"team-route-{how}-{kind}", np.stack(u, axis=1)))
         loops = [routed_loop(problem, rm, pts, start=q)
-                 for (pts, _), q in zip(team_parts(problem, how), problem.P0, strict=True)]
+                 for (pts, _), q in zip(parts, problem.P0, strict=True)]
         if any(lp is None for lp in loops):
             continue
         for f in START_SPEEDS:
