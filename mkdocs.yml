@@ -41,6 +41,7 @@ nav:
   - Home: index.md
   - Guide:
       - Scenarios: guide/scenarios.md
+      - Sites and obstacles: guide/sites.md
       - Solve: guide/solve.md
       - Periodic loops: guide/periodic.md
       - Teams: guide/teams.md
