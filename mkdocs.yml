@@ -47,6 +47,7 @@ nav:
       - Teams: guide/teams.md
       - Sweeps: guide/sweeps.md
       - Simulate and estimate: guide/simulate.md
+      - Fit a model to readings: guide/fit.md
       - Pictures: guide/pictures.md
       - Export to a robot: guide/export.md
       - Safeguards: guide/safeguards.md
