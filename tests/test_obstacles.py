@@ -146,6 +146,27 @@ def test_site_solves_by_default_clear_and_below_every_baseline():
         assert sol.cost < b.cost, name
 
 
+@pytest.mark.slow
+def test_a_team_of_three_on_site_keeps_the_obstacles_and_its_separation():
+    """Three robots on `site` (from three corners, at least 2 apart): the default solve's
+    answer keeps every robot's 1 ms resampled path the clearance from every obstacle, and
+    the robots the separation (model.team.least_separation on the spline)."""
+    from fieldwatch.app.scenario import load_scenario
+    from fieldwatch.methods.auto import solve_auto
+    from fieldwatch.model.team import least_separation
+
+    site = load_scenario("site").problem
+    pr = site.replace(p0=[[4.0, 4.0], [76.0, 4.0], [4.0, 56.0]], min_separation=2.0)
+    sol = solve_auto(pr, time_limit=240)
+    assert sol.success, sol.message
+    path = path_from_samples(sol.t, sol.p, sol.u)
+    q = path.p(np.arange(pr.t0, pr.tf + 5e-4, 1e-3))  # (K, 3, 2)
+    for j in range(pr.m):
+        clear = min(float(np.min(ob.distance(q[:, j]))) for ob in pr.layout.obstacles)
+        assert clear >= pr.layout.clearance, (j, clear)
+    assert least_separation(pr, sol.t, sol.p, sol.u) >= 2.0
+
+
 def _site_gids(ax) -> dict[str, int]:
     gids = [a.get_gid() for a in ax.get_children()]
     return {g: gids.count(g) for g in ("obstacle", "clearance", "geofence", "outside-fence")}
