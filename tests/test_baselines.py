@@ -169,7 +169,7 @@ def test_random_loops_is_seeded(paper_a):
 
 def test_shortest_tour_and_loop_geometry():
     square = np.array([[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
-    order = bl.shortest_tour(square, np.array([-1.0, -1.0]))
+    order = bl.centre_tour(square, np.array([-1.0, -1.0]))
     assert order[0] == 0
     pts = square[list(order) + [order[0]]]
     assert np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)) == pytest.approx(4.0)

@@ -19,7 +19,8 @@ result type), :mod:`.verify` (verification shared by every method), :mod:`.start
 :mod:`.paths` and :mod:`.guess` (starting paths), :mod:`.gradient_cost` (the gradient
 method's discrete cost and adjoint), :mod:`.collocation` (the direct method's NLP),
 :mod:`.shooting` (multiple shooting of (16)), :mod:`.turnpike` (long horizons through
-their turnpike), :mod:`.obstacles` (a site's keep-out regions in the solvers).
+their turnpike), :mod:`.obstacles` (a site's keep-out regions in the solvers), :mod:`.tours`
+(the shortest closed tour).
 
 :data:`REGISTRY` names every method and the module that defines it; a
 module is imported only when one of its methods is first used (JAX and

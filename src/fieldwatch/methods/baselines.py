@@ -49,7 +49,6 @@ run time is bounded but not small.
 
 from __future__ import annotations
 
-import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -68,6 +67,7 @@ from ..model.trajectory import Trajectory, path_from_samples
 from .contract import Status, require_one_robot
 from .paths import smoothstep
 from .result import Solution
+from .tours import distances, nearest, shortest_tour
 from .verify import Stopwatch
 
 # --------------------------------------------------------------------------- screening
@@ -396,27 +396,11 @@ def loop_knots(problem: Problem, loop: Loop, speed: float) -> np.ndarray:
     return grid
 
 
-def shortest_tour(points: np.ndarray, start: np.ndarray) -> np.ndarray:
+def centre_tour(points: np.ndarray, start: np.ndarray) -> np.ndarray:
     """Order of ``points`` (shape (k, 2)) for the shortest closed tour, beginning at the point
-    nearest ``start``: exhaustive for ``k <= 8``, nearest neighbour beyond. Shape (k,)."""
-    k = len(points)
-    first = int(np.argmin(np.linalg.norm(points - start, axis=1)))
-    rest = [i for i in range(k) if i != first]
-    if k <= 8:
-        best, best_len = [first, *rest], np.inf
-        for perm in itertools.permutations(rest):
-            order = [first, *perm]
-            pts = points[order + [first]]
-            length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
-            if length < best_len - 1e-12:
-                best, best_len = order, length
-        return np.array(best)
-    order = [first]
-    while rest:
-        j = min(rest, key=lambda i: float(np.linalg.norm(points[i] - points[order[-1]])))
-        order.append(j)
-        rest.remove(j)
-    return np.array(order)
+    nearest ``start`` (:func:`~fieldwatch.methods.tours.shortest_tour`: every order for
+    ``k <= 8``, nearest neighbour beyond). Shape (k,)."""
+    return shortest_tour(distances(points), nearest(points, start), exhaustive_max=8, tie=1e-12)
 
 
 def _both_ways(start: np.ndarray, vertices: np.ndarray) -> list[Loop]:
@@ -441,7 +425,7 @@ def centre_loops(problem: Problem) -> list[Loop]:
         first = int(np.argmin(np.linalg.norm(ring - problem.p0, axis=1)))
         vertices = np.roll(ring, -first, axis=0)
     else:
-        vertices = c[shortest_tour(c, problem.p0)]
+        vertices = c[centre_tour(c, problem.p0)]
     return _both_ways(problem.p0, _clip(problem, vertices))
 
 
@@ -982,7 +966,7 @@ def random_loops(
         loops = [
             lp
             for pts in draws
-            for lp in _both_ways(problem.p0, pts[shortest_tour(pts, problem.p0)])
+            for lp in _both_ways(problem.p0, pts[centre_tour(pts, problem.p0)])
         ]
         energy = np.tile(0.5 * grid**2 * problem.duration, len(loops))
         positions = _stack([lp.positions(problem, grid) for lp in loops])
@@ -1242,7 +1226,7 @@ def _team_centre_loops(problem: Problem) -> list[list[Loop]]:
             first = int(np.argmin(np.linalg.norm(ring - start, axis=1)))
             vertices = np.roll(ring, -first, axis=0)
         else:
-            vertices = points[shortest_tour(points, start)]
+            vertices = points[centre_tour(points, start)]
         out.append(_both_ways(start, _clip(problem, vertices)))
     return out
 

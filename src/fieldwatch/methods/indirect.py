@@ -28,7 +28,6 @@ the domain constraint) is refused, as for one robot.
 
 from __future__ import annotations
 
-import itertools
 import time
 from dataclasses import dataclass
 
@@ -47,6 +46,7 @@ from .contract import Method, Options, Status, candidate_record
 from .guess import Guess
 from .paths import smootherstep
 from .result import Solution
+from .tours import distances, nearest, shortest_tour
 from .verify import (
     Progress,
     Stopwatch,
@@ -154,30 +154,11 @@ def _team_transfer(problem: Problem, targets: np.ndarray, duration: float) -> Tr
 
 
 def loop_order(problem: Problem) -> np.ndarray:
-    """Order of the basis centres for the shortest closed loop starting nearest p0.
-
-    Exhaustive for up to 8 centres, nearest-neighbour beyond.
-    """
+    """Order of the basis centres for the shortest closed loop starting nearest p0
+    (:func:`~fieldwatch.methods.tours.shortest_tour`: every order up to 8 centres, nearest
+    neighbour beyond)."""
     c = problem.basis.centres
-    n = len(c)
-    first = int(np.argmin(np.linalg.norm(c - problem.p0, axis=1)))
-    rest = [i for i in range(n) if i != first]
-    if n <= 8:
-        best, best_len = None, np.inf
-        for perm in itertools.permutations(rest):
-            order = (first, *perm)
-            pts = c[list(order) + [first]]
-            length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
-            if length < best_len:
-                best, best_len = order, length
-        return np.array(best)
-    order = [first]
-    while rest:
-        last = c[order[-1]]
-        k = min(rest, key=lambda i: float(np.linalg.norm(c[i] - last)))
-        order.append(k)
-        rest.remove(k)
-    return np.array(order)
+    return shortest_tour(distances(c), nearest(c, problem.p0), exhaustive_max=8)
 
 
 def loop_path(problem: Problem, laps: float) -> Trajectory:

@@ -24,7 +24,6 @@ Dijkstra on the graph), inside the geofence with ``stay_in_domain``. From those:
 from __future__ import annotations
 
 import functools
-import itertools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,6 +39,7 @@ from .baselines import Loop, _finish, best_speed, loop_path, screen_costs, scree
 from .contract import Status
 from .paths import smoothstep
 from .result import Solution
+from .tours import shortest_tour
 from .verify import Stopwatch
 
 #: routes keep this fraction of the domain's diagonal beyond the clearance
@@ -157,22 +157,11 @@ def roadmap(problem: Problem) -> Roadmap:
 
 
 def _tour(lengths: np.ndarray, first: int) -> list[int]:
-    """A short closed tour by route lengths from ``first``: exhaustive up to 8 points,
-    nearest neighbour beyond."""
-    k = len(lengths)
-    rest = [i for i in range(k) if i != first]
+    """A short closed tour by route lengths from ``first``
+    (:func:`~fieldwatch.methods.tours.shortest_tour`: every order up to 8 points, nearest
+    neighbour beyond; no route: 1e300)."""
     L = np.where(np.isfinite(lengths), lengths, 1e300)
-    if k <= 8:
-        best = min(itertools.permutations(rest),
-                   key=lambda perm: sum(L[a, b] for a, b in
-                                        zip((first, *perm), (*perm, first), strict=True)))
-        return [first, *best]
-    order = [first]
-    while rest:
-        j = min(rest, key=lambda i: L[order[-1], i])
-        order.append(j)
-        rest.remove(j)
-    return order
+    return [int(i) for i in shortest_tour(L, first, exhaustive_max=8)]
 
 
 @dataclass(frozen=True, eq=False)

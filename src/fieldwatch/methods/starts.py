@@ -37,6 +37,7 @@ import numpy as np
 
 from ..model.problem import Problem
 from .paths import smoothstep
+from .tours import distances, nearest, shortest_tour
 
 #: points per axis of the spot grid
 SPOT_GRID = 6
@@ -137,48 +138,11 @@ class _Builder:
 
 
 def shortest_order(points: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """Indices of ``points`` in a short closed tour beginning nearest ``start``.
-
-    Exhaustive for up to 7 points; above, nearest neighbour improved by 2-opt
-    (up to ``TWO_OPT_MAX`` points, a bounded number of passes).
-    """
-    from itertools import permutations
-
-    k = len(points)
-    first = int(np.argmin(np.linalg.norm(points - start, axis=1)))
-    rest = [i for i in range(k) if i != first]
-
-    def length(order):
-        q = points[list(order)]
-        return float(np.sum(np.linalg.norm(np.roll(q, -1, axis=0) - q, axis=1)))
-
-    if k <= 7:
-        return np.array(min(((first, *perm) for perm in permutations(rest)), key=length))
-    D = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
-    order = [first]
-    left = np.ones(k, dtype=bool)
-    left[first] = False
-    for _ in range(k - 1):
-        dist = np.where(left, D[order[-1]], np.inf)
-        nxt = int(np.argmin(dist))
-        order.append(nxt)
-        left[nxt] = False
-    if k > TWO_OPT_MAX:
-        return np.array(order)
-    tour = np.array(order)
-    for _ in range(20):  # 2-opt passes, each O(k²) with the length change in O(1)
-        improved = False
-        for i in range(1, k - 1):
-            a, b = tour[i - 1], tour[i]
-            for j in range(i + 1, k):
-                c, d = tour[j], tour[(j + 1) % k]
-                if D[a, c] + D[b, d] < D[a, b] + D[c, d] - 1e-12:
-                    tour[i : j + 1] = tour[i : j + 1][::-1]
-                    a, b = tour[i - 1], tour[i]
-                    improved = True
-        if not improved:
-            break
-    return tour
+    """Indices of ``points`` in a short closed tour beginning nearest ``start``
+    (:func:`~fieldwatch.methods.tours.shortest_tour`: every order up to 7 points, nearest
+    neighbour improved by 2-opt up to ``TWO_OPT_MAX`` points, nearest neighbour beyond)."""
+    return shortest_tour(distances(points), nearest(points, start), exhaustive_max=7,
+                         two_opt_max=TWO_OPT_MAX)  # fmt: skip
 
 
 def important_centres(problem: Problem, count: int) -> np.ndarray:
