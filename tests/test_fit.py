@@ -18,7 +18,7 @@ from scipy import stats
 from fieldwatch.errors import InputError
 from fieldwatch.model import likelihood as lk
 from fieldwatch.model.field import Domain, RBFBasis
-from fieldwatch.model.kalman import Readings, discretize
+from fieldwatch.model.kalman import Readings, discretize, discretize_jax
 from fieldwatch.model.problem import Problem
 from fieldwatch.model.simulation import simulate
 from fieldwatch.model.trajectory import path_from_samples
@@ -79,7 +79,7 @@ def numpy_loglik(problem: Problem, rd: Readings) -> float:
 # --------------------------------------------------------------------------- discretisation
 
 
-_discretize_jax = jax.jit(lk.discretize_jax)
+_discretize_jax = jax.jit(discretize_jax)
 
 
 @pytest.mark.parametrize("h", [0.0, 0.05, 0.1, 1.0, 37.0, 700.0])

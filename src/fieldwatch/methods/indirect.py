@@ -51,7 +51,7 @@ from .verify import (
     Progress,
     Stopwatch,
     no_progress,
-    verify_trajectory,
+    verify_pmp,
 )
 
 
@@ -115,8 +115,6 @@ DEFAULT_MAX_NODES = 50_000
 #: 200 s direct answer has 11,077 samples; solve_bvp needs 113,138 nodes to meet
 #: tol = 1e-6 on it)
 POLISH_NODES_PER_SAMPLE = 15
-#: relative drift of the Hamiltonian allowed in a verified solution
-HAMILTONIAN_RTOL = 1e-4
 #: solve_bvp's memory per entry of its per-node Jacobian blocks, per node (paper-c's
 #: polish: about 4 GB at 113k nodes of 16 unknowns, 138 bytes)
 BVP_BYTES_PER_ENTRY = 150.0
@@ -445,28 +443,18 @@ def _solve_candidate(problem, cand, nodes, tol, max_nodes, attempts, progress, d
 
 
 def _verify(problem: Problem, sol, label: str, deadline: float | None = None):
-    """Cost, verification figures and failures of one converged BVP solution; the
+    """Cost, verification figures and failures of one converged BVP solution
+    (:func:`~fieldwatch.methods.verify.verify_pmp`, with the BVP's residual and mesh); the
     evaluator stops at ``deadline`` (OutOfTimeError)."""
     nc = NecessaryConditions(problem)
-    _, p, _, lam = nc.layout.split(sol.y)
-    u = nc.control(lam)
-    J = bvp_cost(nc, sol)
-    ev, figures, failures = verify_trajectory(problem, sol.x, p, u, J, deadline=deadline)
-    H = nc.hamiltonian(sol.y)
-    drift = float((H.max() - H.min()) / max(np.max(np.abs(H)), np.finfo(float).tiny))
+    ev, figures, failures, H = verify_pmp(problem, nc, sol.x, sol.y, bvp_cost(nc, sol),
+                                          deadline=deadline)  # fmt: skip
     figures.update(
         {
             "bvp_max_rms_residual": float(np.max(sol.rms_residuals)),
             "bvp_nodes": int(sol.x.size),
-            "hamiltonian_relative_drift": drift,
         }
     )
-    if not drift <= HAMILTONIAN_RTOL:
-        failures.append(f"Hamiltonian drifts by {drift:.2e} relative (> {HAMILTONIAN_RTOL:g})")
-    speed_scale = max(figures["max_speed"], 1.0)
-    if not figures["u_tf_norm"] <= 1e-6 * speed_scale:
-        who = " (largest of the robots')" if problem.m > 1 else ""
-        failures.append(f"u(tf) = {figures['u_tf_norm']:.3g}{who} is not ~0")
     return ev, figures, failures, H
 
 

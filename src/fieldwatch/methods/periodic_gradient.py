@@ -56,6 +56,7 @@ from threadpoolctl import threadpool_limits
 from ..budget import Budget
 from ..errors import InputError
 from ..model.judge import evaluate
+from ..model.kalman import discretize_jax
 from ..model.problem import Problem
 from ..model.trajectory import path_from_samples
 from .contract import CandidateRecord, Method, Options, Status
@@ -95,17 +96,6 @@ COLLAPSED = 1e-3
 BOUND_RTOL = 1e-9
 #: default period bounds when the problem says none: this fraction of the horizon, and the horizon
 DEFAULT_PERIOD_MIN_FRACTION = 1e-3
-
-
-def _van_loan(A, Q, h):
-    """``(e^{Ah}, ∫_0^h e^{As} Q e^{Aᵀs} ds)`` from one exponential, differentiable in h."""
-    n = A.shape[0]
-    H = jnp.zeros((2 * n, 2 * n))
-    H = H.at[:n, :n].set(-A).at[:n, n:].set(Q).at[n:, n:].set(A.T)
-    E = jax.scipy.linalg.expm(H * h)
-    F = E[n:, n:].T
-    Qh = F @ E[:n, n:]
-    return F, 0.5 * (Qh + Qh.T)
 
 
 def _max_rel(new, old):
@@ -223,7 +213,7 @@ class PeriodicCost:
         T = jnp.exp(theta[-1])
         dt = T / self.N
         _, mid, _ = self.positions_fn(theta)
-        F, Qh = _van_loan(self._data["A"], self._data["Q"], 0.5 * dt)
+        F, Qh = discretize_jax(self._data["A"], self._data["Q"], 0.5 * dt)
         return {"c": self._basis(mid), "F": F, "Qh": Qh, "r": self.problem.R / dt}
 
     def _predict(self, Sigma, k):

@@ -42,7 +42,6 @@ from ..model.pmp import NecessaryConditions
 from ..model.problem import Problem
 from ..model.trajectory import path_from_samples
 from .contract import Status
-from .indirect import HAMILTONIAN_RTOL
 from .periodic import tiled_loop
 from .result import Solution
 from .shooting import (
@@ -54,7 +53,7 @@ from .shooting import (
     state_scale,
     swept_states,
 )
-from .verify import Progress, Stopwatch, no_progress, verify_trajectory
+from .verify import Progress, Stopwatch, no_progress, verify_pmp
 
 #: laps left in the short problem (its horizon is ``tf − k·T`` with this many laps or more)
 SHORT_LAPS = 9
@@ -373,7 +372,7 @@ def verify_shot(
     Figures: ``shooting_residual`` (largest scaled defect and boundary residual),
     ``shooting_integration_error`` (step doubling, scaled), ``shooting_segments``,
     ``hamiltonian_relative_drift`` (over every step), ``u_tf_norm``, and the
-    evaluator's (:func:`~fieldwatch.methods.verify.verify_trajectory`).
+    evaluator's and the PMP checks (:func:`~fieldwatch.methods.verify.verify_pmp`).
     """
     nc = sh.nc
     L = nc.layout
@@ -383,26 +382,20 @@ def verify_shot(
     cost = float(np.sum(Jseg))
     if not nc.running:  # eq. (5): the terminal term
         cost += float(np.einsum("ij,ji->", np.asarray(problem.M), Sigma[-1]))
-    ev, figures, failures = verify_trajectory(problem, t, p, u, cost, deadline=budget.final)
+    ev, figures, failures, H = verify_pmp(problem, nc, t, y.T, cost, deadline=budget.final)
+    drift = figures["hamiltonian_relative_drift"]
     r, _ = sh.residual(Y, jacobian=False)
     residual = float(np.max(np.abs(r)))
     err = sh.integration_error(Y)
-    H = nc.hamiltonian(y.T)
-    drift = float((H.max() - H.min()) / max(np.max(np.abs(H)), np.finfo(float).tiny))
     figures.update(
         shooting_residual=residual,
         shooting_integration_error=err,
         shooting_segments=int(sh.tau.size - 1),
-        hamiltonian_relative_drift=drift,
     )
     if not residual <= 10 * NEWTON_TOL:
         failures.append(f"shooting residual {residual:.2e} (> {10 * NEWTON_TOL:g})")
     if not err <= INTEGRATION_TOL:
         failures.append(f"integration error {err:.2e} by step doubling (> {INTEGRATION_TOL:g})")
-    if not drift <= HAMILTONIAN_RTOL:
-        failures.append(f"Hamiltonian drifts by {drift:.2e} relative (> {HAMILTONIAN_RTOL:g})")
-    if not figures["u_tf_norm"] <= 1e-6 * max(figures["max_speed"], 1.0):
-        failures.append(f"u(tf) = {figures['u_tf_norm']:.3g} is not ~0")
     ok = not failures
     status = Status.VERIFIED if ok else Status.NOT_VERIFIED
     message = (

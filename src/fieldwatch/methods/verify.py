@@ -204,3 +204,48 @@ def verify_trajectory(
 
         check_path(problem, t, p, u, figures, failures)
     return ev, figures, failures
+
+
+#: relative drift of the Hamiltonian allowed in a PMP-verified solution
+HAMILTONIAN_RTOL = 1e-4
+
+
+def verify_pmp(
+    problem: Problem,
+    nc: Any,
+    t: np.ndarray,
+    y: np.ndarray,
+    solver_cost: float,
+    *,
+    deadline: float | None = None,
+) -> tuple[Evaluation, dict[str, Any], list[str], np.ndarray]:
+    """The checks of a solution of the necessary conditions (16), whichever method solved
+    them (the indirect method's ``solve_bvp``, the turnpike's multiple shooting).
+
+    ``y`` (shape (d, N)) is the state ``(Σ, p, Λ, λ)`` of
+    ``nc`` (:class:`~fieldwatch.model.pmp.NecessaryConditions`) at the times ``t``; the
+    control is ``nc.control(λ)``. Besides :func:`verify_trajectory`'s figures and checks:
+    ``hamiltonian_relative_drift`` (``(max H − min H) / max |H|`` over the samples, at most
+    :data:`HAMILTONIAN_RTOL`: H is constant along an extremal of an autonomous problem) and
+    ``u(tf) = 0`` (``λ(tf) = 0``, the free end's transversality; within ``1e-6`` of the
+    fastest speed, at least 1).
+
+    Returns
+    -------
+    evaluation, figures, failures
+        As :func:`verify_trajectory`.
+    H : ndarray, shape (N,)
+        The Hamiltonian at the samples.
+    """
+    _, p, _, lam = nc.layout.split(y)
+    u = nc.control(lam)
+    ev, figures, failures = verify_trajectory(problem, t, p, u, solver_cost, deadline=deadline)
+    H = nc.hamiltonian(y)
+    drift = float((H.max() - H.min()) / max(np.max(np.abs(H)), np.finfo(float).tiny))
+    figures["hamiltonian_relative_drift"] = drift
+    if not drift <= HAMILTONIAN_RTOL:
+        failures.append(f"Hamiltonian drifts by {drift:.2e} relative (> {HAMILTONIAN_RTOL:g})")
+    if not figures["u_tf_norm"] <= 1e-6 * max(figures["max_speed"], 1.0):
+        who = " (largest of the robots')" if problem.m > 1 else ""
+        failures.append(f"u(tf) = {figures['u_tf_norm']:.3g}{who} is not ~0")
+    return ev, figures, failures, H

@@ -138,6 +138,66 @@ def _van_loan(A: np.ndarray, Q: np.ndarray, h: float) -> tuple[np.ndarray, np.nd
     return F, 0.5 * (Qh + Qh.T)
 
 
+#: the most doublings :func:`discretize_jax` takes (``‖A‖ h`` up to ``2^MAX_DOUBLINGS``)
+MAX_DOUBLINGS = 60
+#: degree of the Taylor polynomial of Van Loan's exponential in :func:`discretize_jax`
+#: (the block's ``A`` part has norm <= VAN_LOAN_REACH = 1 there: remainder <= e/19! ≈ 2e-17)
+TAYLOR_DEGREE = 18
+
+
+def discretize_jax(A, Q, h):
+    """Exact discretisation ``(e^{Ah}, Q_h)`` in JAX, differentiable in ``A``, ``Q`` and ``h``.
+
+    The JAX twin of :func:`discretize` (the NumPy
+    reference it is tested against), with the same step rule: Van Loan's
+    exponential ``E = exp([[−A, Q], [0, Aᵀ]] h₀)`` over ``h₀ = h / 2^k``, ``k``
+    the least with ``‖A‖₁ h₀ <= VAN_LOAN_REACH``, ``F = E₂₂ᵀ``, ``Q_h = F E₁₂``,
+    then ``k`` doublings ``F_{2h} = F_h²``, ``Q_{2h} = F_h Q_h F_hᵀ + Q_h``.
+    The exponential is its Taylor polynomial of degree :data:`TAYLOR_DEGREE`
+    (Horner's rule; the block is upper triangular, so ``Q`` enters each term
+    once and only ``‖A‖ h₀ <= 1`` governs the remainder). ``k`` depends on the
+    values, so all :data:`MAX_DOUBLINGS` doublings are traced and those past
+    ``k`` leave the pair as it is (``jnp.where``: differentiable, and a small
+    program to compile, unlike ``jax.scipy.linalg.expm``'s).
+
+    Parameters
+    ----------
+    A, Q : array, shape (n, n)
+    h : float, ``>= 0``
+
+    Returns
+    -------
+    F, Qh : array, shape (n, n)
+    """
+    import jax
+    import jax.numpy as jnp
+
+    n = A.shape[0]
+    norm = jnp.max(jnp.sum(jnp.abs(A), axis=0))
+    scaled = jax.lax.stop_gradient(jnp.maximum(norm * h / VAN_LOAN_REACH, 1.0))
+    k = jnp.clip(jnp.ceil(jnp.log2(scaled)), 0, MAX_DOUBLINGS)
+    h0 = h / 2.0**k
+    H = jnp.block([[-A, Q], [jnp.zeros((n, n)), A.T]]) * h0
+    eye = jnp.eye(2 * n)
+
+    def horner(j, E):  # E ← I + H E / (d − j)
+        return eye + (H @ E) / (TAYLOR_DEGREE - j)
+
+    E = jax.lax.fori_loop(0, TAYLOR_DEGREE, horner, eye)
+    F = E[n:, n:].T
+    Qh = F @ E[:n, n:]
+    Qh = 0.5 * (Qh + Qh.T)
+
+    def double(i, FQ):
+        F, Qh = FQ
+        Q2 = F @ Qh @ F.T + Qh  # Q_2h = F_h Q_h F_hᵀ + Q_h
+        F2 = F @ F  # F_2h = F_h²
+        on = i < k
+        return jnp.where(on, F2, F), jnp.where(on, 0.5 * (Q2 + Q2.T), Qh)
+
+    return jax.lax.fori_loop(0, MAX_DOUBLINGS, double, (F, Qh))
+
+
 def sqrt_psd(S: np.ndarray) -> np.ndarray:
     """``L`` with ``L Lᵀ = S`` (Cholesky; eigen-decomposition if S is singular)."""
     try:
