@@ -24,6 +24,7 @@ from pathlib import Path
 from fieldwatch.app.random_scenarios import random_problem
 from fieldwatch.app.scenario import Scenario
 from fieldwatch.app.solve import solve_scenario
+from fieldwatch.budget import SLACK_FRACTION, SLACK_SECONDS
 
 HERE = Path(__file__).parent
 BOUNDS = (0.5, 30.0)
@@ -60,11 +61,23 @@ def classify(per: dict, success: bool, trajectory: bool) -> str:
     return "loop, not verified" if trajectory else "nothing"
 
 
+def promise(limit: float) -> float:
+    """The wall time a solve under ``limit`` promises to end within (fieldwatch.budget)."""
+    return limit * (1 + SLACK_FRACTION) + SLACK_SECONDS
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=20)
     ap.add_argument("--time-limit", type=float, default=300.0)
+    ap.add_argument("--render", action="store_true",
+                    help="only write PERIODIC_RANDOM.md again from PERIODIC_RANDOM.json")
+    ap.add_argument("--commit", default=None,
+                    help="the commit the rows were measured at (default HEAD)")
     args = ap.parse_args()
+    if args.render:
+        render(json.loads((HERE / "PERIODIC_RANDOM.json").read_text()), args)
+        return
     rows = []
     for seed, sc in periodic_scenarios(args.count):
         start = time.perf_counter()
@@ -86,19 +99,32 @@ def main() -> None:
             "rho": per.get("average_cost"),
             "parked_rho": sol.verification.get("parked_average_cost"),
             "seconds": seconds,
-            "within_limit": seconds <= args.time_limit,
+            "within_limit": seconds <= promise(args.time_limit),
             "message": sol.message[:300],
             "periodic": {k: per.get(k) for k in ("parked", "best_found", "period_at_bound")},
         })  # fmt: skip
         print({k: rows[-1][k] for k in ("seed", "n", "kind", "period", "rho", "seconds")},
               flush=True)  # fmt: skip
     (HERE / "PERIODIC_RANDOM.json").write_text(json.dumps(rows, indent=1) + "\n")
+    render(rows, args)
+
+
+def render(rows: list[dict], args) -> None:
+    """PERIODIC_RANDOM.md from the rows."""
+    import subprocess
+
+    commit = args.commit or subprocess.run(["git", "rev-parse", "--short", "HEAD"],
+                                           capture_output=True, text=True,
+                                           cwd=HERE).stdout.strip()  # fmt: skip
+    for r in rows:  # the promise of fieldwatch.budget: limit (1 + 0.1) + 5 s
+        r["within_limit"] = r["seconds"] <= promise(args.time_limit)
     lines = [
         "# The periodic method on random periodic scenarios",
         "",
         f"`python benchmarks/periodic_random.py --count {args.count} --time-limit "
         f"{args.time_limit:g}`: random problems with 2–6 bases made periodic (running cost, "
-        f"no u_max, period in [{BOUNDS[0]:g}, {BOUNDS[1]:g}] s).",
+        f"no u_max, period in [{BOUNDS[0]:g}, {BOUNDS[1]:g}] s), at commit {commit}; "
+        f"a solve under a limit L promises to end within 1.1 L + 5 s.",
         "",
         "| seed | n | answer | T (s) | ρ | ρ parked | s |",
         "|---:|---:|---|---:|---:|---:|---:|",
@@ -107,16 +133,19 @@ def main() -> None:
         def f(x, spec):
             return "" if x is None else format(x, spec)
 
+        period = None if r["kind"].startswith("parking") else r.get("period")  # no lap
         lines.append(
-            f"| {r['seed']} | {r['n']} | {r['kind']} | {f(r.get('period'), '.4g')} | "
+            f"| {r['seed']} | {r['n']} | {r['kind']} | {f(period, '.4g')} | "
             f"{f(r.get('rho'), '.8g')} | {f(r.get('parked_rho'), '.8g')} | {r['seconds']:.0f} |"
         )
     verified = sum(r["kind"].startswith("PMP-verified") for r in rows)
     answered = sum(r["kind"] not in ("nothing",) and not r["kind"].startswith("error")
                    for r in rows)  # fmt: skip
     over = sum(not r.get("within_limit", True) for r in rows)
+    longest = max((r["seconds"] for r in rows), default=0.0)
     lines += ["", f"{answered} of {len(rows)} return a loop or parking; {verified} PMP-verified; "
-              f"{over} over the time limit."]  # fmt: skip
+              f"{over} past the time limit's promise (the longest {longest:.1f} s against a "
+              f"limit of {args.time_limit:g} s)."]  # fmt: skip
     (HERE / "PERIODIC_RANDOM.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines[-1:]))
 
