@@ -134,11 +134,20 @@ def regret(cases=("paper-a", "paper-b", "grid-2x2"), durations=(300.0, 600.0, 18
         J_true = evaluate(truth, path_from_samples(best.t, best.p, best.u)).cost
         for duration in durations:
             rd = lawnmower_readings(truth, duration, seed=7)
-            fit = fit_model(truth, rd, start=wrong_start(truth))
+            fit = fit_model(truth, rd, start=wrong_start(truth), starts=3, seed=1)
+            if not fit.success:  # fieldwatch fit writes nothing then: there is no plan
+                rows.append({
+                    "scenario": name, "seconds_of_readings": duration, "readings": len(rd),
+                    "fit_status": fit.status, "fit_message": fit.message[:400],
+                    "estimates": fit.estimates, "J_plan_on_true": J_true,
+                })  # fmt: skip
+                print(json.dumps(rows[-1]), flush=True)
+                continue
             planned = truth.replace(A=fit.problem.A, Q=fit.problem.Q, R=fit.problem.R)
             from dataclasses import replace
 
-            plan = solve_scenario(replace(sc, problem=planned), method="gradient")
+            plan = solve_scenario(replace(sc, problem=planned), method="gradient",
+                                  time_limit=300)  # fmt: skip
             J = evaluate(truth, path_from_samples(plan.t, plan.p, plan.u)).cost
             rows.append({
                 "scenario": name,

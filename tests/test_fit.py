@@ -299,6 +299,30 @@ def test_identifiability_names_what_the_data_cannot_tell_apart():
     assert fit.stderr["R"] < 0.1  # what is identified stays pinned down
 
 
+def test_a_field_that_forgets_itself_between_readings_is_not_identifiable():
+    """The white-noise limit: a rate of 1000 /s against readings 0.1 s apart (correlation
+    e^-100 between two readings) leaves only Q/(2|A|) determined; the fit, wherever its
+    optimiser stops along that ridge, is not reported converged, and says why. (benchmarks/
+    fit.py --regret had met it on 1,800 s of paper-a's lawnmower readings: a "converged"
+    A = -2e8, Q = 1.2e9.)"""
+    pr = small_problem(1, tf=100.0).replace(p0=[8.0, 10.0], A=-1000.0, Q=3000.0)
+    rd = readings_of(pr, None, seed=5)
+    why = lk._white_noise(pr, rd)
+    assert "forgets itself between readings" in why and "1e+03 /s" in why
+    assert "0.1 s apart" in why and "Q/(2|A|)" in why
+    fit = lk.fit_model(pr, rd, a="scalar", q="scalar")  # here its Hessian is not definite
+    assert not fit.success and fit.status in ("not identifiable", "not a maximum"), fit.status
+    assert -fit.estimates["A"] * 0.1 > lk.WHITE_NOISE_DECORRELATION
+
+
+def test_a_slow_field_is_not_taken_for_white_noise(data2):
+    """The check leaves an ordinary fit alone (rates of order 1 /s at 10 Hz)."""
+    pr, rd = data2
+    fit = lk.fit_model(pr, rd)
+    assert fit.success and fit.status == "converged"
+    assert lk._white_noise(fit.problem, rd) is None
+
+
 def test_held_out_prediction_and_the_comparison(data2):
     """compare_structures: the held-out log-likelihood is log L(all) - log L(first 80 %) at
     the fit to the first 80 % (the NumPy filter), and the ranks order BIC and it."""

@@ -782,7 +782,8 @@ class FitResult:
         The optimiser converged, the Hessian is negative definite there and the
         Newton decrement is below :data:`NEWTON_TOL`.
     status : str
-        ``"converged"``, ``"not converged"`` or ``"not a maximum"``.
+        ``"converged"``, ``"not converged"``, ``"not a maximum"`` or ``"not identifiable"``
+        (the white-noise limit: :data:`WHITE_NOISE_DECORRELATION`).
     message : str
         What happened and, on failure, what to try.
     identifiability : list of str
@@ -879,6 +880,34 @@ def _split(readings: Readings, holdout: float) -> int:
             "readings", f"are too few to hold out {holdout:.0%} of them: {t.size} readings"
         )
     return k
+
+
+#: a fitted field whose fastest rate times the typical gap between readings exceeds this
+#: forgets itself between two readings (correlation below e^-20 ≈ 2e-9): the readings then
+#: fix only its variance Q/(2|A|), not A and Q apart, and the fit is not reported converged
+WHITE_NOISE_DECORRELATION = 20.0
+
+
+def _white_noise(fitted: Problem, readings: Readings) -> str | None:
+    """Why ``fitted`` is the white-noise limit of the model (``None`` if it is not): a rate of
+    ``A`` so fast that the field decorrelates between readings, where only ``Q/(2|A|)`` is
+    determined (the likelihood is flat along ``log|A| + log Q``, and the optimiser runs
+    along it towards ``A → −∞``)."""
+    t = np.unique(np.asarray(readings.t, dtype=float))
+    if t.size < 2:
+        return None
+    gap = float(np.median(np.diff(t)))
+    rates = -np.linalg.eigvals(np.atleast_2d(np.asarray(fitted.A, dtype=float))).real
+    fastest = float(np.max(rates))
+    if not fastest * gap > WHITE_NOISE_DECORRELATION:
+        return None
+    return (
+        f"the fit ran to a field that forgets itself between readings: A's fastest rate "
+        f"{fastest:.3g} /s against readings {gap:.3g} s apart (correlation e^-{fastest * gap:.3g})"
+        f"; there the readings fix only the field's variance Q/(2|A|), not A and Q apart. Take "
+        f"more readings near the bases, a longer survey, or a simpler structure (--a scalar, "
+        f"--q scalar)"
+    )
 
 
 def _check_count(N: int, k: int) -> None:
@@ -1106,6 +1135,10 @@ def fit_model(
             f"after {best['iterations']} L-BFGS-B iterations ({best['message']}) and {newton} "
             "Newton steps; try another start or more readings"
         )
+    fitted = lik.problem_at(theta)
+    white = _white_noise(fitted, readings)
+    if success and white is not None:
+        success, status, message = False, "not identifiable", white
     nat = lik.natural(theta)
     J = lik.natural_jacobian(theta)
     names = par.names()
@@ -1128,7 +1161,6 @@ def fit_model(
             lo, hi = nat[i] - Z95 * se_nat[i], nat[i] + Z95 * se_nat[i]
         ci[name] = (float(lo), float(hi))
     inn = lik.innovations(theta)
-    fitted = lik.problem_at(theta)
     if sigma0 == "posterior":
         Sigma_next = inn["P"]
     else:
