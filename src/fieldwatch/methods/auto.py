@@ -13,7 +13,8 @@
    (:mod:`fieldwatch.methods.turnpike`): the problem on a horizon k laps shorter
    (the gradient method from the loop, then multiple shooting of (16)), the laps
    inserted back, and one shooting Newton over the whole horizon: a PMP-verified
-   answer whose work grows linearly with the horizon (paper-c: 18 s, 0.42 GB). Where
+   answer whose work grows linearly with the horizon (paper-c: 36 s on a busy 2-core
+   machine at commit a07e235). Where
    that fails, the loop flown from p0 becomes one more start of stage 1, whose
    descent finds the two legs;
 1. :func:`~fieldwatch.methods.gradient.solve_gradient`: L-BFGS on the
