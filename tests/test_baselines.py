@@ -269,6 +269,9 @@ def test_compare_records_failing_solvers_as_rows(monkeypatch, capsys):
         (["compare", "paper-a", "--methods", "stay", "stay"], "stay named more than once"),
         (["compare", "no-such-scenario"], "no built-in scenario or file"),
         (["compare", "paper-a", "--methods", "stay", "--plot", "/no/such/dir/x.png"], "--plot"),
+        # issue 30: Matplotlib's refusal of .txt had come after the work, as a traceback
+        (["compare", "paper-a", "--methods", "stay", "--plot", "c.txt"],
+         "--plot 'c.txt': the picture's name must end in one of"),
     ],
 )
 def test_compare_bad_input_exits_2(capsys, argv, match):

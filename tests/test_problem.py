@@ -225,3 +225,29 @@ def test_converters():
         as_array([np.array([True, False])], "p")
     np.testing.assert_array_equal(as_vector((1, 2), 2, "v"), [1.0, 2.0])
     np.testing.assert_array_equal(as_matrix(2, 3, "S"), 2 * np.eye(3))
+
+
+def test_a_basis_too_large_to_hold_is_refused_before_allocating(monkeypatch):
+    """Issue 30: 10⁵ centres in `fieldwatch show` had been a 74.5 GiB np.eye and a traceback.
+    The n x n matrices are counted against the memory allowed first (here made small)."""
+    monkeypatch.setattr("fieldwatch.budget.memory_limit", lambda: 4 * 8.0 * 50 * 50 - 1)
+    xs = np.linspace(1.0, 9.0, 50)
+    with pytest.raises(InputError, match=r"basis.centres are too many: n = 50 basis functions "
+                       r"need 4 n x n matrices") as info:
+        Problem(**_kwargs(basis=RBFBasis(centres=np.column_stack([xs, xs]), sigma=1.0)))
+    assert info.value.param == "basis.centres"
+    monkeypatch.setattr("fieldwatch.budget.memory_limit", lambda: 4 * 8.0 * 50 * 50)
+    assert Problem(**_kwargs(basis=RBFBasis(centres=np.column_stack([xs, xs]), sigma=1.0))).n == 50
+
+
+def test_a_long_array_in_a_message_is_shown_short():
+    """Issue 30: a 2,001-sample path with a NaN was printed whole (tens of kilobytes on one
+    progress line); the message names the first bad entry and shows the array's ends."""
+    p = np.zeros((2001, 2))
+    p[1500, 0] = np.nan
+    with pytest.raises(InputError, match=r"^p must be finite; entry \[1500, 0\] is nan "
+                       r"\(an array of shape \(2001, 2\): \[\[0., 0.\], .*\.\.\.") as info:
+        as_array(p, "p")
+    assert len(str(info.value)) < 200
+    with pytest.raises(InputError, match=r"got \[\[1.0, 2.0\], \[3.0, inf\]\]"):
+        as_array([[1, 2], [3, float("inf")]], "p")  # a small one in full, as before

@@ -37,6 +37,27 @@ def as_float(value: Any, param: str, *, positive: bool = False, nonneg: bool = F
     return v
 
 
+#: a message shows a value in full up to this many numbers, else its shape and its ends
+SHOWN_NUMBERS = 12
+
+
+def brief(value: Any) -> str:
+    """``value`` as an error message shows it: in full when small, else its shape and its
+    first and last entries (a 2,001-sample path is not printed whole)."""
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError, OverflowError):
+        a = None
+    if a is None or a.dtype.kind not in "iuf":  # not numbers: as Python shows it, cut short
+        text = repr(value)
+        return text if len(text) <= 200 else text[:200] + " ..."
+    a = a.astype(float)
+    if a.size <= SHOWN_NUMBERS:
+        return str(a.tolist())
+    body = np.array2string(a, threshold=SHOWN_NUMBERS, edgeitems=2, separator=", ")
+    return f"an array of shape {a.shape}: " + " ".join(body.split())
+
+
 def as_array(value: Any, param: str) -> np.ndarray:
     """A finite float array from nested lists or an ndarray of numbers."""
     if isinstance(value, np.ndarray):
@@ -48,11 +69,16 @@ def as_array(value: Any, param: str) -> np.ndarray:
         try:
             a = np.array(value, dtype=float)
         except OverflowError:  # an int beyond float range
-            raise invalid(param, f"must be finite; got {value!r}") from None
+            raise invalid(param, f"must be finite; got {brief(value)}") from None
         except (TypeError, ValueError):
-            raise invalid(param, f"must be a rectangular array of numbers; got {value!r}") from None
+            raise invalid(
+                param, f"must be a rectangular array of numbers; got {brief(value)}"
+            ) from None
     if not np.all(np.isfinite(a)):
-        raise invalid(param, f"must be finite; got {a.tolist()}")
+        if a.size <= SHOWN_NUMBERS:
+            raise invalid(param, f"must be finite; got {a.tolist()}")
+        where = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+        raise invalid(param, f"must be finite; entry {list(where)} is {a[where]} ({brief(a)})")
     return a
 
 
@@ -62,7 +88,7 @@ def _check_nested_numbers(value: Any, param: str) -> None:
             _check_nested_numbers(v, param)
     elif isinstance(value, np.ndarray):  # e.g. a list of position arrays
         if value.dtype.kind not in "iuf":
-            raise invalid(param, f"must hold only numbers; got {value!r}")
+            raise invalid(param, f"must hold only numbers; got {brief(value)}")
     elif not is_number(value):
         raise invalid(param, f"must hold only numbers; got {value!r}")
 
@@ -71,7 +97,7 @@ def as_vector(value: Any, size: int, param: str) -> np.ndarray:
     """A finite vector of the given size."""
     a = as_array(value, param)
     if a.shape != (size,):
-        raise invalid(param, f"must have shape ({size},); got shape {a.shape} ({a.tolist()})")
+        raise invalid(param, f"must have shape ({size},); got shape {a.shape} ({brief(a)})")
     return a
 
 
@@ -93,7 +119,7 @@ def as_matrix(value: Any, n: int, param: str, *, spd: bool = False) -> np.ndarra
             raise invalid(
                 param,
                 f"must be symmetric positive definite; it is not symmetric "
-                f"(max |{param} - {param}ᵀ| = {asym:.3g}): {a.tolist()}",
+                f"(max |{param} - {param}ᵀ| = {asym:.3g}): {brief(a)}",
             )
         a = 0.5 * a + 0.5 * a.T  # not 0.5 (a + aᵀ), which overflows near the float limit
         eigmin = float(np.linalg.eigvalsh(a)[0])
@@ -101,6 +127,6 @@ def as_matrix(value: Any, n: int, param: str, *, spd: bool = False) -> np.ndarra
             raise invalid(
                 param,
                 f"must be symmetric positive definite; its smallest eigenvalue is "
-                f"{eigmin:.6g}: {a.tolist()}",
+                f"{eigmin:.6g}: {brief(a)}",
             )
     return a

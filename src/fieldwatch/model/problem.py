@@ -66,6 +66,26 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+#: the n × n matrices a problem holds (A, Q, Σ0, the Gram matrix M)
+HELD_MATRICES = 4
+
+
+def _check_size(n: int) -> None:
+    """Refuse, before allocating, a basis whose n × n matrices would not fit in memory (a
+    scalar A, Q or Σ0 is expanded to one; 10⁵ centres need 4 × 74.5 GiB)."""
+    from ..budget import gib, memory_limit
+
+    needed = HELD_MATRICES * 8.0 * n * n
+    allowed = memory_limit()
+    if needed > allowed:
+        raise invalid(
+            "basis.centres",
+            f"are too many: n = {n:,} basis functions need {HELD_MATRICES} n x n matrices "
+            f"(A, Q, Sigma0, M) of {gib(8.0 * n * n)} each, {gib(needed)} in all, more than "
+            f"the {gib(allowed)} of memory allowed",
+        )
+
+
 @dataclass(frozen=True, eq=False, kw_only=True)
 class Problem:
     """A persistent-monitoring problem (Section II of the paper).
@@ -161,6 +181,7 @@ class Problem:
                 "basis", f"must be a fieldwatch.RBFBasis; got {type(self.basis).__name__}"
             )
         n = self.basis.n
+        _check_size(n)
         p0 = _starts(self.p0)
         m = 1 if p0.ndim == 1 else p0.shape[0]
         fields: dict[str, Any] = {

@@ -192,6 +192,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
     methods = args.methods if scenario.periodic is not None else check_methods(args.methods)
     if args.plot is not None and not FilePath(args.plot).resolve().parent.is_dir():
         raise InputError(f"--plot {args.plot!r}: no such directory", param="plot")
+    if args.plot is not None:  # before the work: Matplotlib would refuse it only at the end
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        kinds = FigureCanvasAgg(Figure()).get_supported_filetypes()
+        suffix = FilePath(args.plot).suffix.lower().lstrip(".")
+        if suffix not in kinds:
+            raise InputError(
+                f"--plot {args.plot!r}: the picture's name must end in one of "
+                f"{', '.join('.' + k for k in sorted(kinds))}",
+                param="plot",
+            )
     progress = ProgressPrinter(args.quiet)
     try:
         rows = compare(scenario, methods, time_limit=args.time_limit, progress=progress)
