@@ -372,3 +372,29 @@ def test_global_search_without_axes_counts_the_optima(client, tmp_path):
     J = sorted(r["J"] for r in result.rows)
     assert len(optima) == (1 if J[1] - J[0] <= 1e-5 * J[0] else 2)
     assert (out / "summary.png").stat().st_size > 5_000
+
+
+def test_a_big_sweep_says_it_is_checking_its_points(tmp_path, monkeypatch):
+    """Issue 30: a 100,000-value axis printed nothing for over a minute while every point's
+    scenario was built and checked. Above PROGRESS_POINTS points the check says so first and
+    then how far it has got (every PROGRESS_SECONDS; here every point, and three points are
+    'big'), and without ``progress`` it says nothing."""
+    import fieldwatch.app.sweep_spec as spec
+
+    monkeypatch.setattr(spec, "PROGRESS_POINTS", 2)
+    monkeypatch.setattr(spec, "PROGRESS_SECONDS", -1.0)
+    lines = []
+    path = _write(tmp_path, """
+        name = "three"
+        scenario = "paper-b"
+        [method]
+        name = "stay"
+        [axes]
+        sensor.R = [1.0, 10.0, 100.0]
+        """)
+    sweep = load_sweep(path, progress=lines.append)
+    assert len(sweep.runs) == 3
+    assert lines == ["sweep three: checking the scenarios of its 3 points",
+                     "sweep three: 0 of 3 points checked", "sweep three: 1 of 3 points checked",
+                     "sweep three: 2 of 3 points checked"]
+    assert len(load_sweep(path).runs) == 3  # no progress given: silent

@@ -623,7 +623,10 @@ def sweep_command(
     RuntimeError
         The scheduler at ``scheduler`` cannot be reached.
     """
-    sweep = load_sweep(file)
+    def say(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    sweep = load_sweep(file, progress=None if quiet else say)
     default = out is None
     out = out if out is not None else os.path.join("sweeps", sweep.name)
     capped = check_workers(workers, scheduler)

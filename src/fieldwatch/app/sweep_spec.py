@@ -35,8 +35,9 @@ import itertools
 import json
 import math
 import os
+import time
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 from typing import Any
@@ -111,9 +112,15 @@ class Sweep:
 
 # --------------------------------------------------------------------------- reading
 
+#: a sweep of more than this many points says that it is checking them ...
+PROGRESS_POINTS = 1000
+#: ... and how far it has got, this often (s)
+PROGRESS_SECONDS = 5.0
 
-def load_sweep(path: str | os.PathLike) -> Sweep:
-    """A sweep file by path (a relative ``scenario`` path is read beside it).
+
+def load_sweep(path: str | os.PathLike, progress: Callable[[str], None] | None = None) -> Sweep:
+    """A sweep file by path (a relative ``scenario`` path is read beside it); ``progress`` as
+    :func:`parse_sweep`'s.
 
     Raises
     ------
@@ -125,7 +132,8 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
         text = p.read_text("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"sweep file {str(p)!r}: cannot read it: {exc}", param="sweep") from None
-    return parse_sweep(text, source=str(p), default_name=p.stem, base_dir=p.parent)
+    return parse_sweep(text, source=str(p), default_name=p.stem, base_dir=p.parent,
+                       progress=progress)  # fmt: skip
 
 
 def parse_sweep(
@@ -133,8 +141,13 @@ def parse_sweep(
     source: str = "<sweep>",
     default_name: str = "sweep",
     base_dir: str | os.PathLike | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> Sweep:
     """A sweep from TOML text; every run's scenario is built and checked here.
+
+    ``progress`` is told, for a sweep of more than :data:`PROGRESS_POINTS` points, that the
+    points' scenarios are being checked, and how far it has got every
+    :data:`PROGRESS_SECONDS` (100,000 points take minutes).
 
     Raises
     ------
@@ -193,7 +206,15 @@ def parse_sweep(
     runs: list[SweepRun] = []
     keys = list(axes)
     seen: dict[str, dict[str, Any]] = {}  # a point's scenario, as read -> its axis values
+    points = math.prod(len(v) for v in axes.values())
+    say = progress if progress is not None and points > PROGRESS_POINTS else None
+    if say is not None:
+        say(f"sweep {name}: checking the scenarios of its {points:,} points")
+    last = time.perf_counter()
     for point, combo in enumerate(itertools.product(*axes.values())):
+        if say is not None and time.perf_counter() - last > PROGRESS_SECONDS:
+            say(f"sweep {name}: {point:,} of {points:,} points checked")
+            last = time.perf_counter()
         values = dict(zip(keys, combo, strict=True))
         scenario = _point_scenario(base_doc, values, bad, source)
         scenario_toml = _scenario_toml(scenario)
