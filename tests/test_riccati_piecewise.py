@@ -325,3 +325,23 @@ def test_an_unstable_field_is_a_runtime_error_not_a_crash(paper_b):
     path = path_from_samples([pr.t0, pr.tf], [pr.p0, pr.p0])
     with pytest.raises(RuntimeError, match="Riccati integration"):
         evaluate(pr, path, integrator="piecewise")
+
+
+def test_a_sensor_too_strong_for_any_panel_count_is_named_not_called_too_large():
+    """Issue 30: K = 1e20 ended 'ran out of memory ...; try a smaller problem' on a problem
+    of one basis; the panels are counted before allocating, and the message names K and R."""
+    from fieldwatch.app.scenario import load_scenario
+    from fieldwatch.budget import TooLargeError
+    from fieldwatch.model.field import RBFBasis
+    from fieldwatch.model.judge import evaluate
+
+    pr = load_scenario("paper-a").problem
+    b = pr.basis
+    strong = pr.replace(basis=RBFBasis(b.centres, sigma=b.sigma, K=1e20))
+    t = np.linspace(pr.t0, pr.tf, 11)
+    p = np.tile(pr.p0, (t.size, 1))
+    with pytest.raises(TooLargeError, match=r"too stiff for the piecewise integrator: the "
+                       r"sensor's C\(p\)ᵀ R⁻¹ C\(p\) \(K = 1e\+20, R = 10\)") as info:
+        evaluate(pr.replace(basis=strong.basis), t, p, integrator="piecewise")
+    assert "smaller problem" not in str(info.value)
+    assert evaluate(pr, t, p, integrator="piecewise").cost > 0  # K = 1 as before

@@ -78,7 +78,7 @@ from typing import Any
 
 import numpy as np
 
-from ..budget import OutOfTimeError, check_memory, one_line_out_of_memory
+from ..budget import OutOfTimeError, TooLargeError, check_memory, one_line_out_of_memory
 from ..errors import NonFiniteError
 from .problem import Problem
 from .riccati import Evaluation, cost_parts, prepare
@@ -110,6 +110,8 @@ _HERMITE_W, _HERMITE_V = _hermite_weights()
 
 #: starting panels: at most this ``‖H‖·h`` per panel (∞-norm of the scaled Hamiltonian)
 START_THETA = 0.5
+#: at most this many starting panels over the horizon (their times alone take 8 bytes each)
+MAX_PANELS = 1e8
 #: a block of panels restarts the Möbius map before its transition matrix grows past this
 BLOCK_GROWTH = 20.0
 #: the Σ defect of a panel may be this fraction of ``rtol·‖Σ‖`` (defects add up over the
@@ -540,6 +542,17 @@ def integrate(
     system.evals += bp.size
     rate = system.norm_bound(scale * S_bp)
     counts = np.ceil(np.diff(bp) * np.maximum(rate[:-1], rate[1:]) / START_THETA)
+    needed = float(np.sum(counts))
+    if not needed <= MAX_PANELS:  # before allocating: the panels' times alone would not fit
+        raise TooLargeError(
+            f"the Riccati equation (6) is too stiff for the piecewise integrator: the "
+            f"sensor's C(p)ᵀ R⁻¹ C(p) (K = {problem.basis.K:.6g}, R = "
+            f"{float(np.min(np.diag(np.atleast_2d(problem.R_matrix)))):.6g}) makes it need "
+            f"{needed:.3g} panels over the horizon, more than {MAX_PANELS:.0e}; is K or R "
+            f"in the units intended?",
+            needed=8.0 * needed,
+            allowed=8.0 * MAX_PANELS,
+        )
     counts = np.maximum(1, counts).astype(int)
     per_chunk = chunk_panels(n)
     bp_given, bp, counts, given = bp, *_split_long(bp, counts, per_chunk)
