@@ -335,10 +335,35 @@ def test_interrupting_a_real_solve(tmp_path, paper_a, sig, method, moment, delay
     assert took < 10, took  # promptly (on a loaded 2-core machine)
 
 
+def _wait_for_handlers(pid: int, timeout: float = 60.0) -> None:
+    """Until process ``pid`` catches SIGINT and SIGTERM (Linux: ``SigCgt`` in
+    ``/proc/PID/status``); elsewhere a fixed half second. Before that no program can answer
+    a signal itself: the interpreter is still starting, however fast the machine."""
+    status = Path(f"/proc/{pid}/status")
+    if not status.exists():
+        time.sleep(0.5)
+        return
+    wanted = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            caught = next(line for line in status.read_text().splitlines()
+                          if line.startswith("SigCgt:"))  # fmt: skip
+        except (OSError, StopIteration):
+            return  # the process has ended
+        if int(caught.split()[1], 16) & wanted == wanted:
+            return
+        time.sleep(0.002)
+    raise AssertionError(f"process {pid} did not install its signal handlers in {timeout} s")
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-@pytest.mark.parametrize("delay", [0.1, 0.3])
+@pytest.mark.parametrize("delay", [0.0, 0.2])
 def test_a_signal_while_the_command_line_is_imported_gives_one_line(tmp_path, sig, delay):
-    """The console script handles signals before NumPy, SciPy and the methods are imported."""
+    """The console script handles signals before NumPy, SciPy and the methods are imported:
+    a signal as soon as its handlers are in place (then during those imports), or a little
+    later, ends it with one line. (A fixed delay from the process's start had failed on a
+    loaded machine: at 0.1 s the interpreter had not reached fieldwatch yet.)"""
     script = Path(sys.executable).with_name("fieldwatch")
     proc = subprocess.Popen(
         [str(script), "solve", "paper-a", "--quiet", "--out", str(tmp_path / "run")],
@@ -346,6 +371,7 @@ def test_a_signal_while_the_command_line_is_imported_gives_one_line(tmp_path, si
         stderr=subprocess.PIPE,
         text=True,
     )
+    _wait_for_handlers(proc.pid)
     time.sleep(delay)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
