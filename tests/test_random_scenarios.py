@@ -106,13 +106,14 @@ def test_a_time_limit_that_cuts_the_default_solve_writes_a_trajectory_at_the_bas
     """A real cut, no fakes: random-10 (seven bases, a robot reaching 98 units/s) takes the
     default method about 60 s to its first-order answer on two cores (15 s now ends at
     another, costlier, first-order stationary point); 9 s stops it. The trajectory
-    is still written, with the evaluator's J, at or below every baseline patrol's J (each
-    run here as `fieldwatch compare` runs it), and the status says it is not verified."""
+    is still written, with the evaluator's J, at or below the J of every baseline patrol
+    auto had time for (none starts after a quarter of the limit and a running one stops at
+    half, so which ran depends on the machine's speed: the ones that ran are in the
+    diagnostics, each re-costed here), and the status says it is not verified."""
     import json
 
     from fieldwatch.app.cli import main
     from fieldwatch.app.scenario import load_scenario
-    from fieldwatch.methods.baselines import BASELINES
     from fieldwatch.methods.patrols import run_baseline
     from fieldwatch.methods.result import load_solution
     from fieldwatch.methods.verify import VERIFY_RTOL
@@ -131,5 +132,7 @@ def test_a_time_limit_that_cuts_the_default_solve_writes_a_trajectory_at_the_bas
     sol = load_solution(out)
     J = evaluate(problem, sol.t, sol.p, sol.u, rtol=VERIFY_RTOL).cost
     assert J == pytest.approx(summary["cost"], rel=1e-7)
-    best = min(run_baseline(problem, name, rtol=VERIFY_RTOL).cost for name in BASELINES)
-    assert J <= best * (1 + 1e-9)
+    ran = summary["diagnostics"]["baselines"]  # {name: J} of the patrols auto ran
+    for name, cost in ran.items():
+        assert J <= cost * (1 + 1e-9), (name, cost, J)
+        assert run_baseline(problem, name, rtol=VERIFY_RTOL).cost == pytest.approx(cost, rel=1e-6)
