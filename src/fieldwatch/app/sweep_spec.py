@@ -198,7 +198,8 @@ def parse_sweep(
     if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not 0 < rtol < 1:
         raise bad("optima_rtol", f"must be a number in (0, 1); got {rtol!r}")
     axes = _axes(doc.get("axes", {}), bad)
-    count = math.prod(len(v) for v in axes.values()) * len(seeds or (None,))
+    points = math.prod(len(v) for v in axes.values())
+    count = points * len(seeds or (None,))
     if count > MAX_RUNS:
         raise bad("axes", f"ask for {count} runs; at most {MAX_RUNS} in one sweep")
 
@@ -206,7 +207,6 @@ def parse_sweep(
     runs: list[SweepRun] = []
     keys = list(axes)
     seen: dict[str, dict[str, Any]] = {}  # a point's scenario, as read -> its axis values
-    points = math.prod(len(v) for v in axes.values())
     say = progress if progress is not None and points > PROGRESS_POINTS else None
     if say is not None:
         say(f"sweep {name}: checking the scenarios of its {points:,} points")
