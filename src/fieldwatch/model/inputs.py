@@ -76,7 +76,7 @@ def as_array(value: Any, param: str) -> np.ndarray:
             ) from None
     if not np.all(np.isfinite(a)):
         if a.size <= SHOWN_NUMBERS:
-            raise invalid(param, f"must be finite; got {a.tolist()}")
+            raise invalid(param, f"must be finite; got {brief(a)}")
         where = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
         raise invalid(param, f"must be finite; entry {list(where)} is {a[where]} ({brief(a)})")
     return a
