@@ -25,10 +25,10 @@ cannot afford it. Candidates are instead **screened** in batches by
 over equal steps, a Strang splitting of the Riccati equation (6) that is
 second order in the step and positive definite for any step (the prediction
 is the exact flow of ``Σ̇ = AΣ + ΣAᵀ + Q``, the update the exact flow of
-``Σ̇ = −ΣCᵀR⁻¹CΣ`` with ``C`` frozen). A first ranking of many candidates
-uses a coarse grid, the local refinement a fine one (:func:`screen_steps`;
-about 1e-5 relative on cases A and B, 1e-4–1e-3 on case C), and only the
-winner is **re-costed** by the evaluator: that is the reported cost. Every
+``Σ̇ = −ΣCᵀR⁻¹CΣ`` with ``C`` frozen; :class:`fieldwatch.model.discrete.Stepper`). A
+first ranking of many candidates uses a coarse grid, the local refinement a fine
+one (:func:`screen_steps`; about 1e-5 relative on cases A and B, 1e-4–1e-3 on
+case C), and only the winner is **re-costed** by the evaluator: that is the reported cost. Every
 search screens a fixed number of candidates on a grid of bounded size, so
 each baseline's run time is bounded.
 
@@ -58,8 +58,8 @@ import numpy as np
 
 from ..budget import OutOfTimeError
 from ..errors import InputError
+from ..model.discrete import Stepper
 from ..model.judge import evaluate
-from ..model.kalman import discretize
 from ..model.problem import Problem
 from ..model.riccati import Evaluation
 from ..model.team import least_separation
@@ -151,7 +151,7 @@ def screen_costs(
     energy = np.asarray(energy, dtype=float)
     energy = energy.reshape(-1, problem.m) if team else np.atleast_1d(energy)
     B, n, h = energy.shape[0], problem.n, problem.duration / N
-    step = _Stepper(problem, h)
+    step = Stepper(problem, h)
     tm = _midpoints(problem, N)
     Sigma = np.broadcast_to(problem.Sigma0, (B, n, n)).copy()
     traces = np.empty((B, N + 1))
@@ -189,54 +189,6 @@ def _total(problem: Problem, traces: np.ndarray, h: float, energy: np.ndarray) -
     if problem.m > 1:
         return np.asarray(energy, dtype=float).reshape(-1, problem.m) @ problem.weights + est
     return problem.control_weight * np.asarray(energy, dtype=float) + est
-
-
-class _Stepper:
-    """Exact predictions over ``h/2`` and ``h``, and the reading update, batched over paths."""
-
-    def __init__(self, problem: Problem, h: float):
-        if problem.m == 1:
-            self.r = problem.R / h  # variance of a reading averaged over h
-        else:  # a team's readings whitened: W (R/h) Wᵀ = I
-            self.W = np.linalg.inv(np.linalg.cholesky(problem.R_matrix / h))
-        self.F2, self.Q2 = discretize(problem.A, problem.Q, h / 2)
-        self.F1, self.Q1 = discretize(problem.A, problem.Q, h)
-        # tr(M (F Σ Fᵀ + Q)) = tr(FᵀMF Σ) + tr(MQ): the trace half a step ahead without Σ
-        self.MF = (self.F2.T @ problem.M @ self.F2).T.ravel()
-        self.MQ = float(np.sum(problem.M * self.Q2))
-        diag = np.allclose(self.F1, np.diag(np.diag(self.F1)), rtol=0, atol=0)
-        self.f2 = np.outer(np.diag(self.F2), np.diag(self.F2)) if diag else None
-        self.f1 = np.outer(np.diag(self.F1), np.diag(self.F1)) if diag else None
-
-    def half(self, Sigma: np.ndarray) -> np.ndarray:
-        if self.f2 is not None:  # F diagonal: F Σ Fᵀ elementwise
-            return Sigma * self.f2 + self.Q2
-        return self.F2 @ Sigma @ self.F2.T + self.Q2
-
-    def full(self, Sigma: np.ndarray) -> np.ndarray:
-        if self.f1 is not None:
-            return Sigma * self.f1 + self.Q1
-        return self.F1 @ Sigma @ self.F1.T + self.Q1
-
-    def update(self, Sigma: np.ndarray, c: np.ndarray) -> np.ndarray:
-        Sc = np.einsum("bij,bj->bi", Sigma, c)  # Σ cᵀ
-        s = self.r + np.einsum("bi,bi->b", c, Sc)  # R/h + c Σ cᵀ
-        return Sigma - Sc[:, :, None] * Sc[:, None, :] / s[:, None, None]
-
-    def update_team(self, Sigma: np.ndarray, H: np.ndarray) -> np.ndarray:
-        """A team's m readings at once, ``H`` of shape (B, m, n): the rank-m update
-        ``Σ − ΣHᵀ(HΣHᵀ + R/h)⁻¹HΣ``, as m rank-one updates of the whitened rows ``W H``
-        (whose noises are independent, of unit variance)."""
-        Hw = np.einsum("ij,bjn->bin", self.W, H)
-        for i in range(Hw.shape[1]):
-            c = Hw[:, i]
-            Sc = np.einsum("bij,bj->bi", Sigma, c)
-            s = 1.0 + np.einsum("bi,bi->b", c, Sc)
-            Sigma = Sigma - Sc[:, :, None] * Sc[:, None, :] / s[:, None, None]
-        return Sigma
-
-    def trace_after_half(self, Sigma: np.ndarray) -> np.ndarray:
-        return Sigma.reshape(Sigma.shape[0], -1) @ self.MF + self.MQ
 
 
 def _midpoints(problem: Problem, N: int) -> np.ndarray:
@@ -822,7 +774,7 @@ def greedy_rollout(
     """
     tau = np.atleast_1d(np.asarray(tau, dtype=float))
     B, n, h = tau.size, problem.n, problem.duration / N
-    step = _Stepper(problem, h)
+    step = Stepper(problem, h)
     M, R, wu = problem.M, problem.R, problem.control_weight
     Sigma = np.broadcast_to(problem.Sigma0, (B, n, n)).copy()
     p = np.empty((B, N + 1, 2))
@@ -999,9 +951,9 @@ def random_loops(
 # k-means of the centres, assigned to the robots nearest them). A robot's choice (its spot,
 # its loop's direction, its speed) is searched with the others' held (one pass over the
 # robots, robot 1 first, each starting from rest at p0), every candidate screened with the
-# whole team's readings (:meth:`_Stepper.update_team`); the team's path is re-costed by the
-# evaluator as one robot's is. A baseline does not keep robots apart: where a team's
-# ``min_separation`` is broken it says so (status NOT_VERIFIED).
+# whole team's readings (:meth:`fieldwatch.model.discrete.Stepper.update_team`); the team's
+# path is re-costed by the evaluator as one robot's is. A baseline does not keep robots
+# apart: where a team's ``min_separation`` is broken it says so (status NOT_VERIFIED).
 
 
 @dataclass(frozen=True, eq=False)
@@ -1265,7 +1217,7 @@ def team_greedy_rollout(
     """
     tau = np.atleast_1d(np.asarray(tau, dtype=float))
     B, n, m, h = tau.size, problem.n, problem.m, problem.duration / N
-    step = _Stepper(problem, h)
+    step = Stepper(problem, h)
     M, Rinv, w = problem.M, problem.R_inv, problem.weights
     limits = problem.speed_limits
     Sigma = np.broadcast_to(problem.Sigma0, (B, n, n)).copy()

@@ -19,10 +19,10 @@ midpoint ``p_{k+½} = p(t_k + Δ/2)`` with noise ``R/Δ``, split symmetrically
     Σ ← F Σ F^T + Q_{Δ/2}\\quad (F = e^{AΔ/2}, \\text{Van Loan}),\\qquad
     Σ ← Σ − \\frac{Σ c^T c Σ}{c Σ c^T + R/Δ}\\quad (c = C(p_{k+½})),
 
-then the half prediction again. Each piece is the exact flow of part of the
-Riccati equation (6) (the update is the exact flow of ``Σ̇ = −ΣCᵀR⁻¹CΣ`` over
-Δ with C frozen), so Σ is symmetric positive definite by construction and
-second-order accurate in Δ. ``tr(MΣ)`` is integrated by the trapezoidal rule
+then the half prediction again (:func:`fieldwatch.model.discrete.step`). Each piece
+is the exact flow of part of the Riccati equation (6) (the update is the exact flow
+of ``Σ̇ = −ΣCᵀR⁻¹CΣ`` over Δ with C frozen), so Σ is symmetric positive definite by
+construction and second-order accurate in Δ. ``tr(MΣ)`` is integrated by the trapezoidal rule
 (cost (4)), or taken at tf (cost (5)).
 
 A team of m robots (``docs/model.md``, "A team of m robots"): ``u`` has shape
@@ -82,6 +82,7 @@ _compilation_cache()
 
 import jax.numpy as jnp  # noqa: E402
 
+from ..model import discrete  # noqa: E402
 from ..model.kalman import discretize  # noqa: E402
 from ..model.problem import Problem  # noqa: E402
 
@@ -168,7 +169,6 @@ class DiscreteCost:
         self.diagonal_A = bool(np.all(A == np.diag(np.diag(A))))
         self._data = {
             "F": jnp.asarray(F),
-            "f": jnp.asarray(np.diag(F).copy()),
             "Qh": jnp.asarray(Qh),
             "M": jnp.asarray(pr.M),
             "Sigma0": jnp.asarray(pr.Sigma0),
@@ -210,31 +210,12 @@ class DiscreteCost:
         d2 = jnp.sum((q[..., None, :] - self._data["centres"]) ** 2, axis=-1)
         return b.K * jnp.exp(-d2 / (2.0 * b.sigma**2))
 
-    def _predict(self, Sigma):
-        d = self._data
-        if self.diagonal_A:  # F Σ Fᵀ = Σ ∘ f fᵀ for a diagonal F
-            return Sigma * (d["f"][:, None] * d["f"][None, :]) + d["Qh"]
-        return d["F"] @ Sigma @ d["F"].T + d["Qh"]
-
-    def _team_step(self, Sigma, H):
-        """One Strang step of a team: the m readings at the midpoint (H: (m, n)) at once."""
-        Sigma = self._predict(Sigma)
-        V = Sigma @ H.T  # Σ Hᵀ, (n, m)
-        S = H @ V + self._data["r"]  # H Σ Hᵀ + R/Δ
-        Sigma = Sigma - V @ jnp.linalg.solve(S, V.T)  # Σ − ΣHᵀ (HΣHᵀ + R/Δ)⁻¹ HΣ
-        Sigma = self._predict(0.5 * (Sigma + Sigma.T))
-        return Sigma, jnp.sum(self._data["M"] * Sigma)
-
     def _step(self, Sigma, c):
-        """One Strang step: half prediction, the reading at the midpoint, half prediction."""
-        if self.team:
-            return self._team_step(Sigma, c)
-        r = self.problem.R / self.dt
-        Sigma = self._predict(Sigma)
-        v = Sigma @ c  # Σ cᵀ
-        Sigma = Sigma - jnp.outer(v, v) / (c @ v + r)  # Σ − ΣcᵀcΣ / (cΣcᵀ + R/Δ)
-        Sigma = self._predict(0.5 * (Sigma + Sigma.T))
-        return Sigma, jnp.sum(self._data["M"] * Sigma)  # tr(MΣ) for symmetric M
+        """One Strang step (:func:`fieldwatch.model.discrete.step`): half prediction, the
+        reading at the midpoint (a team's m readings at once, H: (m, n)), half prediction."""
+        d = self._data
+        r = d["r"] if self.team else self.problem.R / self.dt  # R/Δ
+        return discrete.step(Sigma, c, d["F"], d["Qh"], r, d["M"], self.diagonal_A)
 
     def _traces(self, c):
         """``tr(MΣ_k)`` at the nodes ``k = 1 … N`` and ``Σ_N``, checkpointed by blocks."""

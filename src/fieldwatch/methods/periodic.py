@@ -599,6 +599,7 @@ def lap_contraction(
         ``laps`` (integrated),
         and ``last``: {name: Σ after the last lap}.
     """
+    from ..model.discrete import step_batched
     from ..model.kalman import discretize
 
     T = orbit.period
@@ -613,10 +614,7 @@ def lap_contraction(
     history = [S.copy()]
     for _ in range(max_laps):
         for k in range(N):
-            S = F @ S @ F.T + Qh  # Σ ← FΣFᵀ + Q_{Δ/2}
-            v = S @ C[k]  # Σcᵀ, (k, n)
-            S = S - v[:, :, None] * v[:, None, :] / (v @ C[k] + r)[:, None, None]
-            S = F @ (0.5 * (S + np.swapaxes(S, 1, 2))) @ F.T + Qh
+            S = step_batched(S, np.broadcast_to(C[k], S.shape[:2]), F, Qh, r)
         history.append(S.copy())
         step = np.abs(history[-1] - history[-2]).reshape(len(names), -1).max(axis=1)
         if np.all(step <= 1e-13 * np.abs(S).reshape(len(names), -1).max(axis=1)):

@@ -12,7 +12,7 @@ variables; the loop's centroid ``c`` is a free variable too:
     p_{k+1} = p_k + Δs\\,(w_k + w_{k+1})/2,\\qquad
     \\frac{1}{N}\\sum_k p_k = c.
 
-Σ follows the Strang-split discrete Kalman filter of :mod:`.gradient_cost`
+Σ follows the Strang-split discrete Kalman filter of :mod:`fieldwatch.model.discrete`
 with the step ``Δ = T/N`` (half-step predictions ``F = e^{AΔ/2}``,
 ``Q_{Δ/2}`` by Van Loan, differentiable in T; the reading at the step's
 midpoint with noise ``R/Δ``). One lap of it is the map ``Σ ↦ Φ(Σ)``; the
@@ -55,6 +55,7 @@ from threadpoolctl import threadpool_limits
 
 from ..budget import Budget
 from ..errors import InputError
+from ..model import discrete
 from ..model.judge import evaluate
 from ..model.kalman import discretize_jax
 from ..model.problem import Problem
@@ -216,23 +217,13 @@ class PeriodicCost:
         F, Qh = discretize_jax(self._data["A"], self._data["Q"], 0.5 * dt)
         return {"c": self._basis(mid), "F": F, "Qh": Qh, "r": self.problem.R / dt}
 
-    def _predict(self, Sigma, k):
-        if self.diagonal_A:  # F Σ Fᵀ = Σ ∘ f fᵀ for a diagonal F
-            f = jnp.diag(k["F"])
-            return Sigma * (f[:, None] * f[None, :]) + k["Qh"]
-        return k["F"] @ Sigma @ k["F"].T + k["Qh"]
-
     def _lap(self, Sigma, k):
         """One lap of the Strang-split filter from Σ; Σ at the nodes' ``tr(MΣ)`` and Σ_N."""
         g = self.grid
         n = self.problem.n
 
         def step(S, c):
-            S = self._predict(S, k)
-            v = S @ c  # Σ cᵀ
-            S = S - jnp.outer(v, v) / (c @ v + k["r"])  # Σ − ΣcᵀcΣ / (cΣcᵀ + R/Δ)
-            S = self._predict(0.5 * (S + S.T), k)
-            return S, jnp.sum(self._data["M"] * S)  # tr(MΣ) for symmetric M
+            return discrete.step(S, c, k["F"], k["Qh"], k["r"], self._data["M"], self.diagonal_A)
 
         @jax.checkpoint
         def block(S, cb):

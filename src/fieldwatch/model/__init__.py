@@ -17,6 +17,7 @@ file formats, no command-line words, no plotting. Nothing here imports
 - :mod:`.judge`: the one place the evaluator's integrator is chosen, ``evaluate``
 - :mod:`.pmp`: the necessary conditions (16) and their Jacobians
 - :mod:`.kalman`: discretisation (Van Loan), the Kalman–Bucy filter on readings
+- :mod:`.discrete`: the Strang-split discrete filter, one step of (6) (NumPy batched, JAX)
 - :mod:`.likelihood`: the readings' exact log-likelihood under (A, Q, R), and its fit
 - :mod:`.simulation`: Monte Carlo of the field, the sensor and the filter (Theorem 1)
 """
