@@ -9,7 +9,9 @@ import numpy as np
 from ..budget import Budget
 from ..errors import InputError
 from ..methods import REGISTRY, Progress, Solution, accepted
-from ..methods.contract import Status
+from ..methods.contract import Options, Status
+from ..methods.second_order import with_second_order
+from ..methods.verify import no_progress
 from ..model.problem import Problem
 from .scenario import Scenario
 
@@ -39,7 +41,10 @@ def solve_scenario(
     building, solving and verifying return within it plus its ``slack``.
     ``seed`` seeds a method's random starts.
 
-    Every answer is checked against every bound the scenario sets
+    Every answer that is verified to first order gets its second-order check
+    (:func:`~fieldwatch.methods.second_order.with_second_order`:
+    ``verification["second_order"]``, a saddle escaped), then every answer is checked
+    against every bound the scenario sets
     (:func:`bound_failures`) before it is returned, so before anything is
     written: a verified answer that breaks one is returned not verified, the
     bound named.
@@ -74,17 +79,25 @@ def solve_scenario(
         settings["max_nodes"] = max_nodes
     if seed is not None:
         extra["seed"] = seed
+    if not isinstance(time_limit, Budget):
+        Options(time_limit=time_limit)  # refused here as the method would: InputError
+    budget = Budget.of(time_limit)  # one clock for the method and its second-order check
     solution = chosen.solve(
         scenario.problem,
         guess=scenario.guess,
         tol=settings.get("tol"),
         max_nodes=settings.get("max_nodes"),
         initial_nodes=settings.get("initial_nodes"),
-        time_limit=time_limit,
+        time_limit=budget,
         verbose=verbose,
         progress=progress,
         **extra,
     )
+    solution = with_second_order(
+        scenario.problem, solution, kind=chosen.kind, escape=chosen.name == "auto",
+        period_bounds=scenario.period_bounds,
+        budget=budget, progress=progress or no_progress,
+    )  # fmt: skip
     return within_bounds(scenario.problem, solution, scenario.period_bounds)
 
 

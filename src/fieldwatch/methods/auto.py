@@ -76,6 +76,16 @@ BASELINE_TIME_SHARE = 0.25
 TOL_BEFORE_POLISH = 1e-4
 
 
+def polishable(problem: Problem) -> bool:
+    """The indirect polish takes the problem: no constraints, ``n ≤ POLISH_MAX_N``, a
+    horizon up to ``POLISH_MAX_DURATION``."""
+    return (
+        not problem.has_constraints
+        and problem.n <= POLISH_MAX_N
+        and problem.duration <= POLISH_MAX_DURATION
+    )
+
+
 def solve_auto(
     problem: Problem,
     *,
@@ -132,12 +142,8 @@ def solve_auto(
         "extra_starts",
         [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u)) for b in baselines] + turnpike,
     )
-    polishable = (
-        not problem.has_constraints
-        and problem.n <= POLISH_MAX_N
-        and problem.duration <= POLISH_MAX_DURATION
-    )
-    if polishable:
+    can_polish = polishable(problem)
+    if can_polish:
         options.setdefault("tol", TOL_BEFORE_POLISH)
     first = gradient.solve_gradient(problem, progress=progress, **options)
     diagnostics: dict = {
@@ -185,18 +191,14 @@ def _team(
     verifies and costs no more than the gradient answer (to ``COST_RTOL``)."""
     from . import gradient
 
-    polishable = (
-        not problem.has_constraints
-        and problem.n <= POLISH_MAX_N
-        and problem.duration <= POLISH_MAX_DURATION
-    )
+    can_polish = polishable(problem)
     progress(
         f"auto: a team of {problem.m} robots: the gradient method"
-        + (", then the PMP polish" if polishable else " (no PMP polish)")
+        + (", then the PMP polish" if can_polish else " (no PMP polish)")
     )
     options = dict(options or {})
     options.setdefault("time_limit", budget)
-    if polishable:
+    if can_polish:
         options.setdefault("tol", TOL_BEFORE_POLISH)
     first = gradient.solve_gradient(problem, progress=progress, **options)
     diagnostics = dict(first.diagnostics)
@@ -309,11 +311,15 @@ def _turnpike(
     if problem.duration < LONG_HORIZON:
         return [], None, None
     if problem.n > POLISH_MAX_N:  # its loop is polished by Newton on (16): full-space
-        return [], {
-            "success": False,
-            "message": f"no loop sought: n = {problem.n} bases is beyond the periodic "
-            f"method's Newton polish (n ≤ {POLISH_MAX_N})",
-        }, None
+        return (
+            [],
+            {
+                "success": False,
+                "message": f"no loop sought: n = {problem.n} bases is beyond the periodic "
+                f"method's Newton polish (n ≤ {POLISH_MAX_N})",
+            },
+            None,
+        )
     try:
         check_periodic_problem(problem)
     except InputError as exc:

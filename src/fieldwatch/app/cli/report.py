@@ -188,6 +188,11 @@ def solve_summary(name: str, solution, run_dir) -> list[str]:
     for key, label, fmt in _FIGURES.get(kind, _ANY_KIND) + _EVERY_KIND:
         if _number(v.get(key)):
             lines.append(f"    {label:28s} {_figure(v[key], fmt)}")
+    second = v.get("second_order")
+    if isinstance(second, dict):
+        from ...methods.second_order import SecondOrder
+
+        lines.append(f"  second order: {SecondOrder.from_dict(second).line()}")
     lines.extend(periodic_lines(solution.diagnostics))
     speed = float(np.max(np.linalg.norm(solution.u, axis=-1)))
     if solution.p.ndim == 3:  # a team: where each robot ends
