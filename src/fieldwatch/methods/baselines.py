@@ -65,8 +65,8 @@ from ..model.riccati import Evaluation
 from ..model.team import least_separation
 from ..model.trajectory import Trajectory, path_from_samples
 from .contract import Status, require_one_robot
-from .paths import smoothstep
 from .result import Solution
+from .starts import flight
 from .tours import distances, nearest, shortest_tour
 from .verify import Stopwatch
 
@@ -222,8 +222,7 @@ def _flights(problem: Problem, start: np.ndarray, q: np.ndarray, T: np.ndarray) 
     q, T = np.atleast_2d(q), np.atleast_1d(T)
 
     def at(t: np.ndarray) -> np.ndarray:
-        s, _ = smoothstep((t[None, :] - problem.t0) / T[:, None])
-        return start + s[..., None] * (q - start)[:, None, :]
+        return flight(t - problem.t0, start, q, T)[0].swapaxes(0, 1)
 
     return at
 
@@ -240,13 +239,10 @@ def flight_path(problem: Problem, target: np.ndarray, duration: float) -> Trajec
     duration : float
         Flight time, ``> 0``; beyond ``tf − t0`` the robot is still flying at ``tf``.
     """
-    target = np.asarray(target, dtype=float)
-    d = target - problem.p0
     t = _samples(problem)
     if duration < problem.duration:
         t = np.union1d(t, [problem.t0 + duration])
-    s, ds = smoothstep((t - problem.t0) / duration)
-    return path_from_samples(t, problem.p0 + s[:, None] * d, (ds / duration)[:, None] * d)
+    return path_from_samples(t, *flight(t - problem.t0, problem.p0, target, duration))
 
 
 @dataclass(frozen=True, eq=False)
@@ -996,8 +992,7 @@ def _flight_leg(problem: Problem, start: np.ndarray, q: np.ndarray, T: float) ->
         t = np.union1d(t, [problem.t0 + T])
 
     def at(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x, dx = smoothstep((np.asarray(s) - problem.t0) / T)
-        return start + x[:, None] * d, (dx / T)[:, None] * d
+        return flight(np.asarray(s) - problem.t0, start, q, T)
 
     energy = float(flight_energy(np.linalg.norm(d), T))
     return _Leg(at, t, energy, f"flies to ({q[0]:.4g}, {q[1]:.4g}) in {T:.4g}")

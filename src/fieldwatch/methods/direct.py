@@ -26,7 +26,7 @@ from the multipliers). This module chooses what to solve:
 A team of ``m`` robots (``docs/model.md``, "A team of m robots") is the same
 transcription with every robot's position and control in the state
 (:mod:`fieldwatch.methods.collocation`), a separation held at the nodes; its starts
-are :func:`team_starts`, without continuation in tf, and its answer is checked by
+are :func:`plain_starts`' team starts, without continuation in tf, and its answer is checked by
 :func:`~fieldwatch.methods.verify.verify_trajectory` (the separation on the
 whole returned path).
 """
@@ -44,7 +44,7 @@ from ..budget import Budget, OutOfTimeError, TooLargeError
 from ..errors import SolverError, invalid
 from ..model.judge import evaluate
 from ..model.problem import Problem
-from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
+from ..model.trajectory import Trajectory, path_from_callables
 from .collocation import (
     CONVERGED,
     FORMS,
@@ -63,8 +63,8 @@ from .collocation import (
     transcribe,
 )
 from .contract import Method, Options, Status, candidate_record
-from .paths import smoothstep
 from .result import Solution
+from .starts import as_path, centroid_circle, flight_time, plain_library
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
 
 #: status codes of the returned Solution
@@ -91,122 +91,43 @@ SAME_COST_RTOL = 1e-5
 
 
 def plain_starts(problem: Problem) -> list[tuple[str, Trajectory]]:
-    """Starting paths built from the scenario alone (no costate guess).
+    """Starting paths built from the scenario alone (no costate guess): the start library's
+    plain starts (:func:`~fieldwatch.methods.starts.plain_library`) with the direct
+    method's choices, as Trajectories.
 
     - ``stay``: the robot held at p0;
     - ``line-i``: a smooth flight (``smoothstep``, at rest at both ends) from
       p0 to centre i (projected into the domain if the robot must stay in
       it), then held there; it takes
       ``dist / v`` seconds with ``v`` a tenth of the domain's diagonal per
-      second, at most 40 % of the horizon and no faster than ``u_max``;
+      second, at most 40 % of the horizon and no faster than ``u_max``; none
+      to a centre at p0;
     - ``loop`` (two centres or more): a circle around the centres' centroid,
       radius ``LOOP_RADIUS`` times their mean distance to it, period
-      ``LOOP_PERIOD`` (slowed to respect ``u_max``), entered smoothly from p0
+      ``LOOP_PERIOD`` (slowed to 80 % of ``u_max``), entered smoothly from p0
       within 1 s.
+
+    A team's: ``stay`` (every robot held at its p0) and ``parts-kmeans``,
+    ``parts-sectors``: every robot's smooth flight to the centroid of its own part
+    of the domain (:func:`~fieldwatch.methods.starts.team_parts`; projected into
+    the domain if the robots must stay in it), as long as one robot's ``line-i``
+    (no faster than its ``u_max``), then held there.
 
     Returns
     -------
     list of (name, Trajectory)
     """
     pr = problem
-    if pr.m > 1:
-        return team_starts(pr)
-    t0, tf = pr.t0, pr.tf
-    lo, hi = pr.domain.bounds[:, 0], pr.domain.bounds[:, 1]
-    starts: list[tuple[str, Trajectory]] = []
-    p0 = np.asarray(pr.p0)
+    limits = pr.u_max if pr.m == 1 else pr.speed_limits
 
-    def stay_p(t):
-        return np.broadcast_to(p0, np.shape(t) + (2,)).copy()
+    def duration(dist):
+        T = flight_time(dist, pr.domain.size / 10, pr.duration, limits, stretch=1.0)
+        return T if pr.m == 1 else np.maximum(T, 1e-9 * pr.duration)
 
-    def stay_u(t):
-        return np.zeros(np.shape(t) + (2,))
+    def loop(p: Problem):
+        return centroid_circle(p, LOOP_RADIUS, LOOP_PERIOD, share=0.8, per_axis=False)
 
-    starts.append(("stay", path_from_callables(stay_p, stay_u, t0, tf)))
-    v_ref = pr.domain.size / 10
-    for i, q in enumerate(pr.basis.centres):
-        if pr.stay_in_domain:
-            q = np.clip(q, lo, hi)
-        dist = float(np.linalg.norm(q - p0))
-        if dist == 0:
-            continue
-        T = min(dist / v_ref, 0.4 * pr.duration)
-        if pr.u_max is not None:
-            T = max(T, 1.5 * dist / (0.95 * pr.u_max))  # smoothstep peaks at 1.5 dist / T
-
-        def line_p(t, q=q, T=T):
-            s, _ = smoothstep((np.asarray(t) - t0) / T)
-            return p0 + s[..., None] * (q - p0)
-
-        def line_u(t, q=q, T=T):
-            _, ds = smoothstep((np.asarray(t) - t0) / T)
-            return (ds / T)[..., None] * (q - p0)
-
-        starts.append((f"line-{i}", path_from_callables(line_p, line_u, t0, tf)))
-    if pr.n >= 2:
-        c = pr.basis.centres.mean(axis=0)
-        r = LOOP_RADIUS * float(np.mean(np.linalg.norm(pr.basis.centres - c, axis=1)))
-        if pr.stay_in_domain:
-            c = np.clip(c, lo + r, hi - r) if np.all(hi - lo > 2 * r) else np.clip(c, lo, hi)
-        om = 2 * np.pi / LOOP_PERIOD
-        if pr.u_max is not None:
-            om = min(om, 0.8 * pr.u_max / r)
-        T_in = min(1.0, 0.2 * pr.duration)
-
-        def circle(t):
-            a = om * (np.asarray(t) - t0)
-            return c + r * np.stack([np.cos(a), np.sin(a)], axis=-1), r * om * np.stack(
-                [-np.sin(a), np.cos(a)], axis=-1
-            )
-
-        def loop_p(t):
-            s, _ = smoothstep((np.asarray(t) - t0) / T_in)
-            q, _ = circle(t)
-            return (1 - s[..., None]) * p0 + s[..., None] * q
-
-        def loop_u(t):
-            s, ds = smoothstep((np.asarray(t) - t0) / T_in)
-            q, dq = circle(t)
-            return (ds / T_in)[..., None] * (q - p0) + s[..., None] * dq
-
-        starts.append(("loop", path_from_callables(loop_p, loop_u, t0, tf)))
-    return starts
-
-
-def team_starts(problem: Problem) -> list[tuple[str, Trajectory]]:
-    """A team's starting paths: ``stay`` (every robot held at its p0) and ``parts-kmeans``,
-    ``parts-sectors``: every robot's smooth flight (``smoothstep``) to the centroid of its
-    own part of the domain (:func:`~fieldwatch.methods.starts.team_parts`; projected into
-    the domain if the robots must stay in it), at the speed of one robot's ``line-i``
-    (no faster than its ``u_max``), then held there."""
-    from .starts import team_parts
-
-    pr = problem
-    P0 = pr.P0
-    t = np.linspace(pr.t0, pr.tf, 401)
-    zero = np.zeros((t.size, pr.m, 2))
-    out = [("stay", path_from_samples(t, np.broadcast_to(P0, zero.shape), zero))]
-    lo, hi = pr.domain.bounds[:, 0], pr.domain.bounds[:, 1]
-    v_ref = pr.domain.size / 10
-    seen: list[np.ndarray] = []
-    for how in ("kmeans", "sectors"):
-        parts = team_parts(pr, how)
-        Q = np.array([np.average(q, axis=0, weights=np.maximum(w, 1e-300)) for q, w in parts])
-        if pr.stay_in_domain:
-            Q = np.clip(Q, lo, hi)
-        if any(np.allclose(Q, other) for other in seen):
-            continue
-        seen.append(Q)
-        dist = np.linalg.norm(Q - P0, axis=1)
-        T = np.minimum(dist / v_ref, 0.4 * pr.duration)
-        if pr.speed_limits is not None:
-            T = np.maximum(T, 1.5 * dist / (0.95 * pr.speed_limits))
-        T = np.maximum(T, 1e-9 * pr.duration)
-        s, ds = smoothstep((t[:, None] - pr.t0) / T[None, :])  # (K, m)
-        p = P0 + s[..., None] * (Q - P0)
-        u = (ds / T)[..., None] * (Q - P0)
-        out.append((f"parts-{how}", path_from_samples(t, p, u)))
-    return out
+    return [(s.name, as_path(pr, s.motion)) for s in plain_library(pr, duration, loop=loop)]
 
 
 # --------------------------------------------------------------------------- continuation in tf

@@ -3,8 +3,9 @@
 Paper: Lan & Schwager solve (16) with MATLAB's bvp4c/bvp5c from a hand-made
 guess. Here the BVP is globalised so that a user does not have to babysit it:
 
-1. **Candidate paths** built from the scenario: stay at p0, fly straight to
-   each basis centre and stay, a loop through the centres, and the
+1. **Candidate paths** built from the scenario (the start library's plain
+   starts, :func:`~fieldwatch.methods.starts.plain_library`): stay at p0, fly
+   straight to each basis centre and stay, a loop through the centres, and the
    scenario's own guess if it has one.
 2. **Consistent guesses** (a forward–backward sweep): along a candidate path,
    Σ(t) is integrated forward (eq. (6)) and Λ(t), λ(t) backward from their
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
@@ -41,12 +43,12 @@ from ..model.judge import evaluate
 from ..model.pmp import Layout, NecessaryConditions
 from ..model.problem import Problem
 from ..model.symmetric import pack, unpack
-from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
+from ..model.trajectory import Trajectory, path_from_samples
 from .contract import Method, Options, Status, candidate_record
 from .guess import Guess
 from .paths import smootherstep
 from .result import Solution
-from .tours import distances, nearest, shortest_tour
+from .starts import as_path, flight, plain_library, spline_tour
 from .verify import (
     Progress,
     Stopwatch,
@@ -124,68 +126,11 @@ def transfer_path(problem: Problem, target: np.ndarray, duration: float) -> Traj
     """Fly from p0 to ``target`` in ``duration`` (smooth start and stop), then stay.
 
     For a team ``target`` has shape (m, 2), one per robot: a team's path from samples
-    (401 of them, with their velocities)."""
-    p0 = problem.p0
-    if problem.m > 1:
-        return _team_transfer(problem, np.asarray(target, dtype=float), duration)
-    d = np.asarray(target, dtype=float) - p0
-    t0 = problem.t0
-
-    def p(t):
-        s, _ = smootherstep((t - t0) / duration)
-        return p0 + np.multiply.outer(s, d)
-
-    def u(t):
-        _, ds = smootherstep((t - t0) / duration)
-        return np.multiply.outer(ds / duration, d)
-
-    return path_from_callables(p, u, problem.t0, problem.tf, knots=401)
-
-
-def _team_transfer(problem: Problem, targets: np.ndarray, duration: float) -> Trajectory:
-    t = np.linspace(problem.t0, problem.tf, 401)
-    s, ds = smootherstep((t - problem.t0) / duration)
-    d = targets - problem.P0
-    return path_from_samples(
-        t, problem.P0 + np.multiply.outer(s, d), np.multiply.outer(ds / duration, d)
-    )
-
-
-def loop_order(problem: Problem) -> np.ndarray:
-    """Order of the basis centres for the shortest closed loop starting nearest p0
-    (:func:`~fieldwatch.methods.tours.shortest_tour`: every order up to 8 centres, nearest
-    neighbour beyond)."""
-    c = problem.basis.centres
-    return shortest_tour(distances(c), nearest(c, problem.p0), exhaustive_max=8)
-
-
-def loop_path(problem: Problem, laps: float) -> Trajectory:
-    """Fly to the nearest centre, then loop through all centres ``laps`` times,
-    at constant speed on a smooth closed curve (periodic cubic spline), then stop."""
-    c = problem.basis.centres[loop_order(problem)]
-    closed = np.vstack([c, c[:1]])
-    seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    curve = CubicSpline(s / s[-1], closed, bc_type="periodic", axis=0)
-    lead = 0.15 * problem.duration  # time to reach the loop
-    approach = transfer_path(problem, c[0], lead)
-    period = (problem.duration - lead) / laps
-    t0 = problem.t0
-
-    def p(t):
-        t = np.asarray(t, dtype=float)
-        phase = np.clip((t - t0 - lead) / period, 0.0, laps)
-        out = curve(phase % 1.0)
-        return np.where((t - t0 < lead)[..., None], approach.p(t), out)
-
-    def u(t):
-        t = np.asarray(t, dtype=float)
-        phase = np.clip((t - t0 - lead) / period, 0.0, laps)
-        inside = ((t - t0 >= lead) & (phase < laps))[..., None]
-        v = curve(phase % 1.0, 1) / period
-        return np.where((t - t0 < lead)[..., None], approach.u(t), np.where(inside, v, 0.0))
-
-    return path_from_callables(p, u, problem.t0, problem.tf, knots=2001)
+    (401 of them, with their velocities). The start library's
+    :func:`~fieldwatch.methods.starts.flight` with smootherstep."""
+    start = problem.P0 if problem.m > 1 else problem.p0
+    motion = partial(flight, start=start, target=target, T=duration, ease=smootherstep)
+    return as_path(problem, motion, knots=401)
 
 
 @dataclass(frozen=True)
@@ -209,44 +154,35 @@ class Candidate:
 def plain_candidates(problem: Problem) -> list[Candidate]:
     """Starts built from the scenario alone: stay, straight to each centre, a loop.
 
-    A team's: every robot stays, and every robot flies to the centroid of its own part
-    of the domain (:func:`~fieldwatch.methods.starts.team_parts`, by k-means and by
-    sectors)."""
-    if problem.m > 1:
-        return _team_candidates(problem)
-    out = [Candidate("stay at p0", path=transfer_path(problem, problem.p0, 1.0))]
-    for i, c in enumerate(problem.basis.centres):
-        out.append(
-            Candidate(
-                f"straight to centre {i} {tuple(np.round(c, 3).tolist())}",
-                path=transfer_path(problem, c, problem.duration / 3),
-            )
-        )
-    if problem.n >= 2:
-        out.append(Candidate("loop through the centres", path=loop_path(problem, laps=1.0)))
-    return out
+    The start library's plain starts (:func:`~fieldwatch.methods.starts.plain_library`)
+    with the indirect method's choices: flights by smootherstep in a third of the
+    horizon, to every centre, and the loop a spline tour through the centres
+    (:func:`~fieldwatch.methods.starts.spline_tour`, one lap); each is a path the
+    costate guess is swept along (:func:`sweep_guess`). A team's: every robot stays,
+    and every robot flies to the centroid of its own part of the domain
+    (:func:`~fieldwatch.methods.starts.team_parts`, by k-means and by sectors)."""
+    team = problem.m > 1
 
+    def label(s) -> str:
+        if s.name == "stay":
+            return "every robot stays at its p0" if team else "stay at p0"
+        if s.name == "loop":
+            return "loop through the centres"
+        where = np.round(s.target, 3).tolist()
+        if team:
+            return f"every robot to its own part ({s.name.removeprefix('parts-')}): {where}"
+        return f"straight to centre {s.name.removeprefix('line-')} {tuple(where)}"
 
-def _team_candidates(problem: Problem) -> list[Candidate]:
-    from .starts import team_parts
-
-    out = [Candidate("every robot stays at its p0", path=transfer_path(problem, problem.P0, 1.0))]
-    seen: list[np.ndarray] = []
-    for how in ("kmeans", "sectors"):
-        targets = np.array(
-            [np.average(q, axis=0, weights=np.maximum(w, 1e-300)) for q, w in team_parts(
-                problem, how)]
-        )
-        if any(np.allclose(targets, other) for other in seen):
-            continue
-        seen.append(targets)
-        out.append(
-            Candidate(
-                f"every robot to its own part ({how}): {np.round(targets, 3).tolist()}",
-                path=transfer_path(problem, targets, problem.duration / 3),
-            )
-        )
-    return out
+    library = plain_library(
+        problem,
+        lambda d: problem.duration / 3,
+        ease=smootherstep,
+        clip=False,
+        empty=True,
+        loop=partial(spline_tour, laps=1.0),
+    )
+    return [Candidate(label(s), path=as_path(problem, s.motion, 2001 if s.name == "loop" else 401))
+            for s in library]  # fmt: skip
 
 
 def guess_array(problem: Problem, guess: Guess, t: np.ndarray) -> np.ndarray:

@@ -494,9 +494,9 @@ def _flight_controls(problem, t, r: RoutedLoop, v_ref: float, u_max) -> np.ndarr
     """Velocities on ``t`` of flying ``r``'s approach rest to rest (arc length
     ``L·smoothstep``) in ``min(1.5 L / v_ref, 0.4 (tf − t0))``, slower where ``u_max`` asks,
     then staying."""
-    T = min(1.5 * r.approach / v_ref, 0.4 * problem.duration)
-    if u_max is not None:  # smoothstep peaks at 1.5 L / T
-        T = max(T, 1.5 * r.approach / (0.95 * u_max))
+    from .starts import flight_time
+
+    T = flight_time(r.approach, v_ref, problem.duration, u_max)
     s, ds = smoothstep((t - problem.t0) / T)
     _, unit = r.at(r.approach * s)
     return (r.approach * ds / T)[:, None] * unit

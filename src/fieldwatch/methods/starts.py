@@ -1,4 +1,15 @@
-"""A library of starting paths for the gradient method, built from the scenario alone.
+"""The start library: every method's starting paths, built from the scenario alone.
+
+The shapes (:func:`held`, :func:`flight`, :func:`circle` entered from p0 by
+:func:`entered`, the gradient method's polygons, the spline tour of
+:func:`spline_tour`) are written here once, as positions and velocities at the
+times ``tau = t − t0`` since the start. The gradient method takes its velocities
+on its grid from them (:func:`start_library`, :func:`team_library`); the direct
+and the indirect method take their few plain starts from :func:`plain_library`
+(:func:`as_path` makes them Trajectories; the indirect method sweeps its costate
+guess along them); the baselines fly :func:`flight`.
+
+The gradient method's library:
 
 Every start is a velocity history ``u(t)`` on the method's time grid; all of
 them are costed at once by the discrete filter (``vmap``) and only the
@@ -32,11 +43,15 @@ centres or stays, all robots alike or (seeded) each its own pick.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
 from ..model.problem import Problem
-from .paths import smoothstep
+from ..model.trajectory import Trajectory, path_from_callables, path_from_samples
+from .paths import smootherstep, smoothstep
 from .tours import distances, nearest, shortest_tour
 
 #: points per axis of the spot grid
@@ -49,6 +64,146 @@ PER_CENTRE_MAX = 16
 TWO_OPT_MAX = 60
 #: fraction of the domain's diagonal flown per second by the reference speed
 REFERENCE_SPEED = 0.1
+
+
+# --------------------------------------------------------------------------- shapes
+
+#: a start's motion: times since the start ``tau`` -> positions and velocities, each of
+#: shape ``tau.shape + (2,)`` (a team's ``tau.shape + (m, 2)``)
+Motion = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def held(tau: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Held at ``q`` (shape (2,), a team's (m, 2)): positions and zero velocities."""
+    tau, q = np.asarray(tau), np.asarray(q)
+    return np.broadcast_to(q, tau.shape + q.shape).copy(), np.zeros(tau.shape + q.shape)
+
+
+def flight(tau, start, target, T, ease=smoothstep) -> tuple[np.ndarray, np.ndarray]:
+    """From ``start`` to ``target`` rest to rest in ``T``, then held: ``start + s(τ/T) d``.
+
+    ``start``, ``target`` of shape (2,), or (m, 2) for m robots (or m paths of a batch);
+    ``T`` one flight time, or one for each of the m; ``ease`` :func:`~.paths.smoothstep`
+    (the gradient and direct methods, the baselines) or :func:`~.paths.smootherstep`
+    (the indirect method's guesses, whose ``u`` also starts and stops smoothly).
+    """
+    T = np.asarray(T)
+    d = np.asarray(target, dtype=float) - start
+    tau = np.asarray(tau)
+    s, ds = ease(tau.reshape(tau.shape + (1,) * T.ndim) / T)
+    rate = ds / T
+    each = s.shape + (1,) * (d.ndim - T.ndim)
+    return start + s.reshape(each) * d, rate.reshape(each) * d
+
+
+def flight_time(distance, v_ref, horizon, u_max=None, *, stretch=1.5, share=0.4):
+    """The time of a :func:`flight` of ``distance``: ``stretch · distance / v_ref`` (with
+    ``stretch = 1.5`` smoothstep's peak speed is ``v_ref``), at most ``share · horizon``,
+    and no less than keeps smoothstep's peak within 95 % of ``u_max``. Elementwise."""
+    T = np.minimum(stretch * distance / v_ref, share * horizon)
+    if u_max is not None:
+        T = np.maximum(T, 1.5 * distance / (0.95 * np.asarray(u_max)))
+    return T
+
+
+def entry_time(horizon: float) -> float:
+    """How long a loop takes to be entered from p0: 1 s, at most a fifth of the horizon."""
+    return min(1.0, 0.2 * horizon)
+
+
+def entered(tau, start, q, dq, T_in) -> tuple[np.ndarray, np.ndarray]:
+    """A periodic motion ``q(τ)``, ``dq(τ)`` entered smoothly (smoothstep) from ``start``
+    within ``T_in``."""
+    s, ds = smoothstep(tau / T_in)
+    return ((1 - s[..., None]) * start + s[..., None] * q,
+            (ds / T_in)[..., None] * (q - start) + s[..., None] * dq)  # fmt: skip
+
+
+def circle(tau, centre, r: float, om: float) -> tuple[np.ndarray, np.ndarray]:
+    """Round ``centre`` at radius ``r`` and angular rate ``om``, from angle 0 at ``τ = 0``."""
+    a = om * np.asarray(tau)
+    return (centre + r * np.stack([np.cos(a), np.sin(a)], axis=-1),
+            r * om * np.stack([-np.sin(a), np.cos(a)], axis=-1))  # fmt: skip
+
+
+def circle_centre(centre, r: float, lo, hi, *, per_axis: bool = True) -> np.ndarray:
+    """``centre`` moved so that a circle of radius ``r`` stays in the box ``[lo, hi]``;
+    where the box is narrower than ``2r`` the centre is only clipped into it: axis by axis
+    (``per_axis``, the gradient method's), or on both axes unless both are wide enough
+    (the direct method's loop)."""
+    inner = hi - lo > 2 * r
+    if per_axis:
+        return np.where(inner, np.clip(centre, lo + r, hi - r), np.clip(centre, lo, hi))
+    return np.clip(centre, lo + r, hi - r) if np.all(inner) else np.clip(centre, lo, hi)
+
+
+def circle_rate(r: float, period: float, u_max=None, share: float = 0.9) -> float:
+    """Angular rate of a circle of ``period``, slowed to ``share · u_max`` of speed (the
+    gradient method's circles 0.9, the direct method's loop 0.8)."""
+    om = 2 * math.pi / period
+    return om if u_max is None else min(om, share * u_max / r)
+
+
+def centroid_circle(problem: Problem, radius: float, period: float, *, share: float,
+                    per_axis: bool) -> Motion:  # fmt: skip
+    """A circle round the centres' centroid, of ``radius`` times their mean distance to it
+    and ``period`` (:func:`circle_rate` with ``share``; kept in the domain if the robot
+    must stay in it, :func:`circle_centre` with ``per_axis``), entered from p0."""
+    pr = problem
+    c = pr.basis.centres.mean(axis=0)
+    r = radius * float(np.mean(np.linalg.norm(pr.basis.centres - c, axis=1)))
+    if pr.stay_in_domain:
+        c = circle_centre(c, r, pr.domain.bounds[:, 0], pr.domain.bounds[:, 1],
+                          per_axis=per_axis)  # fmt: skip
+    om = circle_rate(r, period, pr.u_max, share)
+    T_in = entry_time(pr.duration)
+    p0 = np.asarray(pr.p0)
+    return lambda tau: entered(tau, p0, *circle(tau, c, r, om), T_in)
+
+
+def spline_tour(problem: Problem, laps: float, *, lead: float = 0.15,
+                exhaustive_max: int = 8) -> Motion:  # fmt: skip
+    """Fly to the centre nearest p0 (smootherstep, in ``lead`` of the horizon), then loop
+    through all centres ``laps`` times at constant pace on a smooth closed curve (a periodic
+    cubic spline through them in :func:`shortest_order`, every order up to
+    ``exhaustive_max`` centres and nearest neighbour beyond), then stop (the indirect
+    method's loop)."""
+    from scipy.interpolate import CubicSpline
+
+    pr = problem
+    c = pr.basis.centres
+    c = c[shortest_order(c, pr.p0, exhaustive_max=exhaustive_max, two_opt_max=None)]
+    closed = np.vstack([c, c[:1]])
+    seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    curve = CubicSpline(s / s[-1], closed, bc_type="periodic", axis=0)
+    lead = lead * pr.duration  # time to reach the loop
+    period = (pr.duration - lead) / laps
+    p0 = pr.p0
+
+    def motion(tau):
+        tau = np.asarray(tau, dtype=float)
+        phase = np.clip((tau - lead) / period, 0.0, laps)
+        approaching = (tau < lead)[..., None]
+        inside = ((tau >= lead) & (phase < laps))[..., None]
+        ap, au = flight(tau, p0, c[0], lead, smootherstep)
+        v = curve(phase % 1.0, 1) / period
+        return (np.where(approaching, ap, curve(phase % 1.0)),
+                np.where(approaching, au, np.where(inside, v, 0.0)))  # fmt: skip
+
+    return motion
+
+
+def as_path(problem: Problem, motion: Motion, knots: int = 2001) -> Trajectory:
+    """A start's motion as a Trajectory: one robot's from its functions of time
+    (``knots`` for its output and energy), a team's from 401 samples."""
+    t0 = problem.t0
+    if problem.m > 1:
+        t = np.linspace(t0, problem.tf, 401)
+        return path_from_samples(t, *motion(t - t0))
+    return path_from_callables(lambda t: motion(np.asarray(t) - t0)[0],
+                               lambda t: motion(np.asarray(t) - t0)[1], t0, problem.tf,
+                               knots=knots)  # fmt: skip
 
 
 class _Builder:
@@ -82,34 +237,24 @@ class _Builder:
         d = float(np.linalg.norm(q - self.p0))
         if d == 0.0:
             return
-        T = min(1.5 * d / self.v_ref, 0.4 * self.pr.duration)
+        T = flight_time(d, self.v_ref, self.pr.duration)
         if self.u_max is not None and 1.5 * d / T > 0.95 * self.u_max:
             v = 0.95 * self.u_max
             moving = (self.t < d / v).astype(float)
             self.add(name, (v * moving / d)[:, None] * (q - self.p0))
             return
-        _, ds = smoothstep(self.t / T)
-        self.add(name, (ds / T)[:, None] * (q - self.p0))
+        self.add(name, flight(self.t, self.p0, q, T)[1])
 
     def loop(self, name: str, position, velocity) -> None:
         """``position(t)``, ``velocity(t)`` of a periodic motion, entered from p0 within 1 s."""
-        T_in = min(1.0, 0.2 * self.pr.duration)
-        s, ds = smoothstep(self.t / T_in)
         q, dq = position(self.t), velocity(self.t)
-        self.add(name, (ds / T_in)[:, None] * (q - self.p0) + s[:, None] * dq)
+        self.add(name, entered(self.t, self.p0, q, dq, entry_time(self.pr.duration))[1])
 
     def circle(self, name: str, c: np.ndarray, r: float, period: float) -> None:
         if self.pr.stay_in_domain:
-            inner = self.hi - self.lo > 2 * r
-            c = np.where(inner, np.clip(c, self.lo + r, self.hi - r), np.clip(c, self.lo, self.hi))
-        om = 2 * math.pi / period
-        if self.u_max is not None:
-            om = min(om, 0.9 * self.u_max / r)
-        self.loop(
-            name,
-            lambda t: c + r * np.stack([np.cos(om * t), np.sin(om * t)], axis=1),
-            lambda t: r * om * np.stack([-np.sin(om * t), np.cos(om * t)], axis=1),
-        )
+            c = circle_centre(c, r, self.lo, self.hi)
+        om = circle_rate(r, period, self.u_max)
+        self.loop(name, lambda t: circle(t, c, r, om)[0], lambda t: circle(t, c, r, om)[1])
 
     def polygon(self, name: str, vertices: np.ndarray, speed: float) -> None:
         """A closed polygon flown at constant ``speed`` (velocity piecewise constant)."""
@@ -137,12 +282,15 @@ class _Builder:
         self.loop(name, position, velocity)
 
 
-def shortest_order(points: np.ndarray, start: np.ndarray) -> np.ndarray:
+def shortest_order(points: np.ndarray, start: np.ndarray, *, exhaustive_max: int = 7,
+                   two_opt_max: int | None = TWO_OPT_MAX) -> np.ndarray:  # fmt: skip
     """Indices of ``points`` in a short closed tour beginning nearest ``start``
-    (:func:`~fieldwatch.methods.tours.shortest_tour`: every order up to 7 points, nearest
-    neighbour improved by 2-opt up to ``TWO_OPT_MAX`` points, nearest neighbour beyond)."""
-    return shortest_tour(distances(points), nearest(points, start), exhaustive_max=7,
-                         two_opt_max=TWO_OPT_MAX)  # fmt: skip
+    (:func:`~fieldwatch.methods.tours.shortest_tour`: every order up to ``exhaustive_max``
+    points, nearest neighbour improved by 2-opt up to ``two_opt_max`` points, nearest
+    neighbour beyond). The gradient method's tours take the defaults, the indirect
+    method's spline tour every order up to 8 and no 2-opt."""
+    return shortest_tour(distances(points), nearest(points, start),
+                         exhaustive_max=exhaustive_max, two_opt_max=two_opt_max)  # fmt: skip
 
 
 def important_centres(problem: Problem, count: int) -> np.ndarray:
@@ -363,3 +511,84 @@ def spread_points(problem: Problem, m: int) -> np.ndarray:
         mine = labels == j
         out.append(np.average(points[mine], axis=0, weights=w[mine]) if mine.any() else points[j])
     return np.array(out)
+
+
+# --------------------------------------------------------------------------- plain starts
+
+
+def part_centroids(problem: Problem, how: str = "kmeans") -> np.ndarray:
+    """The weighted centroid of every robot's part (:func:`team_parts`), shape (m, 2)."""
+    return np.array([np.average(q, axis=0, weights=np.maximum(w, 1e-300))
+                     for q, w in team_parts(problem, how)])  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class PlainStart:
+    """One start of :func:`plain_library`: its name, its :data:`Motion`, and where its
+    flight goes (None for the stay and the loop; a team's: one point per robot)."""
+
+    name: str
+    motion: Motion
+    target: np.ndarray | None = None
+
+
+def plain_library(
+    problem: Problem,
+    flight_time: Callable[[np.ndarray], np.ndarray],
+    *,
+    ease=smoothstep,
+    clip: bool = True,
+    empty: bool = False,
+    loop: Callable[[Problem], Motion] | None = None,
+) -> list[PlainStart]:
+    """The few starts of the direct and the indirect method (each one a whole solve).
+
+    One robot: ``stay`` (held at p0); ``line-i``, a :func:`flight` (``ease``) to centre
+    i in ``flight_time(distance)``, projected into the domain where ``clip`` and the
+    robot must stay in it; with two centres or more, ``loop``: ``loop(problem)``. A team:
+    ``stay`` (every robot held at its p0) and ``parts-kmeans``, ``parts-sectors``: every
+    robot's flight to the weighted centroid of its own part (:func:`part_centroids`,
+    projected likewise; ``flight_time`` of the robots' distances), a set of targets that
+    repeats an earlier one left out.
+
+    The two methods differ on purpose, and the parameters keep it:
+
+    - direct (:func:`~fieldwatch.methods.direct.plain_starts`): smoothstep in
+      ``distance / v`` (``v`` a tenth of the domain's diagonal per second; at most 40 % of
+      the horizon, no faster than ``u_max``), ``clip``, no flight of length zero (``empty``
+      False), the loop a circle round the centroid (:func:`centroid_circle`);
+    - indirect (:func:`~fieldwatch.methods.indirect.plain_candidates`): smootherstep in a
+      third of the horizon, unclipped (it refuses the domain constraint), every centre's
+      flight even of length zero (``empty``), the loop a spline tour (:func:`spline_tour`).
+    """
+    pr = problem
+    lo, hi = pr.domain.bounds[:, 0], pr.domain.bounds[:, 1]
+    clip = clip and pr.stay_in_domain
+    if pr.m > 1:
+        P0 = pr.P0
+        out = [PlainStart("stay", partial(held, q=P0))]
+        seen: list[np.ndarray] = []
+        for how in ("kmeans", "sectors"):
+            Q = part_centroids(pr, how)
+            if clip:
+                Q = np.clip(Q, lo, hi)
+            if any(np.allclose(Q, other) for other in seen):
+                continue
+            seen.append(Q)
+            T = flight_time(np.linalg.norm(Q - P0, axis=1))
+            out.append(PlainStart(f"parts-{how}", partial(flight, start=P0, target=Q, T=T,
+                                                          ease=ease), Q))  # fmt: skip
+        return out
+    p0 = np.asarray(pr.p0)
+    out = [PlainStart("stay", partial(held, q=p0))]
+    for i, q in enumerate(pr.basis.centres):
+        if clip:
+            q = np.clip(q, lo, hi)
+        d = float(np.linalg.norm(q - p0))
+        if d == 0 and not empty:
+            continue
+        out.append(PlainStart(f"line-{i}", partial(flight, start=p0, target=q,
+                                                   T=flight_time(d), ease=ease), q))  # fmt: skip
+    if pr.n >= 2 and loop is not None:
+        out.append(PlainStart("loop", loop(pr)))
+    return out
