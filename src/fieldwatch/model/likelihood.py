@@ -1154,9 +1154,9 @@ def fit_model(
     for i, name in enumerate(names):
         if log_scaled[i]:
             j = int(np.argmax(np.abs(J[i])))  # its own θ_j
-            lo, hi = sorted(
-                (nat[i] * math.exp(-Z95 * se_theta[j]), nat[i] * math.exp(Z95 * se_theta[j]))
-            )
+            with np.errstate(over="ignore"):  # a huge standard error: the interval (0, inf)
+                wide = float(np.exp(min(Z95 * se_theta[j], 1e3)))
+            lo, hi = sorted((nat[i] / wide, nat[i] * wide))
         else:
             lo, hi = nat[i] - Z95 * se_nat[i], nat[i] + Z95 * se_nat[i]
         ci[name] = (float(lo), float(hi))

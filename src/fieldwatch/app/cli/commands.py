@@ -122,6 +122,20 @@ def cmd_fit(args: argparse.Namespace) -> int:
     )
 
 
+def cmd_mission(args: argparse.Namespace) -> int:
+    from ..mission import mission_command
+
+    progress = ProgressPrinter(args.quiet, updating=False)
+    try:
+        return mission_command(
+            args.scenario, truth_ref=args.truth, replan_every=args.replan_every,
+            horizon=args.horizon, refit_every=args.refit_every, refit=not args.no_refit,
+            seeds=args.seeds, out=args.out, progress=progress,
+        )  # fmt: skip
+    finally:
+        progress.close()
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from ..plot import animate, load_run, write_figures
 
@@ -290,6 +304,7 @@ HANDLERS: dict[str, Callable[[argparse.Namespace], int]] = {
     "simulate": cmd_simulate,
     "estimate": cmd_estimate,
     "fit": cmd_fit,
+    "mission": cmd_mission,
     "plot": cmd_plot,
     "compare": cmd_compare,
     "sweep": cmd_sweep,

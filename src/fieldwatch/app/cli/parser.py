@@ -24,6 +24,11 @@ FLAGS = {
     "times": "--times",
     "what": "--what",
     "animate": "--animate",
+    "replan_every": "--replan-every",
+    "refit_every": "--refit-every",
+    "horizon": "--horizon",
+    "seeds": "--seeds",
+    "truth": "--truth",
 }
 #: names that are not English words, so safe to re-word anywhere in a message
 _CODE_NAMES = ("time_limit", "max_nodes", "tol")
@@ -197,6 +202,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fit every structure of A and Q, rank them by BIC and by the held-out "
                    "log-likelihood of the last 20 %% of the readings; write the one BIC "
                    "ranks first")
+
+    p = sub.add_parser(
+        "mission", help="a simulated deployment that re-plans as it flies and re-fits its model, "
+        "against the open-loop plan, the oracle and the best patrol"
+    )
+    p.add_argument("scenario", metavar="NAME|FILE",
+                   help="the robot's scenario: its A, Q, R and Sigma0 are the prior model")
+    p.add_argument("--truth", default=None, metavar="FILE",
+                   help="the field as it really is: the same basis, other A, Q, R "
+                   "(default the scenario itself)")
+    p.add_argument("--replan-every", type=float, default=None, metavar="S",
+                   help="re-plan every S seconds (default a tenth of the horizon)")
+    p.add_argument("--horizon", type=float, default=None, metavar="H",
+                   help="each plan covers the next H seconds (default 4 S), or the rest")
+    p.add_argument("--refit-every", type=float, default=None, metavar="S",
+                   help="re-fit A, Q and R to the readings every S seconds (default the "
+                   "re-plan interval)")
+    p.add_argument("--no-refit", action="store_true",
+                   help="never re-fit: re-plan on the prior model only")
+    p.add_argument("--seeds", type=int, default=5, metavar="K",
+                   help="fields and sensor noises to fly through (default 5)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="run directory (default runs/NAME-mission)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
 
     p = sub.add_parser(
         "plot", help="figures of a run directory: uncertainty maps, field, diagnostics, animation"
