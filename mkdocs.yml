@@ -48,6 +48,7 @@ nav:
       - Sweeps: guide/sweeps.md
       - Simulate and estimate: guide/simulate.md
       - Fit a model to readings: guide/fit.md
+      - Missions: guide/mission.md
       - Pictures: guide/pictures.md
       - Export to a robot: guide/export.md
       - Safeguards: guide/safeguards.md
