@@ -455,6 +455,8 @@ class Flight:
     error: np.ndarray
     total: float
     replan_seconds: list[float] = field(default_factory=list)
+    #: each plan flown, sampled over its window: {"time", "p"} (the adaptive mission's)
+    plan_paths: list[dict[str, Any]] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
         return {"strategy": self.strategy, "error": self.total,
@@ -544,7 +546,9 @@ def fly_adaptive(mission: Mission, world: World, *, progress: Progress = no_prog
             checkpoint(segments)
         j += 1
     err = np.concatenate(errors)
-    return Flight("adaptive", world.t_mid, np.concatenate(qs), err, float(h * err.sum()), seconds)
+    paths = [{"time": seg["record"]["time"], "p": seg["plan_p"][::10]} for seg in segments]
+    return Flight("adaptive", world.t_mid, np.concatenate(qs), err, float(h * err.sum()),
+                  seconds, paths)  # fmt: skip
 
 
 def _model_doc(model: Problem) -> dict[str, Any]:
@@ -709,6 +713,7 @@ def run_mission(
             "baseline_name": base_name,
             "replan_seconds_max": max(adaptive.replan_seconds, default=0.0),
             "plans": [dataclasses.asdict(r) for r in mission.plans],
+            "plan_paths": adaptive.plan_paths,
             "fits": mission.fits,
             "flown_t": adaptive.t.tolist(),
             "flown_p": adaptive.p.reshape(adaptive.t.size, -1).tolist(),
@@ -783,7 +788,7 @@ def animate_mission(prior: Problem, row: dict[str, Any], path: FilePath, frames:
 
     t = np.asarray(row["flown_t"])
     p = np.asarray(row["flown_p"]).reshape(t.size, -1, 2)
-    plans = row["plans"]
+    plans = row.get("plan_paths", [])
     fig = Figure(figsize=(5, 5))
     ax = fig.add_subplot()
     (x0, x1), (y0, y1) = prior.domain.bounds
@@ -804,8 +809,8 @@ def animate_mission(prior: Problem, row: dict[str, Any], path: FilePath, frames:
             line.set_data(p[: k + 1, j, 0], p[: k + 1, j, 1])
         robot.set_data(p[k, :, 0], p[k, :, 1])
         plan = next((q for q in reversed(plans) if q["time"] <= times[i] + 1e-9), None)
-        if plan is not None and "plan_p" in plan:
-            ahead.set_data(*np.asarray(plan["plan_p"]).reshape(-1, 2).T)
+        if plan is not None:
+            ahead.set_data(*np.asarray(plan["p"]).reshape(-1, 2).T)
         title.set_text(f"t = {times[i]:.1f} s")
         return [*flown, robot, ahead, title]
 
