@@ -201,3 +201,15 @@ def test_the_cli_writes_the_run_directory(tmp_path, capsys):
         assert gif.n_frames > 10
     assert (out / "error.png").stat().st_size > 0
     assert not list(tmp_path.glob(".run.mission*"))  # the checkpoint is gone once written
+
+
+@pytest.mark.slow
+def test_a_team_flies_a_mission_with_one_shared_filter():
+    pr = _small(p0=[[2.0, 2.0], [8.0, 8.0]], name="team")
+    truth = dataclasses.replace(pr, Q=np.diag([4.0, 1.0]))
+    st = mission_settings(pr, replan_every=1.0, plan_seconds=SLOW_MACHINE)
+    doc = run_mission(pr, truth, st, seeds=[0])
+    row = doc["per_seed"][0]
+    assert np.asarray(row["flown_p"]).shape[1] == 4  # two robots' x, y
+    assert [p["time"] for p in row["plans"]] == [0.0, 1.0, 2.0]
+    assert all(row[k] > 0 for k in ("adaptive", "open_loop", "oracle", "baseline"))
