@@ -13,7 +13,7 @@ import time
 import pytest
 
 from fieldwatch.methods import Status, gradient, indirect
-from fieldwatch.methods.auto import POLISH_MAX_N, solve_auto
+from fieldwatch.methods.auto import POLICY, STAGES, solve_auto
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,12 @@ def gradient_a(paper_a):
 def no_baselines(request, monkeypatch):
     """The fakes below stand in for the gradient stage alone: no baseline patrols first."""
     if "real_baselines" not in request.keywords:
-        monkeypatch.setattr("fieldwatch.methods.auto.BASELINE_STARTS", ())
+        monkeypatch.setattr("fieldwatch.methods.auto.POLICY", _policy(baseline_starts=()))
+
+
+def _policy(**changes):
+    """auto's thresholds with ``changes``: a test reaches a stage by its Policy."""
+    return dataclasses.replace(POLICY, **changes)
 
 
 def _fake_gradient(answer, seen, seconds):
@@ -139,10 +144,9 @@ def test_large_and_constrained_problems_are_not_polished(monkeypatch, paper_a, g
     sol = solve_auto(paper_a.problem.replace(u_max=100.0))
     assert sol.diagnostics["path"] == "gradient (constraints: no PMP polish)"
     assert "first-order verified" in sol.message
-    monkeypatch.setattr("fieldwatch.methods.auto.POLISH_MAX_N", 0)
-    sol = solve_auto(paper_a.problem)
+    sol = solve_auto(paper_a.problem, policy=_policy(baseline_starts=(), polish_max_n=0))
     assert sol.diagnostics["path"].startswith("gradient (n = 1 > 0")
-    assert POLISH_MAX_N >= 9  # the 3×3 grid is polished
+    assert POLICY.polish_max_n >= 9  # the 3×3 grid is polished
 
 
 @pytest.mark.real_baselines
@@ -164,8 +168,7 @@ def test_a_cheaper_baseline_is_returned_unverified(monkeypatch, paper_a, gradien
 
     worse = dataclasses.replace(gradient_a, cost=gradient_a.cost * 1.05)
     monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(worse, {}, 0.0))
-    monkeypatch.setattr("fieldwatch.methods.auto.BASELINE_STARTS", ("best-spot",))
-    sol = solve_auto(paper_a.problem)
+    sol = solve_auto(paper_a.problem, policy=_policy(baseline_starts=("best-spot",)))
     assert not sol.success and "baseline 'best-spot'" in sol.message
     assert sol.cost == pytest.approx(run_baseline(paper_a.problem, "best-spot").cost, rel=1e-6)
 
@@ -199,7 +202,7 @@ def test_a_long_horizon_gets_a_turnpike_start_and_no_polish(monkeypatch, paper_b
     parking (docs/guide/periodic.md: parking near (40, 25) is paper-b's cheapest steady
     behaviour), and a parked robot is no turnpike start. With the polish limited to 50 s,
     solve_bvp's mesh is not asked to span the horizon."""
-    monkeypatch.setattr("fieldwatch.methods.auto.POLISH_MAX_DURATION", 50.0)
+    policy = _policy(baseline_starts=(), polish_max_duration=50.0)
     seen = {}
     monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, seen, 0.0))
 
@@ -208,15 +211,31 @@ def test_a_long_horizon_gets_a_turnpike_start_and_no_polish(monkeypatch, paper_b
 
     monkeypatch.setattr(indirect, "polish", no_polish)
     pr = paper_b.problem.replace(tf=60.0)
-    sol = solve_auto(pr)
+    sol = solve_auto(pr, policy=policy)
     record = sol.diagnostics["turnpike"]
     assert record["success"], record["message"]
     assert record["parked"] and "parking" in record["message"], record
     assert not [s for s in seen["gradient"]["extra_starts"] if s[0].startswith("turnpike")]
     assert sol.diagnostics["path"].startswith("gradient (horizon 60 s > 50 s")
     assert "not polished" in sol.message
-    # a short horizon has no periodic stage
-    from fieldwatch.budget import Budget
-    from fieldwatch.methods.auto import _turnpike
+    ran = {s["stage"]: s for s in sol.diagnostics["stages"]}
+    assert ran["periodic loop"]["ran"] and not ran["turnpike"]["ran"]
+    assert ran["turnpike"]["why"] == "no verified loop"
 
-    assert _turnpike(paper_b.problem, Budget.of(None), lambda line: None) == ([], None, None)
+
+def test_the_stages_say_which_ran_and_why_the_others_did_not(monkeypatch, paper_a, gradient_a):
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, {}, 0.0))
+    monkeypatch.setattr(indirect, "polish", lambda problem, start, **kwargs: start)
+    sol = solve_auto(paper_a.problem)  # no baselines (the fixture), a short horizon
+    stages = sol.diagnostics["stages"]
+    assert [s["stage"] for s in stages] == [s.name for s in STAGES]
+    ran = {s["stage"]: s for s in stages}
+    assert ran["baselines"]["ran"]  # it applies; the fixture's policy lists no patrol
+    assert not ran["periodic loop"]["ran"] and "horizon under 60 s" in ran["periodic loop"]["why"]
+    assert not ran["baseline bound"]["ran"] and ran["baseline bound"]["why"] == "no baseline ran"
+    assert ran["gradient"]["ran"] and ran["polish"]["ran"]
+    team = paper_a.problem.replace(p0=[[0.0, 0.0], [5.0, 5.0]])
+    monkeypatch.setattr(gradient, "solve_gradient", _fake_gradient(gradient_a, {}, 0.0))
+    sol = solve_auto(team)
+    ran = {s["stage"]: s for s in sol.diagnostics["stages"]}
+    assert "a team of 2 robots: it plans for one robot" == ran["baselines"]["why"]

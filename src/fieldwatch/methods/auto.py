@@ -1,46 +1,50 @@
-"""``--method auto`` (the default): the gradient method for the basin, the indirect to polish.
+"""``--method auto`` (the default): a list of stages, each deciding whether it applies.
 
-0. where the problem is small, the baseline patrols ``BASELINE_STARTS``
-   (:mod:`fieldwatch.methods.baselines`): their paths join the gradient method's
-   starts, and the answer must be at or below their J (if one is cheaper, it
-   is returned, labelled not verified);
-0'. where the horizon is long (``duration ≥ LONG_HORIZON``) and a loop can be
-   (one robot, running cost, two to ``POLISH_MAX_N`` bases, no constraints), the periodic
-   loop of least average cost (:mod:`fieldwatch.methods.periodic_gradient`,
-   at least ``TURNPIKE_MIN_LAPS`` laps in the horizon), flown from p0: a
-   *turnpike* start. A long horizon's optimum is a short transient into that
-   loop, the loop repeated, and a final leg. That structure is used first
-   (:mod:`fieldwatch.methods.turnpike`): the problem on a horizon k laps shorter
-   (the gradient method from the loop, then multiple shooting of (16)), the laps
-   inserted back, and one shooting Newton over the whole horizon: a PMP-verified
-   answer whose work grows linearly with the horizon (paper-c: 36 s on a busy 2-core
-   machine at commit a07e235). Where
-   that fails, the loop flown from p0 becomes one more start of stage 1, whose
-   descent finds the two legs;
-1. :func:`~fieldwatch.methods.gradient.solve_gradient`: L-BFGS on the
-   controls with the exact adjoint gradient, from the plain starts, on grids
-   refined until the evaluator's J settles. Its cost per step grows like n²
-   (diagonal A), so it runs at any size, and every accepted step lowers J;
-   its verification is first order (the gradient vanishes).
-2. Where the problem has no constraints, is small (``n ≤ POLISH_MAX_N``) and its
-   horizon short enough for solve_bvp's mesh (``duration ≤ POLISH_MAX_DURATION``),
-   its answer starts :func:`~fieldwatch.methods.indirect.polish`, which
-   solves the necessary conditions (16) to solve_bvp's tolerance: a
-   PMP-verified answer (Hamiltonian constant, ``u = −λ``, ``u(tf) = 0``).
+auto is :data:`STAGES`, run in order on one shared record of the solve (:class:`_Solve`),
+with every threshold in one :class:`Policy` (:data:`POLICY`). A stage either applies
+(``applies(solve)`` returns None) and runs, or is skipped with its reason, which
+``diagnostics["stages"]`` lists. A stage that settles the answer ends the list.
 
-The polished answer is returned when it verifies and costs no more than the
-gradient one (to 1e-6 relative); otherwise the gradient answer, saying why
-and which verification it has. The chosen path and every candidate of both
-stages are in the diagnostics.
+1. **baselines** (one robot, ``n ≤ baseline_max_n``, a horizon up to
+   ``baseline_max_duration``): the patrols ``baseline_starts``
+   (:mod:`fieldwatch.methods.baselines`). Their paths join the gradient method's starts,
+   and the answer must be at or below their J. None starts after ``baseline_time_share``
+   of the time limit, and a running one is stopped at twice that.
+2. **periodic loop** (one robot, a horizon of ``long_horizon`` or more): the loop of least
+   average cost (:mod:`fieldwatch.methods.periodic_gradient`) that fits at least
+   ``turnpike_min_laps`` times in the horizon, within ``turnpike_time_share`` of the time.
+   A long horizon's optimum is a short transient into that loop, the loop repeated, and a
+   final leg.
+3. **turnpike** (a verified loop that parking does not beat): that structure used first
+   (:mod:`fieldwatch.methods.turnpike`): the problem on a horizon k laps shorter, the laps
+   inserted back, one shooting Newton over the whole horizon; a PMP-verified answer whose
+   work grows linearly with the horizon. It gets ``turnpike_polish_share`` of the time
+   left. Where it fails, the loop flown from p0 is one more start of the gradient method,
+   whose descent finds the two legs.
+4. **gradient**: :func:`~fieldwatch.methods.gradient.solve_gradient`, L-BFGS on the
+   controls with the exact adjoint gradient, from the start library and the starts above,
+   on grids refined until the evaluator's J settles (to ``tol_before_polish`` where a
+   polish follows). Its verification is first order.
+5. **baseline bound**: a baseline cheaper than the gradient answer is returned instead,
+   labelled not verified (a start descended to it, so only discretisation error or a cut
+   can do this).
+6. **polish**: where the problem has no constraints, ``n ≤ polish_max_n`` and a horizon up
+   to ``polish_max_duration`` (:meth:`Policy.polish_refusal`), the gradient answer starts
+   :func:`~fieldwatch.methods.indirect.polish`, which solves the necessary conditions (16)
+   to solve_bvp's tolerance. It is kept when it verifies and costs no more than the
+   gradient answer (to ``COST_RTOL``); otherwise the gradient answer, saying why.
 
-A team of robots (``problem.m > 1``) is solved by the gradient method, polished
-as above on the team's necessary conditions (docs/model.md) where it has no
-constraints and ``n ≤ POLISH_MAX_N``; the baselines plan for one robot.
+A team of robots (``problem.m > 1``) runs the same list: the baselines, the loop and the
+turnpike plan for one robot and are skipped, and the polish solves the team's necessary
+conditions (docs/model.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
 from ..budget import Budget
 from ..model.problem import Problem
@@ -49,41 +53,132 @@ from .contract import Method, Options, Status
 from .result import Solution
 from .verify import COST_RTOL, VERIFY_RTOL, Progress, Stopwatch, no_progress
 
-#: the PMP polish runs up to this many bases: its BVP has n(n+1) + 4 unknowns per
-#: mesh node and an n⁴ Jacobian block
-POLISH_MAX_N = 10
-#: the PMP polish runs on horizons up to this long (s): solve_bvp's mesh grows with the
-#: horizon; on paper-c (200 s) it reached 113k nodes and 4 GB and did not converge
-POLISH_MAX_DURATION = 60.0
-#: a horizon at least this long (s) gets a turnpike start (the periodic loop from p0)
-LONG_HORIZON = 60.0
-#: ... when the loop fits this many times in the horizon at least
-TURNPIKE_MIN_LAPS = 8
-#: the turnpike polish may use at most this fraction of the time left when it starts
-TURNPIKE_POLISH_SHARE = 0.5
-#: the periodic stage may use at most this fraction of the time limit
-TURNPIKE_TIME_SHARE = 0.25
-#: the baseline patrols whose paths also start the gradient method, when the problem
-#: is small enough for them to be cheap (n ≤ BASELINE_MAX_N, horizon ≤ BASELINE_MAX_DURATION)
-BASELINE_STARTS = ("best-spot", "greedy", "random-loops", "loop")
-BASELINE_MAX_N = 25
-BASELINE_MAX_DURATION = 60.0
-#: none starts after this fraction of the time limit, and a running one is stopped at twice
-#: it (its screening grid has up to 20,000 steps on a stiff problem: seconds per baseline)
-BASELINE_TIME_SHARE = 0.25
-#: before a polish, the gradient method's refinement stops when J moves less than
-#: this (the polish, not the grid, then gives the last digits)
-TOL_BEFORE_POLISH = 1e-4
+
+@dataclass(frozen=True)
+class Policy:
+    """Every threshold auto decides by.
+
+    Attributes
+    ----------
+    polish_max_n : int
+        The PMP polish runs up to this many bases: its BVP has n(n+1) + 4 unknowns per mesh
+        node and an n⁴ Jacobian block.
+    polish_max_duration : float
+        ... on horizons up to this long (s): solve_bvp's mesh grows with the horizon; on
+        paper-c (200 s) it reached 113k nodes and 4 GB and did not converge.
+    long_horizon : float
+        A horizon at least this long (s) gets the periodic loop and the turnpike ...
+    turnpike_min_laps : int
+        ... when the loop fits this many times in the horizon at least.
+    turnpike_polish_share : float
+        The turnpike may use at most this fraction of the time left when it starts.
+    turnpike_time_share : float
+        The periodic loop may use at most this fraction of the time limit.
+    baseline_starts : tuple of str
+        The baseline patrols whose paths also start the gradient method ...
+    baseline_max_n, baseline_max_duration : int, float
+        ... where the problem is small enough for them to be cheap.
+    baseline_time_share : float
+        None starts after this fraction of the time limit, and a running one is stopped
+        at twice it (its screening grid has up to 20,000 steps on a stiff problem).
+    tol_before_polish : float
+        Before a polish, the gradient method's refinement stops when J moves less than
+        this (the polish, not the grid, then gives the last digits).
+    """
+
+    polish_max_n: int = 10
+    polish_max_duration: float = 60.0
+    long_horizon: float = 60.0
+    turnpike_min_laps: int = 8
+    turnpike_polish_share: float = 0.5
+    turnpike_time_share: float = 0.25
+    baseline_starts: tuple[str, ...] = ("best-spot", "greedy", "random-loops", "loop")
+    baseline_max_n: int = 25
+    baseline_max_duration: float = 60.0
+    baseline_time_share: float = 0.25
+    tol_before_polish: float = 1e-4
+
+    def polish_refusal(self, problem: Problem, team: str = "") -> tuple[str, str] | None:
+        """Why the indirect polish does not take ``problem``: ``(path, reason)`` for the
+        diagnostics and the message; None where it does."""
+        tag = f"{team}, " if team else ""
+        if problem.has_constraints:
+            why = (
+                "the team's conditions are for the unconstrained problem (a separation is a "
+                "state constraint)"
+                if team
+                else "eq. (16) is for the unconstrained problem"
+            )
+            return f"gradient ({tag}constraints: no PMP polish)", why
+        if problem.n > self.polish_max_n:
+            return (
+                f"gradient ({tag}n = {problem.n} > {self.polish_max_n}: no PMP polish)",
+                f"n = {problem.n} bases is beyond the indirect method's size "
+                f"(n ≤ {self.polish_max_n})",
+            )
+        if problem.duration > self.polish_max_duration:
+            return (
+                f"gradient ({tag}horizon {problem.duration:g} s > "
+                f"{self.polish_max_duration:g} s: no PMP polish)",
+                f"a {problem.duration:g} s horizon is beyond the indirect method's mesh "
+                f"(≤ {self.polish_max_duration:g} s)",
+            )
+        return None
 
 
-def polishable(problem: Problem) -> bool:
-    """The indirect polish takes the problem: no constraints, ``n ≤ POLISH_MAX_N``, a
-    horizon up to ``POLISH_MAX_DURATION``."""
-    return (
-        not problem.has_constraints
-        and problem.n <= POLISH_MAX_N
-        and problem.duration <= POLISH_MAX_DURATION
-    )
+#: auto's thresholds
+POLICY = Policy()
+
+
+def polishable(problem: Problem, policy: Policy | None = None) -> bool:
+    """The indirect polish takes the problem (:meth:`Policy.polish_refusal`)."""
+    return (policy or POLICY).polish_refusal(problem) is None
+
+
+# --------------------------------------------------------------------------- the solve
+
+
+@dataclass
+class _Solve:
+    """What the stages share: the problem and its settings, and what each stage found."""
+
+    problem: Problem
+    policy: Policy
+    budget: Budget
+    progress: Progress
+    clock: Stopwatch
+    tol: float
+    max_nodes: int | None
+    gradient_options: dict
+    baselines: list[Solution] = field(default_factory=list)
+    turnpike_starts: list = field(default_factory=list)
+    turnpike_record: dict | None = None
+    loop: Solution | None = None
+    first: Solution | None = None
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    answer: Solution | None = None
+
+    @property
+    def team(self) -> str:
+        """A team's name in paths and messages ("" for one robot)."""
+        return f"a team of {self.problem.m} robots" if self.problem.m > 1 else ""
+
+    def finish(self, sol: Solution, path: str, message: str) -> None:
+        """The answer: ``sol`` as auto's, with the path taken and the diagnostics."""
+        self.diagnostics["path"] = path
+        self.answer = dataclasses.replace(sol, method="auto", message=message,
+                                          diagnostics=self.diagnostics,
+                                          wall_time=self.clock.elapsed)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One step of auto: ``applies(solve)`` is None where it runs, else why it does not;
+    ``run(solve)`` may settle the answer (``solve.finish``), which ends the list."""
+
+    name: str
+    applies: Callable[[_Solve], str | None]
+    run: Callable[[_Solve], None]
 
 
 def solve_auto(
@@ -94,12 +189,9 @@ def solve_auto(
     time_limit: float | Budget | None = None,
     progress: Progress | None = None,
     gradient_options: dict | None = None,
+    policy: Policy | None = None,
 ) -> Solution:
-    """The gradient method for the basin, then the indirect method to polish it.
-
-    Where the problem is small, the baseline patrols ``BASELINE_STARTS`` run
-    first: their paths join the gradient method's starts, and an answer
-    costlier than one of them gives way to it (returned not verified).
+    """Run :data:`STAGES` on ``problem`` (module docstring).
 
     Parameters
     ----------
@@ -107,231 +199,117 @@ def solve_auto(
     tol, max_nodes
         For the indirect polish (solve_bvp).
     time_limit : float or Budget, optional
-        Seconds for both stages together (one :class:`~fieldwatch.budget.Budget`,
-        shared): the gradient method gets all of it, the polish what is left (a
-        running solve_bvp is stopped when it is up).
+        Seconds for every stage together (one :class:`~fieldwatch.budget.Budget`, shared):
+        the gradient method gets all that is left, the polish what is left after it.
     progress : callable, optional
     gradient_options : dict, optional
-        Keyword arguments for :func:`~fieldwatch.methods.gradient.solve_gradient`.
+        Keyword arguments for :func:`~fieldwatch.methods.gradient.solve_gradient` (its
+        ``seed`` also seeds the turnpike).
+    policy : Policy, optional
+        The thresholds (default :data:`POLICY`).
 
     Returns
     -------
     Solution
-        ``method="auto"``; ``diagnostics["path"]`` says which stage's answer
-        it is, ``diagnostics["gradient"]`` and ``diagnostics["polish"]`` hold
-        both stages' records, ``diagnostics["baselines"]`` the baselines' J.
+        ``method="auto"``; ``diagnostics["path"]`` says which stage's answer it is,
+        ``diagnostics["stages"]`` which stages ran and why the others did not,
+        ``diagnostics["gradient"]``, ``["polish"]``, ``["turnpike"]`` the stages' records,
+        ``diagnostics["baselines"]`` the baselines' J.
     """
-    from . import gradient
-
-    progress = progress or no_progress
-    clock = Stopwatch()
-    budget = Budget.of(time_limit)
-    if problem.m > 1:
-        return _team(problem, budget, progress, gradient_options, clock, tol, max_nodes)
-    baselines = _baselines(problem, budget, progress)
-    turnpike, turnpike_record, loop = _turnpike(problem, budget, progress)
-    if loop is not None:
-        seed = int((gradient_options or {}).get("seed") or 0)
-        shot = _turnpike_polish(problem, loop, budget, progress, turnpike_record, clock, seed)
-        if shot is not None:
-            return shot
-    progress("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
-    options = dict(gradient_options or {})
-    options.setdefault("time_limit", budget)
-    options.setdefault(
-        "extra_starts",
-        [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u)) for b in baselines] + turnpike,
-    )
-    can_polish = polishable(problem)
-    if can_polish:
-        options.setdefault("tol", TOL_BEFORE_POLISH)
-    first = gradient.solve_gradient(problem, progress=progress, **options)
-    diagnostics: dict = {
-        "gradient": _stage_record(first),
-        "baselines": {b.method: b.cost for b in baselines},
-        "turnpike": turnpike_record,
-    }
-
-    def finish(sol: Solution, path: str, message: str) -> Solution:
-        diagnostics["path"] = path
-        # the basin search's candidates, as every method lists them
-        diagnostics["candidates"] = first.diagnostics.get("candidates", [])
-        diagnostics["chosen"] = first.diagnostics.get("chosen")
-        diagnostics["levels"] = first.diagnostics.get("levels", [])
-        diagnostics["optima"] = first.diagnostics.get("optima", [])
-        return dataclasses.replace(
-            sol,
-            method="auto",
-            message=message,
-            diagnostics=diagnostics,
-            wall_time=clock.elapsed,
-        )
-
-    diagnostics["polish"] = None
-    cheaper = [b for b in baselines if not b.cost >= first.cost]  # NaN J: any baseline
-    if cheaper:  # a start descended to it, so only discretisation error or a cut can do this
-        b = min(cheaper, key=lambda b: b.cost)
-        return finish(
-            dataclasses.replace(b, success=False, status=Status.NOT_VERIFIED),
-            f"baseline {b.method} (cheaper than the gradient answer)",
-            f"best found, optimality not verified: the baseline {b.method!r} (J = "
-            f"{b.cost:.10g}) is cheaper than the gradient method's answer ({first.message})",
-        )
-    return _polish_stage(
-        problem, first, budget, finish, diagnostics, tol=tol, max_nodes=max_nodes, progress=progress
-    )
-
-
-def _team(
-    problem: Problem, budget: Budget, progress: Progress, options, clock, tol=1e-6, max_nodes=None
-) -> Solution:
-    """A team of robots: the gradient method (no baselines: they patrol for one robot), then,
-    where the team has no constraints and ``n ≤ POLISH_MAX_N``, the indirect polish on the
-    team's necessary conditions (docs/model.md), kept by the one-robot rule: when it
-    verifies and costs no more than the gradient answer (to ``COST_RTOL``)."""
-    from . import gradient
-
-    can_polish = polishable(problem)
-    progress(
-        f"auto: a team of {problem.m} robots: the gradient method"
-        + (", then the PMP polish" if can_polish else " (no PMP polish)")
-    )
-    options = dict(options or {})
-    options.setdefault("time_limit", budget)
-    if can_polish:
-        options.setdefault("tol", TOL_BEFORE_POLISH)
-    first = gradient.solve_gradient(problem, progress=progress, **options)
-    diagnostics = dict(first.diagnostics)
-    diagnostics.update(gradient=_stage_record(first), baselines={}, polish=None)
-    team = f"a team of {problem.m} robots"
-
-    def finish(sol: Solution, path: str, message: str) -> Solution:
-        diagnostics["path"] = path
-        return dataclasses.replace(
-            sol, method="auto", message=message, diagnostics=diagnostics, wall_time=clock.elapsed
-        )
-
-    return _polish_stage(
-        problem, first, budget, finish, diagnostics, tol=tol, max_nodes=max_nodes,
-        progress=progress, team=team,
+    solve = _Solve(
+        problem=problem, policy=policy or POLICY, budget=Budget.of(time_limit),
+        progress=progress or no_progress, clock=Stopwatch(), tol=tol, max_nodes=max_nodes,
+        gradient_options=dict(gradient_options or {}),
     )  # fmt: skip
+    ran: list[dict[str, Any]] = []
+    for stage in STAGES:
+        why = stage.applies(solve)
+        ran.append({"stage": stage.name, "ran": why is None, "why": why})
+        if why is None:
+            stage.run(solve)
+        if solve.answer is not None:
+            break
+    solve.answer.diagnostics["stages"] = ran
+    return solve.answer
 
 
-def _polish_stage(
-    problem: Problem,
-    first: Solution,
-    budget: Budget,
-    finish,
-    diagnostics: dict,
-    *,
-    tol: float,
-    max_nodes: int | None,
-    progress: Progress,
-    team: str = "",
-) -> Solution:
-    """Stage 2 for one robot and a team alike: the indirect polish of the gradient answer
-    ``first``, or why there is none (not re-costed, constraints, ``n > POLISH_MAX_N``, a
-    horizon past ``POLISH_MAX_DURATION``, the time used up). The polished answer is kept
-    when it verifies and costs no more than ``first`` (to ``COST_RTOL``). ``finish(sol,
-    path, message)`` builds the result; ``team`` names a team in its path and messages."""
-    from . import indirect
+# --------------------------------------------------------------------------- the stages
 
-    tag = f"{team}, " if team else ""
-    if not first.cost == first.cost:  # NaN: no re-costed trajectory to polish
-        return finish(first, f"gradient ({tag}not re-costed)", first.message)
-    if problem.has_constraints:
-        why = (
-            "the team's conditions are for the unconstrained problem (a separation is a "
-            "state constraint)"
-            if team
-            else "eq. (16) is for the unconstrained problem"
-        )
-        return finish(
-            first,
-            f"gradient ({tag}constraints: no PMP polish)",
-            f"{first.message}; not polished: {why}",
-        )
-    if problem.n > POLISH_MAX_N:
-        return finish(
-            first,
-            f"gradient ({tag}n = {problem.n} > {POLISH_MAX_N}: no PMP polish)",
-            f"{first.message}; not polished: n = {problem.n} bases is beyond the "
-            f"indirect method's size (n ≤ {POLISH_MAX_N})",
-        )
-    if problem.duration > POLISH_MAX_DURATION:
-        return finish(
-            first,
-            f"gradient ({tag}horizon {problem.duration:g} s > {POLISH_MAX_DURATION:g} s: "
-            "no PMP polish)",
-            f"{first.message}; not polished: a {problem.duration:g} s horizon is beyond the "
-            f"indirect method's mesh (≤ {POLISH_MAX_DURATION:g} s)",
-        )
-    if budget.expired():
-        return finish(
-            first,
-            f"gradient ({tag}time limit: no polish)",
-            f"{first.message}; not polished: the time limit of {budget.limit:g} s was used up",
-        )
-    whose = "the team's" if team else "the"
-    progress(f"auto: polishing {whose} gradient answer with the indirect method (solve_bvp)")
-    polished = indirect.polish(
-        problem, first, tol=tol, max_nodes=max_nodes, time_limit=budget, progress=progress
+
+def _one_robot(solve: _Solve) -> str | None:
+    return f"{solve.team}: it plans for one robot" if solve.team else None
+
+
+def _baselines_apply(solve: _Solve) -> str | None:
+    pr, po = solve.problem, solve.policy
+    if solve.team:
+        return _one_robot(solve)
+    if pr.n > po.baseline_max_n or pr.duration > po.baseline_max_duration:
+        return (f"n = {pr.n}, horizon {pr.duration:g} s: beyond n ≤ {po.baseline_max_n}, "
+                f"{po.baseline_max_duration:g} s")  # fmt: skip
+    return None
+
+
+def _run_baselines(solve: _Solve) -> None:
+    """The baseline patrols of ``baseline_starts`` that fit the time."""
+    from .patrols import run_baseline
+
+    budget, po, say = solve.budget, solve.policy, solve.progress
+    out = []
+    stop = (
+        None if budget.limit is None else budget.start + 2 * po.baseline_time_share * budget.limit
     )
-    diagnostics["polish"] = _stage_record(polished)
-    if polished.success and polished.cost <= first.cost * (1 + COST_RTOL):
-        rel = abs(polished.cost - first.cost) / abs(first.cost)
-        return finish(
-            polished,
-            "gradient -> indirect polish" + (f" ({team})" if team else ""),
-            f"PMP-verified: gradient J = {first.cost:.10g} polished to J = "
-            f"{polished.cost:.10g} ({rel:.1e} relative)",
-        )
-    if polished.success:
-        why = f"the polish found a costlier point (J = {polished.cost:.10g})"
-    elif polished.status is Status.TIME_LIMIT:
-        why = f"the polish was stopped by the time limit of {budget.limit:g} s"
-    else:
-        why = "the polish did not converge"
-    return finish(first, f"gradient ({tag}polish rejected)", f"{first.message}; {why}")
+    for name in po.baseline_starts:
+        if budget.limit is not None and budget.elapsed > po.baseline_time_share * budget.limit:
+            break
+        say(f"auto: baseline {name} (a start, and a bound the answer must meet)")
+        try:
+            out.append(run_baseline(solve.problem, name, rtol=VERIFY_RTOL, deadline=stop))
+        except (RuntimeError, ValueError) as exc:  # a baseline is a start, not a requirement
+            say(f"auto: baseline {name} failed ({type(exc).__name__}: {exc})")
+    if solve.problem.layout is not None:  # a site: a path through an obstacle is no bound
+        for b in [b for b in out if b.status is Status.NOT_VERIFIED]:
+            say(f"auto: baseline {b.method} dropped ({b.message})")
+        out = [b for b in out if b.status is not Status.NOT_VERIFIED]
+    solve.baselines = out
 
 
-def _turnpike(
-    problem: Problem, budget: Budget, progress: Progress
-) -> tuple[list, dict | None, Solution | None]:
-    """A long horizon's turnpike start: the loop of least average cost, flown from p0.
+def _loop_applies(solve: _Solve) -> str | None:
+    if solve.team:
+        return _one_robot(solve)
+    if solve.problem.duration < solve.policy.long_horizon:
+        return f"a horizon under {solve.policy.long_horizon:g} s"
+    return None
 
-    Returns the start (``[(name, Trajectory)]``, empty when there is none), a
-    record of the periodic stage (None where the horizon is short): its status,
-    period T, average cost ρ, seconds and message, and the verified loop (or None).
-    """
+
+def _run_loop(solve: _Solve) -> None:
+    """A long horizon's turnpike start: the loop of least average cost, flown from p0, and
+    a record of the periodic stage (its status, T, ρ, seconds, message)."""
     from ..errors import InputError
     from .periodic import tiled_loop
     from .periodic_gradient import check_periodic_problem, solve_periodic_gradient
 
-    if problem.duration < LONG_HORIZON:
-        return [], None, None
-    if problem.n > POLISH_MAX_N:  # its loop is polished by Newton on (16): full-space
-        return (
-            [],
-            {
-                "success": False,
-                "message": f"no loop sought: n = {problem.n} bases is beyond the periodic "
-                f"method's Newton polish (n ≤ {POLISH_MAX_N})",
-            },
-            None,
-        )
+    problem, po, budget, say = solve.problem, solve.policy, solve.budget, solve.progress
+    if problem.n > po.polish_max_n:  # its loop is polished by Newton on (16): full-space
+        solve.turnpike_record = {
+            "success": False,
+            "message": f"no loop sought: n = {problem.n} bases is beyond the periodic "
+            f"method's Newton polish (n ≤ {po.polish_max_n})",
+        }
+        return
     try:
         check_periodic_problem(problem)
     except InputError as exc:
-        return [], {"success": False, "message": f"no loop sought: {exc}"}, None
-    share = None if budget.limit is None else TURNPIKE_TIME_SHARE * budget.left()
-    progress("auto: a long horizon: the periodic loop of least average cost (turnpike start)")
+        solve.turnpike_record = {"success": False, "message": f"no loop sought: {exc}"}
+        return
+    share = None if budget.limit is None else po.turnpike_time_share * budget.left()
+    say("auto: a long horizon: the periodic loop of least average cost (turnpike start)")
     clock = Stopwatch()
     loop = solve_periodic_gradient(
         problem,
-        period_bounds=(problem.duration / 1000, problem.duration / TURNPIKE_MIN_LAPS),
+        period_bounds=(problem.duration / 1000, problem.duration / po.turnpike_min_laps),
         time_limit=share,
-        progress=progress,
+        progress=say,
     )
     periodic = loop.diagnostics.get("periodic") or {}
     record = {
@@ -342,30 +320,28 @@ def _turnpike(
         "parked": bool(periodic.get("parked", False)),
         "seconds": clock.elapsed,
     }
+    solve.turnpike_record = record
     if not loop.success or record["parked"]:
-        progress(f"auto: no verified loop ({loop.message}); no turnpike start")
-        return [], record, None
+        say(f"auto: no verified loop ({loop.message}); no turnpike start")
+        return
     T = float(record["period"])
     path = tiled_loop(loop.t, loop.p, loop.u, problem.t0, problem.tf, start=problem.p0)
     name = f"turnpike (loop T = {T:.4g} s, ρ = {record['average_cost']:.8g})"
-    return [(name, path)], record, loop
+    solve.turnpike_starts = [(name, path)]
+    solve.loop = loop
 
 
-def _turnpike_polish(
-    problem: Problem,
-    loop: Solution,
-    budget: Budget,
-    progress: Progress,
-    record: dict,
-    clock,
-    seed: int = 0,
-) -> Solution | None:
-    """Stage 0'': the long horizon solved through its turnpike
-    (:func:`~fieldwatch.methods.turnpike.solve_turnpike`: a short problem, the loop's laps
-    inserted, multiple shooting of (16)), PMP-verified; None (and the reason in
-    ``record["shooting"]``) when it fails, and the gradient method runs instead."""
+def _turnpike_applies(solve: _Solve) -> str | None:
+    return None if solve.loop is not None else "no verified loop"
+
+
+def _run_turnpike(solve: _Solve) -> None:
+    """The long horizon solved through its turnpike
+    (:func:`~fieldwatch.methods.turnpike.solve_turnpike`), PMP-verified; where it fails (the
+    reason in ``record["shooting"]``) the gradient stage runs instead."""
     from .turnpike import solve_turnpike
 
+    loop, record, budget, say = solve.loop, solve.turnpike_record, solve.budget, solve.progress
     parked = (loop.verification or {}).get("parked_average_cost")
     if parked is not None and parked < record["average_cost"] * (1 - COST_RTOL):
         record["shooting"] = {
@@ -373,12 +349,14 @@ def _turnpike_polish(
             "message": "not tried: parking costs less per unit time than the loop, so the "
             "long horizon's turnpike is a parked robot, not the loop",
         }
-        return None
-    progress("auto: the turnpike: a short problem, the loop's laps inserted, multiple shooting")
-    # under a time limit the turnpike gets half of what is left, so that a failure leaves
-    # the fallback time to run
-    share = budget if budget.limit is None else Budget.of(TURNPIKE_POLISH_SHARE * budget.left())
-    sol = solve_turnpike(problem, loop, budget=share, progress=progress, seed=seed)
+        return
+    say("auto: the turnpike: a short problem, the loop's laps inserted, multiple shooting")
+    # under a time limit the turnpike gets a share of what is left, so that a failure
+    # leaves the fallback time to run
+    share = (budget if budget.limit is None
+             else Budget.of(solve.policy.turnpike_polish_share * budget.left()))  # fmt: skip
+    seed = int(solve.gradient_options.get("seed") or 0)
+    sol = solve_turnpike(solve.problem, loop, budget=share, progress=say, seed=seed)
     record["shooting"] = {
         "success": bool(sol.success),
         "message": sol.message,
@@ -387,50 +365,129 @@ def _turnpike_polish(
         **sol.diagnostics.get("turnpike", {}),
     }
     if not sol.success:
-        progress(f"auto: {sol.message}; the gradient method over the whole horizon instead")
-        return None
-    diagnostics = {
-        "path": "periodic loop -> turnpike -> multiple shooting",
+        say(f"auto: {sol.message}; the gradient method over the whole horizon instead")
+        return
+    solve.diagnostics = {
         "turnpike": record,
         "gradient": None,
         "polish": _stage_record(sol),
         "baselines": {},
         "candidates": [],
     }
-    return dataclasses.replace(
+    solve.finish(
         sol,
-        method="auto",
-        message=(
-            f"{sol.message}; through the turnpike of the loop T = {record['period']:.6g} s, "
-            f"ρ = {record['average_cost']:.10g} (the least average cost found); other "
-            "structures were not searched (method='gradient' searches from many starts)"
-        ),
-        diagnostics=diagnostics,
-        wall_time=clock.elapsed,
+        "periodic loop -> turnpike -> multiple shooting",
+        f"{sol.message}; through the turnpike of the loop T = {record['period']:.6g} s, "
+        f"ρ = {record['average_cost']:.10g} (the least average cost found); other "
+        "structures were not searched (method='gradient' searches from many starts)",
     )
 
 
-def _baselines(problem: Problem, budget: Budget, progress: Progress) -> list[Solution]:
-    """The baseline patrols of ``BASELINE_STARTS`` that fit the problem and the time."""
-    from .patrols import run_baseline
+def _always(solve: _Solve) -> None:
+    return None
 
-    if problem.n > BASELINE_MAX_N or problem.duration > BASELINE_MAX_DURATION:
-        return []
-    out = []
-    stop = None if budget.limit is None else budget.start + 2 * BASELINE_TIME_SHARE * budget.limit
-    for name in BASELINE_STARTS:
-        if budget.limit is not None and budget.elapsed > BASELINE_TIME_SHARE * budget.limit:
-            break
-        progress(f"auto: baseline {name} (a start, and a bound the answer must meet)")
-        try:
-            out.append(run_baseline(problem, name, rtol=VERIFY_RTOL, deadline=stop))
-        except (RuntimeError, ValueError) as exc:  # a baseline is a start, not a requirement
-            progress(f"auto: baseline {name} failed ({type(exc).__name__}: {exc})")
-    if problem.layout is not None:  # a site: a path through an obstacle is no bound
-        for b in [b for b in out if b.status is Status.NOT_VERIFIED]:
-            progress(f"auto: baseline {b.method} dropped ({b.message})")
-        out = [b for b in out if b.status is not Status.NOT_VERIFIED]
-    return out
+
+def _run_gradient(solve: _Solve) -> None:
+    from . import gradient
+
+    problem, say = solve.problem, solve.progress
+    can_polish = solve.policy.polish_refusal(problem) is None
+    if solve.team:
+        say(f"auto: {solve.team}: the gradient method"
+            + (", then the PMP polish" if can_polish else " (no PMP polish)"))  # fmt: skip
+    else:
+        say("auto: the gradient method (L-BFGS, adjoint gradient) for the basin")
+    options = dict(solve.gradient_options)
+    options.setdefault("time_limit", solve.budget)
+    if not solve.team:
+        starts = [(f"baseline {b.method}", path_from_samples(b.t, b.p, b.u))
+                  for b in solve.baselines]  # fmt: skip
+        options.setdefault("extra_starts", starts + solve.turnpike_starts)
+    if can_polish:
+        options.setdefault("tol", solve.policy.tol_before_polish)
+    first = gradient.solve_gradient(problem, progress=say, **options)
+    solve.first = first
+    solve.diagnostics = {
+        **first.diagnostics,
+        "gradient": _stage_record(first),
+        "baselines": {b.method: b.cost for b in solve.baselines},
+        "turnpike": solve.turnpike_record,
+        "polish": None,
+    }
+
+
+def _bound_applies(solve: _Solve) -> str | None:
+    return None if solve.baselines else "no baseline ran"
+
+
+def _run_bound(solve: _Solve) -> None:
+    first = solve.first
+    cheaper = [b for b in solve.baselines if not b.cost >= first.cost]  # NaN J: any baseline
+    if not cheaper:
+        return
+    b = min(cheaper, key=lambda b: b.cost)
+    solve.finish(
+        dataclasses.replace(b, success=False, status=Status.NOT_VERIFIED),
+        f"baseline {b.method} (cheaper than the gradient answer)",
+        f"best found, optimality not verified: the baseline {b.method!r} (J = "
+        f"{b.cost:.10g}) is cheaper than the gradient method's answer ({first.message})",
+    )
+
+
+def _run_polish(solve: _Solve) -> None:
+    """The indirect polish of the gradient answer, or why there is none (not re-costed,
+    :meth:`Policy.polish_refusal`, the time used up), for one robot and a team alike."""
+    from . import indirect
+
+    first, team, budget = solve.first, solve.team, solve.budget
+    tag = f"{team}, " if team else ""
+    if not first.cost == first.cost:  # NaN: no re-costed trajectory to polish
+        solve.finish(first, f"gradient ({tag}not re-costed)", first.message)
+        return
+    refusal = solve.policy.polish_refusal(solve.problem, team)
+    if refusal is not None:
+        path, why = refusal
+        solve.finish(first, path, f"{first.message}; not polished: {why}")
+        return
+    if budget.expired():
+        solve.finish(
+            first,
+            f"gradient ({tag}time limit: no polish)",
+            f"{first.message}; not polished: the time limit of {budget.limit:g} s was used up",
+        )
+        return
+    whose = "the team's" if team else "the"
+    solve.progress(f"auto: polishing {whose} gradient answer with the indirect method (solve_bvp)")
+    polished = indirect.polish(solve.problem, first, tol=solve.tol, max_nodes=solve.max_nodes,
+                               time_limit=budget, progress=solve.progress)  # fmt: skip
+    solve.diagnostics["polish"] = _stage_record(polished)
+    if polished.success and polished.cost <= first.cost * (1 + COST_RTOL):
+        rel = abs(polished.cost - first.cost) / abs(first.cost)
+        solve.finish(
+            polished,
+            "gradient -> indirect polish" + (f" ({team})" if team else ""),
+            f"PMP-verified: gradient J = {first.cost:.10g} polished to J = "
+            f"{polished.cost:.10g} ({rel:.1e} relative)",
+        )
+        return
+    if polished.success:
+        why = f"the polish found a costlier point (J = {polished.cost:.10g})"
+    elif polished.status is Status.TIME_LIMIT:
+        why = f"the polish was stopped by the time limit of {budget.limit:g} s"
+    else:
+        why = "the polish did not converge"
+    solve.finish(first, f"gradient ({tag}polish rejected)", f"{first.message}; {why}")
+
+
+#: auto, in order (module docstring)
+STAGES: tuple[Stage, ...] = (
+    Stage("baselines", _baselines_apply, _run_baselines),
+    Stage("periodic loop", _loop_applies, _run_loop),
+    Stage("turnpike", _turnpike_applies, _run_turnpike),
+    Stage("gradient", _always, _run_gradient),
+    Stage("baseline bound", _bound_applies, _run_bound),
+    Stage("polish", _always, _run_polish),
+)
 
 
 def _stage_record(sol: Solution) -> dict:
