@@ -8,9 +8,11 @@ closes the loop, as a receding-horizon controller does:
    ``fieldwatch estimate`` defines a continuous sensor's reading);
 2. every ``refit_every`` seconds its model ``(A, Q, R)`` is fitted again to all readings so
    far (:func:`fieldwatch.model.likelihood.fit_model`, warm-started from the last fit). The
-   fit replaces the model only where the readings reject the current one (a
-   likelihood-ratio test at ``LR_LEVEL``): a fit to a few readings is noisy, and a model
-   that explains them is kept. An unconverged fit leaves the model as it was;
+   fit is made on the readings before the last interval, and it replaces the model only
+   where those readings reject the current one (a likelihood-ratio test at ``LR_LEVEL``)
+   *and* it predicts the last interval's readings better than the current model
+   (:meth:`Mission.refit`). A fit to a few readings is noisy, and on a flat likelihood
+   the χ² test over-rejects; the held-out readings are the check a fit cannot fit to;
 3. every ``replan_every`` seconds (from the start on) it re-plans the next ``horizon``
    seconds (or the rest) from where it is and what it knows: the problem of the window
    ``[τ, τ + H]`` with ``p0`` the robot's position and ``Σ0`` its filter's covariance at
@@ -345,8 +347,17 @@ class Mission:
     # ---------------------------------------------------------------- the model
 
     def refit(self, now: float, *, force: bool = False) -> bool:
-        """Fit the model again to every reading (due every ``refit_every`` seconds, or
-        ``force``); True when the model changed. An unconverged fit keeps the model."""
+        """Fit the model again (due every ``refit_every`` seconds, or ``force``); True when
+        the model changed.
+
+        The fit is made on the readings before the last interval and tested on that
+        interval's: it is adopted where (1) the readings it was fitted on reject the
+        current model (a likelihood-ratio test at ``LR_LEVEL``) and (2) it predicts the
+        held-out readings better than the current model does (their log-likelihood given
+        the earlier ones). A fit to a few readings is noisy, and on a flat likelihood the
+        χ² test over-rejects; the held-out readings are the check it cannot fit to. An
+        unconverged fit, or too few readings before the last interval, keeps the model.
+        """
         from scipy.stats import chi2
 
         from ..model.likelihood import fit_model, loglik
@@ -358,35 +369,40 @@ class Mission:
             return False
         readings = self.readings
         n_params = 2 * self.prior.n + self.prior.m
-        if readings is None or len(readings) <= 3 * n_params:
+        if readings is None:
+            return False
+        recent = int(np.sum(readings.t > now - self.settings.replan_every))
+        if len(readings) - recent <= 3 * n_params or recent < 1:
             return False
         self._last_refit = now
         start = self._last_fit if self._last_fit is not None else self.model
         clock = time.perf_counter()
         try:
-            fit = fit_model(self.prior, readings, start=start)
+            fit = fit_model(self.prior, readings, start=start, holdout=recent / len(readings))
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self.fits.append({"time": now, "status": "failed", "message": str(exc)})
             return False
         record = {"time": now, "status": fit.status, "seconds": time.perf_counter() - clock,
-                  "n_readings": fit.n_readings, "estimates": dict(fit.estimates),
-                  "stderr": dict(fit.stderr)}  # fmt: skip
+                  "n_readings": fit.n_readings, "n_heldout": fit.n_heldout,
+                  "estimates": dict(fit.estimates), "stderr": dict(fit.stderr)}  # fmt: skip
         self.fits.append(record)
         if not fit.success:
             self.progress(f"mission: t = {now:g} s: the fit is {fit.status}; model kept")
             return False
-        # the fitted model replaces the current one only where the readings reject the
-        # current one (a likelihood-ratio test at LR_LEVEL): a fit to few readings is noisy
-        current = loglik(self.filter_model(), readings)
-        statistic = 2.0 * (fit.loglik - current)
+        model = self.filter_model()
+        fitted_part = _first(readings, fit.n_readings)
+        current_fitted = loglik(model, fitted_part)
+        current_heldout = loglik(model, readings) - current_fitted
+        statistic = 2.0 * (fit.loglik - current_fitted)
         threshold = float(chi2.ppf(LR_LEVEL, fit.n_params))
-        record.update(loglik=fit.loglik, loglik_current=current, lr_statistic=statistic,
-                      lr_threshold=threshold)  # fmt: skip
+        record.update(lr_statistic=statistic, lr_threshold=threshold,
+                      heldout_loglik=fit.heldout_loglik,
+                      heldout_loglik_current=current_heldout)  # fmt: skip
         self._last_fit = fit
-        if not statistic > threshold:
-            record["adopted"] = False
+        adopt = statistic > threshold and fit.heldout_loglik > current_heldout
+        record["adopted"] = bool(adopt)
+        if not adopt:
             return False
-        record["adopted"] = True
         self.model = dataclasses.replace(fit.problem, Sigma0=self.prior.Sigma0,
                                          t0=self.prior.t0, tf=self.prior.tf)  # fmt: skip
         return True
@@ -440,6 +456,12 @@ class Mission:
         p = np.asarray(self.plan.p(inside))
         u = np.where((t <= end).reshape(-1, *([1] * (p.ndim - 1))), self.plan.u(inside), 0.0)
         return path_from_samples(t, p, u)
+
+
+def _first(readings: Readings, count: int) -> Readings:
+    """The first ``count`` readings."""
+    robot = None if readings.robot is None else readings.robot[:count]
+    return Readings(readings.t[:count], readings.p[:count], readings.y[:count], robot)
 
 
 # --------------------------------------------------------------------------- flights
