@@ -213,3 +213,19 @@ def test_a_team_flies_a_mission_with_one_shared_filter():
     assert np.asarray(row["flown_p"]).shape[1] == 4  # two robots' x, y
     assert [p["time"] for p in row["plans"]] == [0.0, 1.0, 2.0]
     assert all(row[k] > 0 for k in ("adaptive", "open_loop", "oracle", "baseline"))
+
+
+@pytest.mark.slow
+def test_a_fit_that_predicts_the_next_readings_worse_is_not_adopted():
+    # paper-a with the truth the prior, seed 0: 100 readings gave A = -24, Q = 1.3e6 with a
+    # likelihood ratio of 18 (> 7.8); adopted, the field error had risen 26-fold
+    from fieldwatch.app.scenario import load_scenario
+
+    pr = load_scenario("paper-a").problem
+    st = mission_settings(pr, replan_every=2.5, plan_seconds=SLOW_MACHINE)
+    doc = run_mission(pr, pr, st, seeds=[0])
+    s = doc["summary"]
+    assert s["adaptive"]["error_mean"] <= s["open_loop"]["error_mean"] * (1 + 1e-3)
+    fits = [f for f in doc["per_seed"][0]["fits"] if "adopted" in f]
+    assert fits and not any(f["adopted"] for f in fits)
+    assert any(f["lr_statistic"] > f["lr_threshold"] for f in fits)  # the χ² alone would
