@@ -31,9 +31,9 @@ from threadpoolctl import threadpool_limits
 
 from ..errors import invalid
 from .problem import Problem
-from .riccati import Evaluation, evaluate_radau
-from .riccati_piecewise import evaluate_piecewise
-from .riccati_scalable import evaluate_scalable
+from .riccati import Evaluation, prepare, radau_evaluation
+from .riccati_piecewise import piecewise_evaluation
+from .riccati_scalable import scalable_evaluation
 from .trajectory import Trajectory
 
 #: the values of ``evaluate(..., integrator=)``
@@ -120,12 +120,10 @@ def evaluate(
         )
     if integrator == "auto":
         integrator = choose_integrator(problem)
-    run = {"piecewise": evaluate_piecewise, "scalable": evaluate_scalable,
-           "radau": evaluate_radau}[integrator]  # fmt: skip
+    integrate = {"piecewise": piecewise_evaluation, "scalable": scalable_evaluation,
+                 "radau": radau_evaluation}[integrator]  # fmt: skip
     # one BLAS thread: the integrators' products are small (n² to (2n)² entries), and on a
     # busy machine BLAS threads only contend (n = 100, 2,001 samples, load 8: 68 s -> 7 s)
     with threadpool_limits(1):
-        return run(
-            problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol,
-            deadline=deadline,
-        )  # fmt: skip
+        run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
+        return integrate(problem, run, deadline)

@@ -2,7 +2,7 @@
 
 The pieces every integrator of the judge shares (:func:`prepare`, :func:`cost_parts`,
 :class:`Evaluation`), the right-hand sides of (6) and their Jacobians, and the Radau
-integrator (:func:`evaluate_radau`). The judge itself, which chooses the integrator, is
+integrator (:func:`radau_evaluation`). The judge itself, which chooses the integrator, is
 :func:`fieldwatch.model.judge.evaluate`.
 
 The Riccati equation (6) with ``G = Σ Cᵀ R⁻¹`` (Remark 1),
@@ -169,71 +169,14 @@ class Evaluation:
 
 
 @one_line_out_of_memory("the evaluator's Riccati integration")
-def evaluate_radau(
-    problem: Problem,
-    path: Trajectory | Any,
-    p: Any = None,
-    u: Any = None,
-    *,
-    t_eval: Any = None,
-    rtol: float = 1e-11,
-    atol: float | None = None,
-    start_tol: float = 1e-6,
-    deadline: float | None = None,
-) -> Evaluation:
-    """Cost (4) or (5) of a trajectory, with Σ(t) from the Riccati equation (6), by Radau IIA.
+def radau_evaluation(problem: Problem, run: Setup, deadline: float | None = None) -> Evaluation:
+    """The judge's Radau IIA integrator, on the arguments :func:`prepare` checked.
 
-    The judge's Radau integrator (:func:`fieldwatch.model.judge.evaluate` chooses among
-    the integrators; call that one).
-
-    Parameters
-    ----------
-    problem : Problem
-    path : Trajectory or array_like, shape (N,)
-        A :class:`~fieldwatch.model.trajectory.Trajectory`, or sample times ``t`` (then
-        ``p`` and optionally ``u`` are the samples; see
-        :mod:`fieldwatch.model.trajectory` for how ``u`` is obtained from ``p``).
-    p : array_like, shape (N, 2) or (N, m, 2), optional
-        A team's samples carry a robot axis (``m = problem.m``).
-    u : array_like, shape (N, 2) or (N, m, 2), optional
-    t_eval : array_like, optional
-        Output times; default the path's knots.
-    rtol, atol : float
-        Integrator tolerances; ``atol`` defaults to ``rtol`` times the scale
-        of Σ0 and Q/|A|.
-    start_tol : float
-        Allowed distance (relative to the domain's diagonal) between the
-        path's start and ``p0``, and between its ends and ``t0``, ``tf``.
-    deadline : float, optional
-        A ``time.perf_counter()`` value (e.g. a
-        :class:`~fieldwatch.budget.Budget`'s ``final``) past which the
-        integration is stopped, within one evaluation of its right-hand side
-        or Jacobian.
-
-    Returns
-    -------
-    Evaluation
-
-    Raises
-    ------
-    InputError
-        The trajectory does not span ``[t0, tf]`` or does not start at ``p0``;
-        ``rtol``, ``atol`` or ``start_tol`` is not a finite number > 0 (>= 0);
-        ``t_eval`` is not strictly increasing within ``[t0, tf]`` (give or
-        take ``start_tol``: times just outside are clipped to the ends).
-    RuntimeError
-        The integrator failed, or Σ lost positive definiteness.
-    NonFiniteError
-        Σ or the cost overflowed (a ``RuntimeError``).
-    OutOfTimeError
-        ``deadline`` passed (a ``RuntimeError``).
-    TooLargeError
-        The integration would need more memory than the machine has
-        (:func:`memory_estimate`); raised before allocating (a ``RuntimeError``).
+    Call :func:`fieldwatch.model.judge.evaluate` (``integrator="radau"``), whose parameters
+    and errors these are; ``deadline`` is checked within one evaluation of the right-hand
+    side or the Jacobian, and the memory needed is :func:`memory_estimate`.
     """
-    run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
     path = run.path
-
     n = problem.n
     packed = packed_size(n)
     outputs = run.outputs
@@ -302,29 +245,17 @@ def evaluate_radau(
             "Riccati integration overflowed: Sigma or ∫ tr(M Sigma) dt is not finite"
         )
 
-    integral = float(sol.y[packed, -1])
-    trace_tf = float(w @ sol.y[:packed, -1])
     k = t_out.size
-    Sigma = unpack(sol.y[:packed, :k].T, n)
-    eig_min = float(np.min(np.linalg.eigvalsh(unpack(sol.y[:packed].T, n))[:, 0]))
-    if not eig_min > 0:
-        raise RuntimeError(
-            f"Riccati integration lost positive definiteness of Sigma "
-            f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
-        )
-    control, estimation, terminal = cost_parts(problem, path, integral, trace_tf)
-    return Evaluation(
-        cost=control + estimation + terminal,
-        control_cost=control,
-        estimation_cost=estimation,
-        terminal_cost=terminal,
-        t=sol.t[:k],
-        p=path.p(sol.t[:k]),
-        u=path.u(sol.t[:k]),
-        Sigma=Sigma,
-        trace_MSigma=sol.y[:packed, :k].T @ w,
-        min_eig_Sigma=eig_min,
+    return evaluation(
+        problem,
+        path,
+        sol.t[:k],
+        unpack(sol.y[:packed].T, n),
+        sol.y[:packed, :k].T @ w,
+        float(sol.y[packed, -1]),
+        float(w @ sol.y[:packed, -1]),
         nfev=int(sol.nfev),
+        integrator="radau",
     )
 
 
@@ -422,8 +353,59 @@ def cost_parts(
     return control, estimation, terminal
 
 
+def evaluation(
+    problem: Problem,
+    path: Trajectory,
+    t: np.ndarray,
+    Sigma: np.ndarray,
+    trace_MSigma: np.ndarray,
+    integral: float,
+    trace_tf: float,
+    *,
+    nfev: int,
+    integrator: str,
+    error_estimate: float = float("nan"),
+    what: str = "Riccati integration",
+) -> Evaluation:
+    """The :class:`Evaluation` an integrator returns, Σ checked positive definite.
+
+    ``Sigma`` is Σ at the times the integration reported (:attr:`Setup.t_int`: the output
+    times ``t``, then ``tf``), ``trace_MSigma`` is ``tr(MΣ)`` at ``t``; ``integral`` and
+    ``trace_tf`` as in :func:`cost_parts`. ``what`` names the integration in the message.
+
+    Raises
+    ------
+    RuntimeError
+        Σ lost positive definiteness at one of those times.
+    NonFiniteError
+        The cost overflowed (:func:`cost_parts`).
+    """
+    eig_min = float(np.min(np.linalg.eigvalsh(Sigma)[:, 0]))
+    if not eig_min > 0:
+        raise RuntimeError(
+            f"{what} lost positive definiteness of Sigma "
+            f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
+        )
+    control, estimation, terminal = cost_parts(problem, path, integral, trace_tf)
+    return Evaluation(
+        cost=control + estimation + terminal,
+        control_cost=control,
+        estimation_cost=estimation,
+        terminal_cost=terminal,
+        t=t,
+        p=path.p(t),
+        u=path.u(t),
+        Sigma=Sigma[: t.size],
+        trace_MSigma=trace_MSigma,
+        min_eig_Sigma=eig_min,
+        nfev=nfev,
+        integrator=integrator,
+        error_estimate=error_estimate,
+    )
+
+
 def memory_estimate(n: int, outputs: int) -> float:
-    """Bytes :func:`evaluate_radau` needs for ``n`` basis functions and ``outputs`` output times.
+    """Bytes :func:`radau_evaluation` needs for ``n`` basis functions and ``outputs`` output times.
 
     The Jacobian is built from Kronecker products (``3 n⁴`` doubles) and the
     duplication and selection matrices (``2 n² k``, ``k = n(n+1)/2``); Radau keeps it and a

@@ -74,14 +74,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from ..budget import OutOfTimeError, TooLargeError, check_memory, one_line_out_of_memory
 from ..errors import NonFiniteError
 from .problem import Problem
-from .riccati import Evaluation, cost_parts, prepare
+from .riccati import Evaluation, Setup, evaluation
 from .symmetric import pack, trace_weights
 from .trajectory import Trajectory
 
@@ -633,24 +632,14 @@ def integrate(
 
 
 @one_line_out_of_memory("the evaluator's piecewise Riccati integration")
-def evaluate_piecewise(
-    problem: Problem,
-    path: Trajectory | Any,
-    p: Any = None,
-    u: Any = None,
-    *,
-    t_eval: Any = None,
-    rtol: float = 1e-11,
-    atol: float | None = None,
-    start_tol: float = 1e-6,
-    deadline: float | None = None,
-) -> Evaluation:
-    """Cost (4) or (5) of a trajectory by :func:`integrate`, knot interval by knot interval.
+def piecewise_evaluation(problem: Problem, run: Setup, deadline: float | None = None) -> Evaluation:
+    """Cost (4) or (5) of a trajectory by :func:`integrate`, knot interval by knot interval,
+    on the arguments :func:`~fieldwatch.model.riccati.prepare` checked.
 
-    Parameters and errors as :func:`fieldwatch.model.judge.evaluate`; ``deadline`` is
-    checked between chunks of :data:`CHUNK` knot intervals.
+    Call :func:`fieldwatch.model.judge.evaluate` (``integrator="piecewise"``), whose
+    parameters and errors these are; ``deadline`` is checked between chunks of
+    :data:`CHUNK` knot intervals.
     """
-    run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
     path = run.path
     inside = path.knots[(path.knots > problem.t0) & (path.knots < problem.tf)]
     breakpoints = np.unique(np.concatenate([[problem.t0, problem.tf], inside, run.t_int]))
@@ -672,27 +661,15 @@ def evaluate_piecewise(
             "Riccati integration overflowed: Sigma or ∫ tr(M Sigma) dt is not finite"
         )
     packed_int = pack(Sigma_int)
-    trace_tf = float(w @ packed_int[-1])
     k = run.t_out.size
-    eig_min = float(np.min(np.linalg.eigvalsh(Sigma_int)[:, 0]))
-    if not eig_min > 0:
-        raise RuntimeError(
-            f"Riccati integration lost positive definiteness of Sigma "
-            f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
-        )
-    control, estimation, terminal = cost_parts(problem, path, out.integral, trace_tf)
-    t = run.t_int[:k]
-    return Evaluation(
-        cost=control + estimation + terminal,
-        control_cost=control,
-        estimation_cost=estimation,
-        terminal_cost=terminal,
-        t=t,
-        p=path.p(t),
-        u=path.u(t),
-        Sigma=Sigma_int[:k],
-        trace_MSigma=packed_int[:k] @ w,
-        min_eig_Sigma=eig_min,
+    return evaluation(
+        problem,
+        path,
+        run.t_int[:k],
+        Sigma_int,
+        packed_int[:k] @ w,
+        out.integral,
+        float(w @ packed_int[-1]),
         nfev=out.sensor_evals,
         integrator="piecewise",
         error_estimate=out.error_estimate,

@@ -67,7 +67,7 @@ from scipy.integrate import DOP853
 from ..budget import OutOfTimeError
 from ..errors import NonFiniteError, invalid
 from .problem import Problem
-from .riccati import Evaluation, cost_parts, prepare
+from .riccati import Evaluation, Setup, evaluation, prepare
 from .trajectory import Trajectory
 
 #: stability boundary of DOP853 on the negative real axis is about 6.4
@@ -98,54 +98,37 @@ def evaluate_scalable(
     """Cost (4) or (5) of a trajectory, with Σ(t) from the Riccati equation (6).
 
     Drop-in for :func:`fieldwatch.model.judge.evaluate` at O(n²) per step
-    (diagonal ``A``) or O(n³) (dense ``A``), memory O(n² · len(t_eval)).
+    (diagonal ``A``) or O(n³) (dense ``A``), memory O(n² · len(t_eval)). Parameters, return
+    and errors as that (no ``integrator``; no memory check, so no TooLargeError), and:
 
     Parameters
     ----------
-    problem : Problem
-    path : Trajectory or array_like, shape (N,)
-        A :class:`~fieldwatch.model.trajectory.Trajectory`, or sample times ``t`` (then
-        ``p`` and optionally ``u`` are the samples).
-    p : array_like, shape (N, 2), optional
-    u : array_like, shape (N, 2), optional
-    t_eval : array_like, optional
-        Output times; default the path's knots.
-    rtol, atol : float
-        Integrator tolerances; ``atol`` defaults to ``rtol`` times the scale
-        of Σ0 and Q/|A|, as in the judge.
-    start_tol : float
-        Allowed distance between the path's start and ``p0`` (relative to the
-        domain's diagonal) and between its ends and ``t0``, ``tf``.
-    deadline : float, optional
-        Absolute :func:`time.perf_counter` time after which the integration
-        stops with :class:`DeadlineError`; None for no limit.
     max_steps : int, optional
         Most integrator steps allowed (a strong sensor makes the steps small,
         see the module docstring); None for no limit.
 
-    Returns
-    -------
-    Evaluation
-
     Raises
     ------
     InputError
-        The trajectory does not span ``[t0, tf]`` or does not start at ``p0``;
-        ``rtol``, ``atol``, ``start_tol``, ``t_eval`` or ``max_steps`` is invalid
-        (as for :func:`~fieldwatch.model.judge.evaluate`).
+        ``max_steps`` is not a positive integer or None.
     DeadlineError
-        ``deadline`` passed.
+        ``deadline`` passed (an :class:`~fieldwatch.budget.OutOfTimeError`).
     RuntimeError
-        The integrator failed, needed more than ``max_steps`` steps, or Σ
-        lost positive definiteness.
-    NonFiniteError
-        Σ or the cost overflowed (a ``RuntimeError``).
+        The integrator needed more than ``max_steps`` steps.
     """
     run = prepare(problem, path, p, u, t_eval=t_eval, rtol=rtol, atol=atol, start_tol=start_tol)
     if max_steps is not None and (isinstance(max_steps, bool) or not int(max_steps) >= 1):
         raise invalid("max_steps", f"must be a positive integer or None; got {max_steps!r}")
-    path = run.path
+    return scalable_evaluation(problem, run, deadline, max_steps)
 
+
+def scalable_evaluation(
+    problem: Problem, run: Setup, deadline: float | None = None, max_steps: int | None = None
+) -> Evaluation:
+    """:func:`evaluate_scalable` on the arguments :func:`~fieldwatch.model.riccati.prepare`
+    checked (and ``max_steps``, by :func:`evaluate_scalable`): the judge's
+    ``integrator="scalable"``."""
+    path = run.path
     n = problem.n
     nn = n * n
     A, Q, R, M = problem.A, problem.Q, problem.R, problem.M
@@ -198,30 +181,17 @@ def evaluate_scalable(
     k = t_out.size
     Sigma_all = Y[:, :nn].reshape(-1, n, n)
     Sigma_all = 0.5 * (Sigma_all + np.swapaxes(Sigma_all, 1, 2))
-    eig_min = float(np.min(np.linalg.eigvalsh(Sigma_all)[:, 0]))
-    if not eig_min > 0:
-        raise RuntimeError(
-            f"scalable Riccati integration lost positive definiteness of Sigma "
-            f"(smallest eigenvalue {eig_min:.3g}); tighten rtol"
-        )
-    Sigma = Sigma_all[:k]
-    trace = np.einsum("ij,kij->k", M, Sigma)
-    control, estimation, terminal = cost_parts(
-        problem, path, Y[-1, nn], np.vdot(M, Sigma_all[-1])
-    )
-    return Evaluation(
-        cost=control + estimation + terminal,
-        control_cost=control,
-        estimation_cost=estimation,
-        terminal_cost=terminal,
-        t=t_int[:k],
-        p=path.p(t_int[:k]),
-        u=path.u(t_int[:k]),
-        Sigma=Sigma,
-        trace_MSigma=trace,
-        min_eig_Sigma=eig_min,
+    return evaluation(
+        problem,
+        path,
+        t_int[:k],
+        Sigma_all,
+        np.einsum("ij,kij->k", M, Sigma_all[:k]),
+        Y[-1, nn],
+        np.vdot(M, Sigma_all[-1]),
         nfev=int(solver.nfev),
         integrator="scalable",
+        what="scalable Riccati integration",
     )
 
 
