@@ -426,12 +426,39 @@ def _clip(problem: Problem, vertices: np.ndarray) -> np.ndarray:
 def speed_ceiling(problem: Problem, stay_cost: float) -> float:
     """Fastest constant speed worth trying: at ``v² = 2 J_stay / (w_u (tf − t0))`` the control
     energy alone costs as much as never moving; capped by ``u_max``."""
-    v = float(np.sqrt(2 * stay_cost / (problem.control_weight * problem.duration)))
-    return v if problem.u_max is None else min(v, problem.u_max)
+    return _ceiling(problem, stay_cost, problem.control_weight, problem.u_max)
+
+
+def _ceiling(problem: Problem, stay_cost: float, weight: float, limit: float | None) -> float:
+    """:func:`speed_ceiling` for a robot of control weight ``weight`` and speed limit ``limit``."""
+    v = float(np.sqrt(2 * stay_cost / (weight * problem.duration)))
+    return v if limit is None else min(v, float(limit))
+
+
+def _stay_cost(problem: Problem, deadline: float | None = None) -> float:
+    """Screened J of never moving (a team: every robot held at its start)."""
+    team = problem.m > 1
+    held = np.asarray(problem.P0) if team else problem.p0
+    return float(screen_costs(
+        problem, lambda t: np.broadcast_to(held, (1, t.size, *held.shape)),
+        np.zeros((1, problem.m)) if team else [0.0], screen_steps(problem), deadline=deadline,
+    )[0])  # fmt: skip
 
 
 def _stack(positions: list[Positions]) -> Positions:
     return lambda t: np.concatenate([f(t) for f in positions], axis=0)
+
+
+def _at_speeds(problem: Problem, loops: list[Loop], speeds: np.ndarray):
+    """Screening positions and energies of every loop at every one of ``speeds`` (B,), loop by
+    loop: ``t`` (K,) -> (len(loops) B, K, 2), and shape (len(loops) B,)."""
+    energy = np.tile(0.5 * speeds**2 * problem.duration, len(loops))
+    return _stack([lp.positions(problem, speeds) for lp in loops]), energy
+
+
+#: ``screen(positions, energy, N)``: screened J of a batch of paths (:func:`screen_costs`, or
+#: a team's with one robot's leg replaced)
+Screen = Callable[[Positions, np.ndarray, int], np.ndarray]
 
 
 @dataclass
@@ -476,34 +503,30 @@ def best_speed(
     0.2 % after four rounds of a 16-point grid.
     """
     if stay_cost is None:
-        stay_cost = screen_costs(
-            problem,
-            lambda t: np.broadcast_to(problem.p0, (1, t.size, 2)),
-            [0.0],
-            screen_steps(problem),
-            deadline=deadline,
-        )[0]
-    vmax = speed_ceiling(problem, stay_cost)
+        stay_cost = _stay_cost(problem, deadline)
+
+    def screen(positions: Positions, energy: np.ndarray, N: int) -> np.ndarray:
+        return screen_costs(problem, positions, energy, N, deadline=deadline)
+
+    return _speed_search(problem, loops, speed_ceiling(problem, stay_cost), screen, speeds, rounds)
+
+
+def _speed_search(
+    problem: Problem, loops: list[Loop], vmax: float, screen: Screen, speeds: int, rounds: int
+) -> SpeedSearch:
+    """:func:`best_speed`'s search up to ``vmax``, its candidates costed by ``screen``."""
     grid = np.concatenate([[0.0], np.geomspace(vmax / 300, vmax, speeds - 1)])
     distance = vmax * problem.duration
-    energy = np.tile(0.5 * grid**2 * problem.duration, len(loops))
-    positions = _stack([lp.positions(problem, grid) for lp in loops])
+    positions, energy = _at_speeds(problem, loops, grid)
     coarse = screen_steps(problem, distance, fine=False)
-    costs = screen_costs(problem, positions, energy, coarse, deadline=deadline)
-    screened = costs.reshape(len(loops), speeds)
+    screened = screen(positions, energy, coarse).reshape(len(loops), speeds)
     i, j = np.unravel_index(int(np.argmin(screened)), screened.shape)
     loop, v, best = loops[i], float(grid[j]), np.inf
     lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, speeds - 1)]
     N = screen_steps(problem, distance)
     for _ in range(rounds):
         trial = np.linspace(lo, hi, 9) if lo == 0 else np.geomspace(lo, hi, 9)
-        c = screen_costs(
-            problem,
-            loop.positions(problem, trial),
-            0.5 * trial**2 * problem.duration,
-            N,
-            deadline=deadline,
-        )
+        c = screen(loop.positions(problem, trial), 0.5 * trial**2 * problem.duration, N)
         k = int(np.argmin(c))
         if c[k] < best:
             v, best = float(trial[k]), float(c[k])
@@ -614,33 +637,12 @@ def best_spot(
     Ts = np.geomspace(problem.duration / 100, problem.duration / 2, durations)
 
     def screen(q: np.ndarray, T: np.ndarray, N: int):
-        if problem.stay_in_domain:
-            q = np.clip(q, b[:, 0], b[:, 1])
-        dist = np.linalg.norm(q - problem.p0, axis=1)
-        if problem.u_max is not None:  # the cubic's peak speed is 1.5 d / T
-            T = np.maximum(T, 1.5 * dist / problem.u_max)
-        energy = flight_energy(dist, T)
-        positions = flight_positions(problem, q, T)
+        q, T, positions, energy = _flights_to(problem, problem.p0, q, T, problem.u_max)
         return q, T, screen_costs(problem, positions, energy, N, deadline=deadline)
 
-    coarse = screen_steps(problem, fine=False)
-    q, T, c = screen(np.repeat(spots, durations, axis=0), np.tile(Ts, len(spots)), coarse)
-    k = int(np.argmin(c))
-    best_q, best_T, best = q[k], T[k], np.inf
-    screened = len(c)
-    N = screen_steps(problem)
+    coarse, N = screen_steps(problem, fine=False), screen_steps(problem)
     step = (b[:, 1] - b[:, 0]) / (grid - 1)
-    ratio = float(Ts[1] / Ts[0]) if durations > 1 else 2.0
-    offsets = np.linspace(-1, 1, 5)
-    dq0 = np.stack(np.meshgrid(offsets, offsets), axis=-1).reshape(-1, 2)
-    for _ in range(max(rounds, 1)):
-        fT = ratio ** np.linspace(-1, 1, 3)
-        q, T, c = screen(np.repeat(best_q + dq0 * step, 3, axis=0), np.tile(best_T * fT, 25), N)
-        screened += len(c)
-        k = int(np.argmin(c))
-        if c[k] < best:
-            best_q, best_T, best = q[k], T[k], c[k]
-        step, ratio = step / 3, ratio ** (1 / 3)
+    best_q, best_T, best, screened = _spot_search(screen, spots, Ts, coarse, N, step, 5, rounds)
     diag = {
         "spot": best_q.tolist(),
         "flight_time": float(best_T),
@@ -651,6 +653,58 @@ def best_spot(
     msg = f"flies to ({best_q[0]:.4g}, {best_q[1]:.4g}) in {best_T:.4g} and stays"
     path = flight_path(problem, best_q, float(best_T))
     return _finish(problem, "best-spot", path, clock, msg, diag, rtol, deadline)
+
+
+def _flights_to(
+    problem: Problem, start: np.ndarray, q: np.ndarray, T: np.ndarray, limit: float | None
+) -> tuple[np.ndarray, np.ndarray, Positions, np.ndarray]:
+    """Flights from ``start`` to spots ``q`` (B, 2) in times ``T`` (B,), for screening: the
+    spots kept in the domain (``stay_in_domain``), the times slowed to ``limit`` (the cubic's
+    peak speed is 1.5 d / T), the flights' positions and their energies."""
+    if problem.stay_in_domain:
+        b = problem.domain.bounds
+        q = np.clip(q, b[:, 0], b[:, 1])
+    dist = np.linalg.norm(q - start, axis=1)
+    if limit is not None:
+        T = np.maximum(T, 1.5 * dist / limit)
+    return q, T, _flights(problem, start, q, T), flight_energy(dist, T)
+
+
+def _spot_search(
+    screen: Callable[[np.ndarray, np.ndarray, int], tuple[np.ndarray, np.ndarray, np.ndarray]],
+    spots: np.ndarray,
+    Ts: np.ndarray,
+    coarse: int,
+    N: int,
+    step: np.ndarray,
+    width: int,
+    rounds: int,
+) -> tuple[np.ndarray, float, float, int]:
+    """The spot and flight time of least screened J, and how many candidates were screened.
+
+    Every spot with every flight time of ``Ts``, on ``coarse`` steps; then ``rounds`` rounds
+    (at least one) round the best, on ``N`` steps: a ``width × width`` lattice of spots
+    ``step`` apart, times 3 flight times a grid ratio of ``Ts`` apart (2 for one time),
+    both shrinking threefold each round. ``screen(q, T, N)`` gives the spots and times as
+    flown (:func:`_flights_to`) and their screened J.
+    """
+    q, T, c = screen(np.repeat(spots, len(Ts), axis=0), np.tile(Ts, len(spots)), coarse)
+    screened = len(c)
+    k = int(np.argmin(c))
+    best_q, best_T, best = q[k], T[k], np.inf
+    ratio = float(Ts[1] / Ts[0]) if len(Ts) > 1 else 2.0
+    offsets = np.linspace(-1, 1, width)
+    dq0 = np.stack(np.meshgrid(offsets, offsets), axis=-1).reshape(-1, 2)
+    for _ in range(max(rounds, 1)):
+        fT = ratio ** np.linspace(-1, 1, 3)
+        q, T, c = screen(np.repeat(best_q + dq0 * step, 3, axis=0),
+                         np.tile(best_T * fT, len(dq0)), N)  # fmt: skip
+        screened += len(c)
+        k = int(np.argmin(c))
+        if c[k] < best:
+            best_q, best_T, best = q[k], T[k], c[k]
+        step, ratio = step / 3, ratio ** (1 / 3)
+    return best_q, float(best_T), float(best), screened
 
 
 def _speed_baseline(
@@ -884,13 +938,7 @@ def random_loops(
     rng = np.random.default_rng(seed)
     b = problem.domain.bounds
     lo, hi = b[:, 0], b[:, 1]
-    stay_cost = screen_costs(
-        problem,
-        lambda t: np.broadcast_to(problem.p0, (1, t.size, 2)),
-        [0.0],
-        screen_steps(problem),
-        deadline=deadline,
-    )[0]
+    stay_cost = _stay_cost(problem, deadline)
     vmax = speed_ceiling(problem, stay_cost)
     grid = np.geomspace(vmax / 100, vmax, speeds)
     N = screen_steps(problem, vmax * problem.duration, fine=False)
@@ -916,8 +964,7 @@ def random_loops(
             for pts in draws
             for lp in _both_ways(problem.p0, pts[centre_tour(pts, problem.p0)])
         ]
-        energy = np.tile(0.5 * grid**2 * problem.duration, len(loops))
-        positions = _stack([lp.positions(problem, grid) for lp in loops])
+        positions, energy = _at_speeds(problem, loops, grid)
         costs = screen_costs(problem, positions, energy, N, deadline=deadline)
         costs = costs.reshape(len(loops), speeds)
         pool.extend((float(c), lp.vertices) for c, lp in zip(costs.min(axis=1), loops, strict=True))
@@ -1056,14 +1103,6 @@ def _team_finish(
                    rtol, deadline)  # fmt: skip
 
 
-def _team_stay_cost(problem: Problem, deadline: float | None = None) -> float:
-    held = np.asarray(problem.P0)
-    return float(screen_costs(
-        problem, lambda t: np.broadcast_to(held, (1, t.size, *held.shape)),
-        np.zeros((1, problem.m)), screen_steps(problem), deadline=deadline,
-    )[0])  # fmt: skip
-
-
 def _team_best_spot(problem: Problem, rtol: float | None, deadline: float | None = None,
                     durations: int = 3, rounds: int = 2) -> Solution:  # fmt: skip
     """best-spot for a team: each robot flies to one spot of its part and stays.
@@ -1077,42 +1116,24 @@ def _team_best_spot(problem: Problem, rtol: float | None, deadline: float | None
     from .starts import team_parts
 
     clock = Stopwatch()
-    b = problem.domain.bounds
     P0, limits = np.asarray(problem.P0), problem.speed_limits
     legs = _stay_legs(problem)
     Ts = np.geomspace(problem.duration / 100, problem.duration / 2, durations)
-    ratio = float(Ts[1] / Ts[0]) if durations > 1 else 2.0
     coarse, N = screen_steps(problem, fine=False), screen_steps(problem)
-    offsets = np.linspace(-1, 1, 3)
-    dq0 = np.stack(np.meshgrid(offsets, offsets), axis=-1).reshape(-1, 2)
     screened = 0
-
-    def screen(j: int, q: np.ndarray, T: np.ndarray, steps: int):
-        if problem.stay_in_domain:
-            q = np.clip(q, b[:, 0], b[:, 1])
-        dist = np.linalg.norm(q - P0[j], axis=1)
-        if limits is not None:  # the cubic's peak speed is 1.5 d / T
-            T = np.maximum(T, 1.5 * dist / limits[j])
-        return q, T, _screen_robot(problem, legs, j, _flights(problem, P0[j], q, T),
-                                   flight_energy(dist, T), steps, deadline)  # fmt: skip
-
     for j, (points, weights) in enumerate(team_parts(problem)):
+
+        def screen(q: np.ndarray, T: np.ndarray, steps: int, j: int = j):
+            limit = None if limits is None else limits[j]
+            q, T, positions, energy = _flights_to(problem, P0[j], q, T, limit)
+            return q, T, _screen_robot(problem, legs, j, positions, energy, steps, deadline)
+
         centroid = np.average(points, axis=0, weights=np.maximum(weights, 1e-300))
-        spots = np.vstack([points, centroid])
-        q, T, c = screen(j, np.repeat(spots, durations, axis=0), np.tile(Ts, len(spots)), coarse)
-        screened += len(c)
-        k = int(np.argmin(c))
-        best_q, best_T, best = q[k], float(T[k]), np.inf
-        step, r = np.full(2, 0.5 * problem.basis.sigma), ratio
-        for _ in range(max(rounds, 1)):
-            fT = r ** np.linspace(-1, 1, 3)
-            q, T, c = screen(j, np.repeat(best_q + dq0 * step, 3, axis=0),
-                             np.tile(best_T * fT, len(dq0)), N)  # fmt: skip
-            screened += len(c)
-            k = int(np.argmin(c))
-            if c[k] < best:
-                best_q, best_T, best = q[k], float(T[k]), float(c[k])
-            step, r = step / 3, r ** (1 / 3)
+        best_q, best_T, best, count = _spot_search(
+            screen, np.vstack([points, centroid]), Ts, coarse, N,
+            np.full(2, 0.5 * problem.basis.sigma), 3, rounds,
+        )  # fmt: skip
+        screened += count
         legs[j] = _flight_leg(problem, P0[j], best_q, best_T)
     diag = {"screened_cost": best, "screened_candidates": screened, "screen_steps": N,
             "spots": [leg.what for leg in legs]}  # fmt: skip
@@ -1129,34 +1150,21 @@ def _team_speeds(problem: Problem, name: str, loops: list[list[Loop]], what: str
     of 9 speeds spanning the best one's neighbours (as :func:`best_speed`)."""
     clock = Stopwatch()
     legs = _stay_legs(problem)
-    stay_cost = _team_stay_cost(problem, deadline)
+    stay_cost = _stay_cost(problem, deadline)
     limits, weights = problem.speed_limits, problem.weights
     found = []
     for j, own in enumerate(loops):
-        vmax = float(np.sqrt(2 * stay_cost / (weights[j] * problem.duration)))
-        vmax = vmax if limits is None else min(vmax, float(limits[j]))
-        grid = np.concatenate([[0.0], np.geomspace(vmax / 300, vmax, speeds - 1)])
-        distance = vmax * problem.duration
-        positions = _stack([lp.positions(problem, grid) for lp in own])
-        energy = np.tile(0.5 * grid**2 * problem.duration, len(own))
-        c = _screen_robot(problem, legs, j, positions, energy,
-                          screen_steps(problem, distance, fine=False),
-                          deadline).reshape(len(own), speeds)  # fmt: skip
-        i, k = np.unravel_index(int(np.argmin(c)), c.shape)
-        loop, v, best = own[i], float(grid[k]), np.inf
-        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, speeds - 1)]
-        N = screen_steps(problem, distance)
-        for _ in range(rounds):
-            trial = np.linspace(lo, hi, 9) if lo == 0 else np.geomspace(lo, hi, 9)
-            c = _screen_robot(problem, legs, j, loop.positions(problem, trial),
-                              0.5 * trial**2 * problem.duration, N, deadline)  # fmt: skip
-            k = int(np.argmin(c))
-            if c[k] < best:
-                v, best = float(trial[k]), float(c[k])
-            lo, hi = trial[max(k - 1, 0)], trial[min(k + 1, 8)]
+
+        def screen(positions: Positions, energy: np.ndarray, N: int, j: int = j) -> np.ndarray:
+            return _screen_robot(problem, legs, j, positions, energy, N, deadline)
+
+        limit = None if limits is None else limits[j]
+        got = _speed_search(problem, own, _ceiling(problem, stay_cost, weights[j], limit),
+                            screen, speeds, rounds)  # fmt: skip
+        loop, v = got.loop, got.speed
         legs[j] = _loop_leg(problem, loop, v)
         found.append({"speed": v, "vertices": loop.vertices.tolist(), "perimeter": loop.perimeter})
-    diag = {"screened_cost": best, "robots_loops": found}
+    diag = {"screened_cost": got.screened_cost, "robots_loops": found}
     return _team_finish(problem, name, legs, clock, what, diag, rtol, deadline)
 
 
