@@ -261,6 +261,8 @@ class Loop:
     vertices: np.ndarray
     _seg: np.ndarray = field(init=False, repr=False)
     _cum: np.ndarray = field(init=False, repr=False)
+    #: the corners, start first: ``_seg[i]`` runs from ``_pts[i]``
+    _pts: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertices, dtype=float).reshape(-1, 2)
@@ -270,6 +272,7 @@ class Loop:
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "_seg", seg)
         object.__setattr__(self, "_cum", cum)
+        object.__setattr__(self, "_pts", pts)
 
     @property
     def approach(self) -> float:
@@ -289,10 +292,8 @@ class Loop:
         i = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
         length = np.diff(self._cum)[i]
         safe = np.where(length > 0, length, 1.0)
-        pos = np.vstack([self.start, self.vertices])[i]
-        return pos + ((s - self._cum[i]) / safe)[..., None] * self._seg[i], self._seg[i] / safe[
-            ..., None
-        ]
+        pos = self._pts[i] + ((s - self._cum[i]) / safe)[..., None] * self._seg[i]
+        return pos, self._seg[i] / safe[..., None]
 
     def corners(self, s_max: float) -> np.ndarray:
         """Arc lengths in ``(0, s_max)`` at which the direction changes, shape (k,)."""

@@ -178,7 +178,6 @@ class RoutedLoop(Loop):
     """
 
     via: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
-    _pts: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertices, dtype=float).reshape(-1, 2)
@@ -197,16 +196,6 @@ class RoutedLoop(Loop):
     @property
     def perimeter(self) -> float:
         return float(self._cum[-1] - self.approach) if len(self.vertices) > 1 else 0.0
-
-    def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        s = np.asarray(s, dtype=float)
-        a, L = self.approach, self.perimeter
-        s = np.where(s < a, s, a + np.mod(s - a, L)) if L > 0 else np.minimum(s, a)
-        i = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
-        length = np.diff(self._cum)[i]
-        safe = np.where(length > 0, length, 1.0)
-        pos = self._pts[i] + ((s - self._cum[i]) / safe)[..., None] * self._seg[i]
-        return pos, self._seg[i] / safe[..., None]
 
     def corners(self, s_max: float) -> np.ndarray:
         a, L = self.approach, self.perimeter
