@@ -8,7 +8,8 @@ The registry (:data:`fieldwatch.methods.REGISTRY`) lists them by name; the comma
 ``compare``, ``team-size``, sweeps and the benchmarks read it and ask a method what it
 accepts, so a new method is one :class:`Method` given to
 :func:`fieldwatch.methods.register` (or named by an entry point in the group
-``fieldwatch.methods``).
+``fieldwatch.methods``); :func:`passing` makes one for an entry point that takes the
+options it needs as keywords of the same names.
 
 Every result carries
 
@@ -212,6 +213,37 @@ class Method:
 
 #: the kinds of method
 KINDS = ("solver", "baseline", "periodic")
+
+
+@dataclass(frozen=True, eq=False)
+class Passes:
+    """A :class:`Method`'s ``run`` for an entry point that takes the :class:`Options` fields it
+    needs as keywords of the same names: ``solve(problem, name=options.get(name, default))``
+    for every name of ``needs``, the default from ``defaults`` (else None)."""
+
+    solve: Callable[..., Solution]
+    needs: tuple[str, ...]
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+
+    def __call__(self, problem: Problem, options: Options) -> Solution:
+        kwargs = {name: options.get(name, self.defaults.get(name)) for name in self.needs}
+        return self.solve(problem, **kwargs)
+
+
+def passing(
+    solve: Callable[..., Solution],
+    *,
+    name: str,
+    kind: str,
+    summary: str,
+    needs: tuple[str, ...],
+    defaults: Mapping[str, Any] | None = None,
+    teams: bool = False,
+) -> Method:
+    """The :class:`Method` ``name`` whose ``run`` passes the options it ``needs`` to ``solve``
+    (:class:`Passes`; an option left unset as ``defaults`` gives it, else None)."""
+    run = Passes(solve, needs, dict(defaults or {}))
+    return Method(name=name, kind=kind, summary=summary, needs=needs, run=run, teams=teams)
 
 
 def require_one_robot(problem: Problem, method: str) -> None:

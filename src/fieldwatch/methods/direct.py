@@ -62,7 +62,7 @@ from .collocation import (
     solve_nlp,
     transcribe,
 )
-from .contract import Method, Options, Status, candidate_record
+from .contract import Status, candidate_record, passing
 from .result import Solution
 from .starts import as_path, centroid_circle, flight_time, plain_library
 from .verify import Progress, Stopwatch, no_progress, verify_trajectory
@@ -872,22 +872,13 @@ def _solution(
     )
 
 
-def _run(problem: Problem, options: Options) -> Solution:
-    return solve_direct(
-        problem,
-        time_limit=options.time_limit,
-        verbose=options.verbose,
-        progress=options.progress,
-    )
-
-
 METHODS = {
-    "direct": Method(
+    "direct": passing(
+        solve_direct,
         name="direct",
         kind="solver",
         summary="Radau collocation NLP (CasADi + IPOPT) from several starts; n <= 10",
         needs=("time_limit", "verbose", "progress"),
-        run=_run,
         teams=True,
     )
 }

@@ -54,7 +54,7 @@ from ..errors import invalid
 from ..model.judge import evaluate
 from ..model.problem import Problem
 from ..model.team import SEPARATION_SAMPLES, pair_distances
-from .contract import Method, Options, Status, candidate_record
+from .contract import Status, candidate_record, passing
 from .paths import team_positions
 from .result import Solution
 from .starts import start_library, team_library
@@ -1214,23 +1214,14 @@ def _solution(
     )
 
 
-def _run(problem: Problem, options: Options) -> Solution:
-    return solve_gradient(
-        problem,
-        tol=options.get("tol", DEFAULT_TOL),
-        time_limit=options.time_limit,
-        progress=options.progress,
-        seed=options.get("seed", 0),
-    )
-
-
 METHODS = {
-    "gradient": Method(
+    "gradient": passing(
+        solve_gradient,
         name="gradient",
         kind="solver",
         summary="L-BFGS on the controls with the exact adjoint gradient (JAX); any n",
         needs=("tol", "time_limit", "progress", "seed"),
-        run=_run,
+        defaults={"tol": DEFAULT_TOL, "seed": 0},
         teams=True,
     )
 }

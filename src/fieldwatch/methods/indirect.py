@@ -44,7 +44,7 @@ from ..model.pmp import Layout, NecessaryConditions
 from ..model.problem import Problem
 from ..model.symmetric import pack, unpack
 from ..model.trajectory import Trajectory, path_from_samples
-from .contract import Method, Options, Status, candidate_record
+from .contract import Status, candidate_record, passing
 from .guess import Guess
 from .paths import smootherstep
 from .result import Solution
@@ -702,25 +702,14 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def _run(problem: Problem, options: Options) -> Solution:
-    return solve_indirect(
-        problem,
-        guess=options.guess,
-        tol=options.get("tol", 1e-6),
-        initial_nodes=options.initial_nodes,
-        max_nodes=options.max_nodes,
-        time_limit=options.time_limit,
-        progress=options.progress,
-    )
-
-
 METHODS = {
-    "indirect": Method(
+    "indirect": passing(
+        solve_indirect,
         name="indirect",
         kind="solver",
         summary="the necessary conditions (16) as a BVP (solve_bvp), PMP-verified; n <= 10",
         needs=("guess", "tol", "initial_nodes", "max_nodes", "time_limit", "progress"),
-        run=_run,
+        defaults={"tol": 1e-6},
         teams=True,
     )
 }

@@ -60,7 +60,7 @@ from ..model.judge import evaluate
 from ..model.kalman import discretize_jax
 from ..model.problem import Problem
 from ..model.trajectory import path_from_samples
-from .contract import CandidateRecord, Method, Options, Status
+from .contract import CandidateRecord, Status, passing
 from .gradient_cost import make_grid  # its import sets x64 and XLA's disk cache
 from .periodic import (
     check_periodic,
@@ -1301,24 +1301,13 @@ def periodic_solution(
     )
 
 
-def _run(problem: Problem, options: Options) -> Solution:
-    return solve_periodic_gradient(
-        problem,
-        period_bounds=options.period_bounds,
-        seed=options.get("seed", 0),
-        tol=options.get("tol", 1e-6),
-        max_nodes=options.get("max_nodes", 5_000),
-        time_limit=options.time_limit,
-        progress=options.progress,
-    )
-
-
 METHODS = {
-    "periodic": Method(
+    "periodic": passing(
+        solve_periodic_gradient,
         name="periodic",
         kind="periodic",
         summary="the loop of least average cost: gradient on the periodic problem, Newton on (16)",
         needs=("tol", "max_nodes", "time_limit", "progress", "seed", "period_bounds"),
-        run=_run,
+        defaults={"seed": 0, "tol": 1e-6, "max_nodes": 5_000},
     )
 }
