@@ -79,6 +79,36 @@ def _solve_method(name: str) -> str:
     return name
 
 
+#: what several subcommands take alike: argparse's keywords of each (a subcommand may change
+#: some, most often the help)
+_SHARED: dict[str, dict] = {
+    "scenario": {"metavar": "NAME|FILE", "help": "built-in name or scenario file"},
+    "run_dir": {"metavar": "RUN_DIR", "help": "run directory written by fieldwatch solve"},
+    "--readings": {
+        "required": True,
+        "metavar": "CSV",
+        "help": "CSV with header t,x,y,reading, or t,robot,x,y,reading for a team (robots 1..m)",
+    },
+    "--out": {"default": None, "metavar": "DIR"},
+    "--times": {
+        "type": float,
+        "nargs": "+",
+        "default": None,
+        "metavar": "T",
+        "help": "times of the field plot",
+    },
+    "--time-limit": {"type": float, "default": 900.0, "metavar": "S"},
+    "--seed": {"type": int, "default": 0, "metavar": "S"},
+    "--json": {"action": "store_true", "help": "print one JSON object"},
+    "--quiet": {"action": "store_true", "help": "no progress on stderr"},
+}
+
+
+def _add(p: argparse.ArgumentParser, name: str, **changes) -> None:
+    """Give ``p`` the shared argument ``name`` (:data:`_SHARED`), its keywords with ``changes``."""
+    p.add_argument(name, **{**_SHARED[name], **changes})
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="fieldwatch",
@@ -91,16 +121,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
 
     p = sub.add_parser("show", help="print a scenario as TOML (copy it to edit)")
-    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    _add(p, "scenario")
 
     p = sub.add_parser("evaluate", help="cost of a given trajectory (CSV t,x,y)")
-    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    _add(p, "scenario")
     p.add_argument("--trajectory", required=True, metavar="PATH", help="CSV with header t,x,y")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    _add(p, "--json")
 
     p = sub.add_parser("solve", help="find a verified, locally optimal trajectory")
-    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
-    p.add_argument("--out", metavar="DIR", help="run directory (default runs/NAME)")
+    _add(p, "scenario")
+    _add(p, "--out", help="run directory (default runs/NAME)")
     p.add_argument(
         "--method",
         type=_solve_method,
@@ -125,16 +155,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="cap on solve_bvp's mesh (indirect method, auto's polish)",
     )
-    p.add_argument(
+    _add(
+        p,
         "--time-limit",
-        type=float,
-        default=900.0,
-        metavar="S",
         help="stop after S seconds (default 900): no new attempt starts and a running "
         "IPOPT or solve_bvp is stopped; an answer found by then is still verified, and if "
         "it does not verify the best found is written (exit 1)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add(p, "--quiet")
     p.add_argument(
         "--verbose",
         action="store_true",
@@ -155,38 +183,30 @@ def build_parser() -> argparse.ArgumentParser:
         "or a run directory from a solve",
     )
     p.add_argument("--runs", type=int, default=1000, metavar="N", help="runs (default 1000)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    _add(p, "--seed", help="random seed (default 0)")
     p.add_argument("--dt", type=float, default=None, metavar="D", help="largest time step")
-    p.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    _add(p, "--out", help="output directory")
     p.add_argument("--trajectory", default=None, metavar="CSV", help="CSV with header t,x,y")
-    p.add_argument(
-        "--times", type=float, nargs="+", default=None, metavar="T", help="times of the field plot"
-    )
+    _add(p, "--times")
 
     p = sub.add_parser(
         "estimate", help="run the filter on sensor readings (CSV t,x,y,reading; teams: t,robot,…)"
     )
-    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
-    p.add_argument(
-        "--readings",
-        required=True,
-        metavar="CSV",
-        help="CSV with header t,x,y,reading, or t,robot,x,y,reading for a team (robots 1..m)",
-    )
-    p.add_argument("--out", default=None, metavar="DIR", help="output directory")
-    p.add_argument(
-        "--times", type=float, nargs="+", default=None, metavar="T", help="times of the field plot"
-    )
+    _add(p, "scenario")
+    _add(p, "--readings")
+    _add(p, "--out", help="output directory")
+    _add(p, "--times")
 
     p = sub.add_parser(
         "fit", help="learn A, Q and R from readings: a fitted scenario, estimates ± SE, residuals"
     )
-    p.add_argument("scenario", metavar="NAME|FILE",
-                   help="basis, domain and start; its [dynamics] and [sensor] are the first guess")
-    p.add_argument("--readings", required=True, metavar="CSV",
-                   help="CSV with header t,x,y,reading, or t,robot,x,y,reading for a team")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="run directory (default runs/NAME-fit)")
+    _add(
+        p,
+        "scenario",
+        help="basis, domain and start; its [dynamics] and [sensor] are the first guess",
+    )
+    _add(p, "--readings", help="CSV with header t,x,y,reading, or t,robot,x,y,reading for a team")
+    _add(p, "--out", help="run directory (default runs/NAME-fit)")
     p.add_argument("--a", choices=("diagonal", "full", "scalar"), default="diagonal",
                    help="structure of A (default diagonal)")
     p.add_argument("--q", choices=("diagonal", "full", "scalar"), default="diagonal",
@@ -197,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "reading (default) or the stationary covariance")
     p.add_argument("--starts", type=int, default=1, metavar="N",
                    help="starts of the optimiser: the scenario's model and N - 1 perturbed (1)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the extra starts (0)")
+    _add(p, "--seed", help="seed of the extra starts (0)")
     p.add_argument("--compare", action="store_true",
                    help="fit every structure of A and Q, rank them by BIC and by the held-out "
                    "log-likelihood of the last 20 %% of the readings; write the one BIC "
@@ -207,8 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
         "mission", help="a simulated deployment that re-plans as it flies and re-fits its model, "
         "against the open-loop plan, the oracle and the best patrol"
     )
-    p.add_argument("scenario", metavar="NAME|FILE",
-                   help="the robot's scenario: its A, Q, R and Sigma0 are the prior model")
+    _add(p, "scenario", help="the robot's scenario: its A, Q, R and Sigma0 are the prior model")
     p.add_argument("--truth", default=None, metavar="FILE",
                    help="the field as it really is: the same basis, other A, Q, R "
                    "(default the scenario itself)")
@@ -223,23 +242,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="never re-fit: re-plan on the prior model only")
     p.add_argument("--seeds", type=int, default=5, metavar="K",
                    help="fields and sensor noises to fly through (default 5)")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="run directory (default runs/NAME-mission)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add(p, "--out", help="run directory (default runs/NAME-mission)")
+    _add(p, "--quiet", help="no progress lines")
 
     p = sub.add_parser(
         "plot", help="figures of a run directory: uncertainty maps, field, diagnostics, animation"
     )
-    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by fieldwatch solve")
-    p.add_argument(
-        "--times", type=float, nargs="+", metavar="T", help="panel times (default the scenario's)"
-    )
+    _add(p, "run_dir")
+    _add(p, "--times", help="panel times (default the scenario's)")
     p.add_argument(
         "--what",
         choices=["maps", "field", "diagnostics", "all"],
         help="figures to write (default all; none when only --animate is given)",
     )
-    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default RUN_DIR)")
+    _add(p, "--out", help="output directory (default RUN_DIR)")
     p.add_argument("--animate", default=None, metavar="FILE", help="write a .gif (or .mp4: ffmpeg)")
     p.add_argument("--frames", type=int, default=100, metavar="N", help="animation frames (100)")
     p.add_argument("--duration", type=float, default=10.0, metavar="S", help="playing time (10 s)")
@@ -249,10 +265,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--trail", type=float, metavar="S", help="seconds of path behind the animated robot (all)"
     )
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the field sample (0)")
+    _add(p, "--seed", help="seed of the field sample (0)")
 
     p = sub.add_parser("compare", help="baselines and solvers side by side: J, parts, wall time")
-    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    _add(p, "scenario")
     p.add_argument(
         "--methods",
         nargs="+",
@@ -260,22 +276,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="baselines (stay best-spot loop lawnmower greedy random-loops) and solver "
         "methods to run (default all)",
     )
-    p.add_argument(
+    _add(
+        p,
         "--time-limit",
-        type=float,
-        default=900.0,
-        metavar="S",
         help="seconds for each solver method: it starts no new attempt after S (default 900)",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    _add(p, "--json")
     p.add_argument("--plot", metavar="FILE", help="write a bar chart (PNG)")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add(p, "--quiet")
 
     p = sub.add_parser(
         "sweep", help="many solves on Dask: axes over scenario keys x seeded starts (a TOML file)"
     )
     p.add_argument("file", metavar="FILE", help="sweep file (see examples/sweep-paper-b.toml)")
-    p.add_argument("--out", metavar="DIR", help="sweep directory (default sweeps/NAME)")
+    _add(p, "--out", help="sweep directory (default sweeps/NAME)")
     p.add_argument(
         "--workers", type=int, default=None, metavar="N",
         help="process workers of the local Dask cluster (default: the machine's cores)",
@@ -291,29 +305,27 @@ def build_parser() -> argparse.ArgumentParser:
         "--force", action="store_true",
         help="replace another sweep's directory at --out as a whole (default: refused)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    _add(p, "--quiet", help="no progress line on stderr")
 
     p = sub.add_parser(
         "team-size", help="how many robots? J against m = 1..M, its parts, each robot's benefit"
     )
-    p.add_argument("scenario", metavar="NAME|FILE", help="built-in name or scenario file")
+    _add(p, "scenario")
     p.add_argument("--max-robots", type=int, default=6, metavar="M", help="up to M robots (6)")
     p.add_argument(
         "--starts", choices=("spread", "depot"), default="spread",
         help="robots start spread over the site (default) or abreast at the scenario's p0",
     )
     p.add_argument("--method", choices=("gradient", "auto"), default="gradient")
-    p.add_argument("--time-limit", type=float, default=None, metavar="S",
-                   help="seconds for each team size")
-    p.add_argument("--out", metavar="DIR", help="where team_size.csv and .png go "
-                   "(default runs/NAME-team-size)")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add(p, "--time-limit", default=None, help="seconds for each team size")
+    _add(p, "--out", help="where team_size.csv and .png go (default runs/NAME-team-size)")
+    _add(p, "--quiet")
 
     p = sub.add_parser(
         "export", help="a run as a robot's files: QGroundControl mission, MAVLink waypoints, "
         "Nav2 goal, ROS 2 bag, GeoJSON, CSV"
     )
-    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by fieldwatch solve")
+    _add(p, "run_dir")
     p.add_argument(
         "--format", required=True, metavar="FORMAT", dest="fmt",
         choices=("qgc", "wpl", "nav2", "rosbag", "geojson", "csv"),
