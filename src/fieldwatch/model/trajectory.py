@@ -190,24 +190,14 @@ def path_from_samples(t, p, u=None) -> Trajectory:
     knots = t.copy()
     knots.setflags(write=False)
     if team:
-        return Trajectory(
-            t0=float(t[0]),
-            tf=float(t[-1]),
-            knots=knots,
-            _p=spline,
-            _u=velocity,
-            _energy=lambda: float(np.sum(_ppoly_energies(spline))),
-            m=int(p.shape[1]),
-            _energies=lambda: _ppoly_energies(spline),
-        )
-    return Trajectory(
-        t0=float(t[0]),
-        tf=float(t[-1]),
-        knots=knots,
-        _p=spline,
-        _u=velocity,
-        _energy=lambda: _ppoly_energy(spline),
-    )
+        extra = {
+            "_energy": lambda: float(np.sum(_ppoly_energies(spline))),
+            "m": int(p.shape[1]),
+            "_energies": lambda: _ppoly_energies(spline),
+        }
+    else:
+        extra = {"_energy": lambda: _ppoly_energy(spline)}
+    return Trajectory(t0=float(t[0]), tf=float(t[-1]), knots=knots, _p=spline, _u=velocity, **extra)
 
 
 def _linear(t: np.ndarray, p: np.ndarray) -> PPoly:
