@@ -27,6 +27,12 @@ def json_text(doc) -> str:
         raise NonFiniteError(f"a result is not finite, so not written as JSON: {exc}") from None
 
 
+def passed(args: argparse.Namespace, *names: str) -> dict:
+    """The parsed arguments ``names`` as keywords of the same names, for a handler that
+    passes them on as they are."""
+    return {name: getattr(args, name) for name in names}
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from ..scenario import builtin_names, load_scenario
 
@@ -116,10 +122,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 def cmd_fit(args: argparse.Namespace) -> int:
     from ..fit import fit_command
 
-    return fit_command(
-        args.scenario, args.readings, out=args.out, a=args.a, q=args.q, fit_sigma=args.fit_sigma,
-        sigma0=args.sigma0, starts=args.starts, seed=args.seed, compare=args.compare,
-    )
+    options = passed(args, "out", "a", "q", "fit_sigma", "sigma0", "starts", "seed", "compare")
+    return fit_command(args.scenario, args.readings, **options)
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
@@ -144,7 +148,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else args.run_dir
     files = [] if what is None else write_figures(run, out, what, times=args.times, seed=args.seed)
     if args.animate:
-        opts = dict(frames=args.frames, duration=args.duration, span=args.span, trail=args.trail)
+        opts = passed(args, "frames", "duration", "span", "trail")
         files.append(animate(run, args.animate, **opts))
     print(f"{run.label}: wrote {', '.join(str(f) for f in files)}")
     return EXIT_OK
@@ -238,15 +242,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from ..sweep import sweep_command
 
-    result = sweep_command(
-        args.file,
-        args.out,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        retry_failed=args.retry_failed,
-        quiet=args.quiet,
-        force=args.force,
-    )
+    options = passed(args, "workers", "scheduler", "retry_failed", "quiet", "force")
+    result = sweep_command(args.file, args.out, **options)
     return EXIT_OK if result.complete else EXIT_FAILED
 
 
@@ -274,15 +271,8 @@ def cmd_team_size(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from ..export import export_run
 
-    exported = export_run(
-        args.run_dir,
-        args.fmt,
-        args.out,
-        origin=args.origin,
-        tolerance=args.tolerance,
-        altitude=args.altitude,
-        laps=args.laps,
-    )
+    options = passed(args, "origin", "tolerance", "altitude", "laps")
+    exported = export_run(args.run_dir, args.fmt, args.out, **options)
     print("\n".join(exported.summary()))
     return EXIT_OK
 
