@@ -303,6 +303,10 @@ MOMENTS = [
     (signal.SIGINT, "auto", "polishing", 0.0),  # solve_bvp (done ~0.1 s later on paper-a)
     (signal.SIGTERM, "direct", "line-0: verifying", 0.15),  # verifying, choosing, saving
     (signal.SIGINT, "direct", "line-0: verifying", 0.25),
+    # the second-order check: JAX's compiler, and its garbage-collector callback, where an
+    # exception raised by the handler would be printed and dropped
+    (signal.SIGTERM, "direct", "second order:", 0.05),
+    (signal.SIGINT, "direct", "second order:", 0.4),
 ]
 NEAR_THE_END = "line-0: verifying"
 

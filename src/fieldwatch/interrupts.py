@@ -41,8 +41,12 @@ def received() -> int | None:
 
 
 def check() -> None:
-    """Raise :class:`Interrupted` if a signal has been received (for long loops)."""
-    if _received is not None:
+    """Raise :class:`Interrupted` if a signal has been received (for long loops, and at the
+    safe points after native code that may have swallowed one); a no-op while the command
+    is ending (:func:`ending`) or inside :class:`deferred`."""
+    global _pending
+    if _received is not None and not _defer_depth:
+        _pending = False
         raise Interrupted(_received)
 
 
@@ -52,8 +56,19 @@ def _handler(signum: int, frame) -> None:
         _received = signum
     if _defer_depth:
         _pending = True
+    elif _in_gc_callback(frame):  # its exception would be printed and ignored: keep it
+        _pending = True  # for check() (the solve's next safe point) to raise
     else:
         raise Interrupted(signum)
+
+
+def _in_gc_callback(frame) -> bool:
+    """The signal arrived inside a garbage-collector callback (JAX registers one), where
+    an exception is printed ("Exception ignored in ...") and dropped."""
+    import gc
+
+    codes = {getattr(cb, "__code__", None) for cb in gc.callbacks}
+    return frame is not None and frame.f_code in codes
 
 
 def install() -> dict:

@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import interrupts
 from ..budget import Budget
 from ..errors import InputError
 from ..methods import REGISTRY, Progress, Solution, accepted
@@ -93,11 +94,13 @@ def solve_scenario(
         progress=progress,
         **extra,
     )
+    interrupts.check()  # a signal native code swallowed ends the solve here, not later
     solution = with_second_order(
         scenario.problem, solution, kind=chosen.kind, escape=chosen.name == "auto",
         period_bounds=scenario.period_bounds,
         budget=budget, progress=progress or no_progress,
     )  # fmt: skip
+    interrupts.check()
     return within_bounds(scenario.problem, solution, scenario.period_bounds)
 
 

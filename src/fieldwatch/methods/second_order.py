@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import interrupts
 from ..budget import Budget, OutOfTimeError
 from ..model.problem import Problem
 from ..model.trajectory import path_from_samples
@@ -217,10 +218,12 @@ def check_second_order(
         return SecondOrder(None, reason=reason)
     progress("second order: the Hessian's extreme eigenvalues (Lanczos, JAX products)")
     try:
-        if period is None:
-            out = _finite_horizon(problem, solution, tol, deadline)
-        else:
-            out = _loop(problem, solution, float(period), period_bounds, parked, tol, deadline)
+        with interrupts.deferred():  # building and compiling: a signal waits for its end
+            if period is None:
+                out = _finite_horizon(problem, solution, tol, deadline)
+            else:
+                out = _loop(problem, solution, float(period), period_bounds, parked, tol,
+                            deadline)  # fmt: skip
     except OutOfTimeError:
         return SecondOrder(None, reason="stopped by the time limit")
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
@@ -439,7 +442,9 @@ def lanczos(
     for step in range(1, max_steps + 1):
         if deadline is not None and time.perf_counter() > deadline:
             raise OutOfTimeError("the second-order check stopped by the time limit")
-        w = np.asarray(matvec(q), dtype=float)
+        interrupts.check()
+        with interrupts.deferred():  # not inside XLA's callbacks: a signal waits for the product
+            w = np.asarray(matvec(q), dtype=float)
         a = float(q @ w)
         alpha.append(a)
         Vm = np.array(V)
