@@ -18,6 +18,9 @@ from .scenario import Scenario
 
 #: a returned quantity may exceed its bound by this fraction (round-off), no more
 BOUND_RTOL = 1e-6
+#: under a time limit the method gets all but this share of it; the second-order check
+#: (methods/second_order) and a saddle's escape have the rest
+SECOND_ORDER_SHARE = 0.1
 
 
 def solve_scenario(
@@ -83,13 +86,17 @@ def solve_scenario(
     if not isinstance(time_limit, Budget):
         Options(time_limit=time_limit)  # refused here as the method would: InputError
     budget = Budget.of(time_limit)  # one clock for the method and its second-order check
+    # the method stops SECOND_ORDER_SHARE of the limit early: the check's time
+    method_budget = budget
+    if budget.limit is not None:
+        method_budget = Budget((1 - SECOND_ORDER_SHARE) * budget.limit, budget.start)
     solution = chosen.solve(
         scenario.problem,
         guess=scenario.guess,
         tol=settings.get("tol"),
         max_nodes=settings.get("max_nodes"),
         initial_nodes=settings.get("initial_nodes"),
-        time_limit=budget,
+        time_limit=method_budget,
         verbose=verbose,
         progress=progress,
         **extra,
