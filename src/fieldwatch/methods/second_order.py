@@ -634,10 +634,12 @@ def with_second_order(
 
     ``kind`` is the method's (``"solver"``, ``"periodic"``, ``"baseline"``). A patrol
     (a baseline) and an answer not verified to first order are not classified: neither
-    is a stationary point. At a saddle of a finite horizon, with ``escape``, the answer is
-    escaped (:func:`escape_saddle`): the lower answer is returned, with the saddle
-    listed among the optima met, labelled; without it (a method asked for by name, whose
-    answer is its own), the message says that it is a saddle.
+    is a stationary point. At a saddle of a finite horizon that is firm (it stands beyond
+    the discretisation error), with ``escape``, the answer is escaped
+    (:func:`escape_saddle`): the lower answer is returned, with the saddle listed among
+    the optima met, labelled; without it (a method asked for by name, whose answer is its
+    own), the message says that it is a saddle. A saddle that is not firm is reported,
+    not escaped.
     """
     import dataclasses
 
@@ -659,6 +661,12 @@ def with_second_order(
         )
         if so.classification != "saddle" or kind != "solver" or so.direction is None:
             return solution
+        if not so.firm:  # within the discretisation error: the grid's, not the problem's
+            return dataclasses.replace(
+                solution,
+                message=f"{solution.message}; a saddle of J_Δ within its discretisation error "
+                f"(λ_min = {so.lambda_min:.3g} ± {so.discretisation:.2g}): not escaped",
+            )
         if not escape:
             return dataclasses.replace(
                 solution,
