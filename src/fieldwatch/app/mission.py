@@ -326,9 +326,16 @@ class Mission:
 
     def estimate(self):
         """The filter under the current model over every reading
-        (:func:`fieldwatch.model.kalman.estimate`); None before the first reading."""
-        readings = self.readings
-        return None if readings is None else estimate(self.filter_model(), readings)
+        (:func:`fieldwatch.model.kalman.estimate`); None before the first reading. Kept
+        until a reading or the model changes (a cycle reads it twice: the error after the
+        flight, the covariance at the re-plan)."""
+        count = sum(t.size for t in self._t)
+        cached = getattr(self, "_estimate", None)  # (count, model, estimate)
+        if cached is None or cached[0] != count or cached[1] is not self.model:
+            readings = self.readings
+            est = None if readings is None else estimate(self.filter_model(), readings)
+            self._estimate = cached = (count, self.model, est)
+        return cached[2]
 
     def covariance_at(self, now: float) -> np.ndarray:
         """The filter's covariance at ``now`` under the current model (predicted from the

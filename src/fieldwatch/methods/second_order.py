@@ -281,9 +281,9 @@ def _loop(problem: Problem, solution, T: float, bounds, parked: bool, tol: float
           deadline=None) -> SecondOrder:  # fmt: skip
     path = path_from_samples(solution.t, solution.p, solution.u)
     t0 = float(solution.t[0])
-    fine = _Hessian.loop(problem, path, t0, T, LOOP_STEPS, bounds, parked)
+    fine = _loop_hessian(_Hessian, problem, path, t0, T, LOOP_STEPS, bounds, parked)
     lo, hi, v = fine.extremes(deadline)
-    coarse = _Hessian.loop(problem, path, t0, T, LOOP_STEPS // 2, bounds, parked)
+    coarse = _loop_hessian(_Hessian, problem, path, t0, T, LOOP_STEPS // 2, bounds, parked)
     lo_c, hi_c, _ = coarse.extremes(deadline)
     out = _result(lo, hi, lo_c, hi_c, tol, fine.count + coarse.count, LOOP_STEPS, fine.active,
                   fine.flat)  # fmt: skip
@@ -400,8 +400,6 @@ class _Hessian:
         H.dc, H.u0 = dc, u0
         H.to_u = lambda y: unwhiten(np.asarray(y)).reshape(shape)
         return H
-
-    loop = classmethod(lambda cls, *args: _loop_hessian(cls, *args))
 
 
 def _circulant_roots(N: int) -> np.ndarray:
